@@ -1,0 +1,523 @@
+//! Scenario files of swarm: the serde types of a scenario (TOML), `validate()` with
+//! messages that name the file and field, `load()` with located parse errors, and the
+//! embedded default scenario (kinematic-5).
+//!
+//! Everything a run needs is in the scenario plus a seed: the same file and seed give a
+//! bit-identical run.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use swarm_model::agent::{ModelKind, UavAgentParams, UgvAgentParams};
+use swarm_model::coordination::d_near;
+use swarm_model::metrics::Thresholds;
+use swarm_model::planning::CircleObstacle;
+use swarm_model::quadrotor::QuadParams;
+use swarm_model::unicycle::UgvParams;
+
+/// The embedded default scenario, the same text as `configs/thesis/kinematic-5.toml`.
+pub const DEFAULT_SCENARIO: &str = include_str!("../../../configs/thesis/kinematic-5.toml");
+pub const DEFAULT_SCENARIO_NAME: &str = "kinematic-5 (embedded default)";
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{path}: cannot read: {err}")]
+    Io { path: String, err: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: invalid scenario: field `{field}`: {message}")]
+    Invalid {
+        path: String,
+        field: String,
+        message: String,
+    },
+}
+
+/// Timing of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeConfig {
+    /// Control rate of every vehicle (and the lockstep tick rate).
+    pub control_rate_hz: f64,
+    /// Physics substeps per control period (RK4 for the quadrotor, exact arcs for UGVs).
+    pub physics_substeps: u32,
+    pub time_limit_s: f64,
+    /// The formation must hold this long to count; the run then stops if `stop_on_formation`.
+    pub hold_s: f64,
+    pub stop_on_formation: bool,
+    /// Rows per second and vehicle in trajectory.csv.
+    pub trajectory_rate_hz: f64,
+}
+
+impl Default for TimeConfig {
+    fn default() -> Self {
+        Self {
+            control_rate_hz: 50.0,
+            physics_substeps: 20,
+            time_limit_s: 180.0,
+            hold_s: 2.0,
+            stop_on_formation: true,
+            trajectory_rate_hz: 10.0,
+        }
+    }
+}
+
+impl TimeConfig {
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.control_rate_hz
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetConfig {
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Radius of the formation circle (the thesis never gives it: SPEC).
+    pub d_t_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UgvStart {
+    pub x_m: f64,
+    pub y_m: f64,
+    #[serde(default)]
+    pub heading_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UavConfig {
+    /// Start position (hovering, chapter 5).
+    pub start_m: [f64; 3],
+    #[serde(default)]
+    pub body: QuadParams,
+    #[serde(default)]
+    pub agent: UavAgentParams,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UgvConfig {
+    #[serde(default)]
+    pub body: UgvParams,
+    #[serde(default)]
+    pub agent: UgvAgentParams,
+}
+
+/// Delay and loss of one link class.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    pub delay_s: f64,
+    /// Bernoulli loss probability in [0, 1].
+    pub loss: f64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            delay_s: 0.1,
+            loss: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadioConfig {
+    pub uav_to_ugv: LinkConfig,
+    pub ugv_to_ugv: LinkConfig,
+}
+
+/// The planar arena (bounds of the PRM's samples).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArenaConfig {
+    pub min_m: [f64; 2],
+    pub max_m: [f64; 2],
+}
+
+impl Default for ArenaConfig {
+    fn default() -> Self {
+        Self {
+            min_m: [-30.0, -30.0],
+            max_m: [30.0, 30.0],
+        }
+    }
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    #[serde(default)]
+    pub seed: u64,
+    pub model: ModelKind,
+    #[serde(default)]
+    pub time: TimeConfig,
+    pub target: TargetConfig,
+    pub uav: UavConfig,
+    #[serde(default = "default_ugv")]
+    pub ugv: UgvConfig,
+    pub ugvs: Vec<UgvStart>,
+    #[serde(default)]
+    pub radio: RadioConfig,
+    #[serde(default)]
+    pub obstacles: Vec<CircleObstacle>,
+    #[serde(default)]
+    pub arena: ArenaConfig,
+    #[serde(default)]
+    pub thresholds: Thresholds,
+}
+
+fn default_ugv() -> UgvConfig {
+    UgvConfig {
+        body: UgvParams::default(),
+        agent: UgvAgentParams::default(),
+    }
+}
+
+/// Parses scenario text; `origin` names the file in errors.
+pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        path: origin.to_string(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    s.validate(origin)?;
+    Ok(s)
+}
+
+/// Reads, parses and validates a scenario file.
+pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|err| ScenarioError::Io {
+        path: origin.clone(),
+        err,
+    })?;
+    parse(&text, &origin)
+}
+
+/// The embedded default scenario (kinematic-5).
+pub fn default_scenario() -> Scenario {
+    match parse(DEFAULT_SCENARIO, DEFAULT_SCENARIO_NAME) {
+        Ok(s) => s,
+        // The embedded text is checked by a unit test.
+        Err(e) => panic!("embedded default scenario is invalid: {e}"),
+    }
+}
+
+/// Where a scenario came from (for run directories and messages).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    Embedded,
+    File(PathBuf),
+}
+
+impl Scenario {
+    pub fn n_ugvs(&self) -> usize {
+        self.ugvs.len()
+    }
+
+    /// The resolved scenario as TOML (every default filled in).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
+    }
+
+    /// Checks the physics of the scenario; the error names the field.
+    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let bad = |field: &str, message: String| ScenarioError::Invalid {
+            path: origin.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let pos = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(field, format!("must be a positive number, got {v}")))
+            }
+        };
+        if self.name.trim().is_empty() {
+            return Err(bad("name", "must not be empty".into()));
+        }
+        let t = &self.time;
+        pos("time.control_rate_hz", t.control_rate_hz)?;
+        if t.control_rate_hz > 2000.0 {
+            return Err(bad(
+                "time.control_rate_hz",
+                format!("{} Hz is above the 2000 Hz limit", t.control_rate_hz),
+            ));
+        }
+        if t.physics_substeps == 0 || t.physics_substeps > 1000 {
+            return Err(bad(
+                "time.physics_substeps",
+                format!("must be 1..=1000, got {}", t.physics_substeps),
+            ));
+        }
+        let physics_dt = t.dt_s() / t.physics_substeps as f64;
+        if physics_dt > 0.005 {
+            return Err(bad(
+                "time.physics_substeps",
+                format!("physics step {physics_dt:.4} s is too coarse for the quadrotor (at most 0.005 s)"),
+            ));
+        }
+        pos("time.time_limit_s", t.time_limit_s)?;
+        if t.hold_s < 0.0 || !t.hold_s.is_finite() {
+            return Err(bad("time.hold_s", format!("must be ≥ 0, got {}", t.hold_s)));
+        }
+        pos("time.trajectory_rate_hz", t.trajectory_rate_hz)?;
+        pos("target.d_t_m", self.target.d_t_m)?;
+        if self.ugvs.is_empty() {
+            return Err(bad("ugvs", "a scenario needs at least one UGV".into()));
+        }
+        if self.ugvs.len() > 1024 {
+            return Err(bad(
+                "ugvs",
+                format!("{} UGVs is above the limit of 1024", self.ugvs.len()),
+            ));
+        }
+        let b = &self.ugv.body;
+        pos("ugv.body.max_speed_mps", b.max_speed_mps)?;
+        pos("ugv.body.max_turn_radps", b.max_turn_radps)?;
+        pos("ugv.body.half_axle_m", b.half_axle_m)?;
+        pos("ugv.body.radius_m", b.radius_m)?;
+        let n = self.ugvs.len();
+        let dn = d_near(self.target.d_t_m, n);
+        if n >= 2 && dn < 2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m {
+            return Err(bad(
+                "target.d_t_m",
+                format!(
+                    "circle too small: {n} UGVs of radius {} m on d_T = {} m are only {dn:.2} m apart (need ≥ {:.2} m)",
+                    b.radius_m,
+                    self.target.d_t_m,
+                    2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m
+                ),
+            ));
+        }
+        let a = &self.ugv.agent;
+        pos("ugv.agent.status_rate_hz", a.status_rate_hz)?;
+        pos("ugv.agent.neighbour_timeout_s", a.neighbour_timeout_s)?;
+        pos("ugv.agent.uav_timeout_s", a.uav_timeout_s)?;
+        if !(a.reference_speed_frac > 0.0 && a.reference_speed_frac <= 1.0) {
+            return Err(bad(
+                "ugv.agent.reference_speed_frac",
+                format!("must be in (0, 1], got {}", a.reference_speed_frac),
+            ));
+        }
+        let u = &self.uav;
+        pos("uav.body.mass_kg", u.body.mass_kg)?;
+        pos("uav.body.thrust_factor", u.body.thrust_factor)?;
+        pos("uav.body.max_rotor_speed_radps", u.body.max_rotor_speed_radps)?;
+        if u.body.max_thrust_n() <= u.body.mass_kg * u.body.gravity_mps2 * 1.2 {
+            return Err(bad(
+                "uav.body.max_rotor_speed_radps",
+                format!(
+                    "the rotors give at most {:.2} N against a weight of {:.2} N: the UAV cannot fly",
+                    u.body.max_thrust_n(),
+                    u.body.mass_kg * u.body.gravity_mps2
+                ),
+            ));
+        }
+        pos("uav.agent.altitude_m", u.agent.altitude_m)?;
+        pos("uav.agent.flight_time_s", u.agent.flight_time_s)?;
+        pos("uav.agent.beacon_rate_hz", u.agent.beacon_rate_hz)?;
+        if u.agent.via_points {
+            pos("uav.agent.via_speed_mps", u.agent.via_speed_mps)?;
+            if u.agent.prm_samples == 0 {
+                return Err(bad("uav.agent.prm_samples", "must be at least 1".into()));
+            }
+        }
+        if !u.start_m.iter().all(|v| v.is_finite()) || u.start_m[2] < 0.0 {
+            return Err(bad(
+                "uav.start_m",
+                format!("must be finite with z ≥ 0, got {:?}", u.start_m),
+            ));
+        }
+        for (name, l) in [
+            ("radio.uav_to_ugv", &self.radio.uav_to_ugv),
+            ("radio.ugv_to_ugv", &self.radio.ugv_to_ugv),
+        ] {
+            if !(l.delay_s >= 0.0 && l.delay_s.is_finite()) {
+                return Err(bad(
+                    &format!("{name}.delay_s"),
+                    format!("must be ≥ 0, got {}", l.delay_s),
+                ));
+            }
+            if !(0.0..=1.0).contains(&l.loss) {
+                return Err(bad(
+                    &format!("{name}.loss"),
+                    format!("must be in [0, 1], got {}", l.loss),
+                ));
+            }
+        }
+        let ar = &self.arena;
+        if !(ar.min_m[0] < ar.max_m[0] && ar.min_m[1] < ar.max_m[1]) {
+            return Err(bad(
+                "arena",
+                format!("min_m {:?} must be below max_m {:?}", ar.min_m, ar.max_m),
+            ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if !(o.radius_m > 0.0 && o.radius_m.is_finite() && o.x_m.is_finite() && o.y_m.is_finite()) {
+                return Err(bad(
+                    &format!("obstacles[{i}]"),
+                    format!("needs a finite centre and a positive radius, got {o:?}"),
+                ));
+            }
+            let dt = ((o.x_m - self.target.x_m).powi(2) + (o.y_m - self.target.y_m).powi(2)).sqrt();
+            if dt < o.radius_m + self.target.d_t_m + b.radius_m {
+                return Err(bad(
+                    &format!("obstacles[{i}]"),
+                    format!("overlaps the formation circle around the target (centre {dt:.2} m from T)"),
+                ));
+            }
+        }
+        for (i, s) in self.ugvs.iter().enumerate() {
+            if !(s.x_m.is_finite() && s.y_m.is_finite() && s.heading_deg.is_finite()) {
+                return Err(bad(&format!("ugvs[{i}]"), "start pose must be finite".into()));
+            }
+            for (j, o) in self.ugvs.iter().enumerate().take(i) {
+                let d = ((s.x_m - o.x_m).powi(2) + (s.y_m - o.y_m).powi(2)).sqrt();
+                if d < 2.0 * b.radius_m {
+                    return Err(bad(
+                        &format!("ugvs[{i}]"),
+                        format!("starts overlapping ugvs[{j}] ({d:.2} m apart)"),
+                    ));
+                }
+            }
+            for (j, o) in self.obstacles.iter().enumerate() {
+                let d = ((s.x_m - o.x_m).powi(2) + (s.y_m - o.y_m).powi(2)).sqrt();
+                if d < o.radius_m + b.radius_m {
+                    return Err(bad(&format!("ugvs[{i}]"), format!("starts inside obstacles[{j}]")));
+                }
+            }
+        }
+        if t.hold_s >= t.time_limit_s {
+            return Err(bad("time.hold_s", "must be shorter than time.time_limit_s".into()));
+        }
+        let _ = ModelKind::Kinematic;
+        Ok(())
+    }
+}
+
+/// A scenario with `n` UGVs at seeded random, non-overlapping starts 8–14 m from T
+/// (random headings), the UAV hovering near them, and d_T chosen so the circle has room
+/// (d_near ≥ 2 m, d_T ≥ 1.2 m). Used for the beyond-the-thesis success tables and sweeps.
+pub fn random_starts(model: ModelKind, n: usize, seed: u64) -> Scenario {
+    use rand::{Rng, SeedableRng};
+    let mut s = default_scenario();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x005e_ed0f_57a7_u64.wrapping_mul(n as u64 + 1));
+    s.name = format!("random-{}-{n}-s{seed}", format!("{model:?}").to_lowercase());
+    s.description = "seeded random starts".into();
+    s.seed = seed;
+    s.model = model;
+    s.target = TargetConfig {
+        x_m: 0.0,
+        y_m: 0.0,
+        d_t_m: if n >= 2 {
+            (1.0 / (std::f64::consts::PI / n as f64).sin()).max(1.2)
+        } else {
+            1.2
+        },
+    };
+    let bearing: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+    let mut starts: Vec<UgvStart> = Vec::with_capacity(n);
+    let min_gap = 1.0;
+    let mut tries = 0;
+    while starts.len() < n && tries < 100_000 {
+        tries += 1;
+        let r: f64 = rng.gen_range(8.0..14.0);
+        let a: f64 = bearing + rng.gen_range(-0.6..0.6);
+        let (x, y) = (r * a.cos(), r * a.sin());
+        if starts
+            .iter()
+            .all(|o| ((o.x_m - x).powi(2) + (o.y_m - y).powi(2)).sqrt() >= min_gap)
+        {
+            starts.push(UgvStart {
+                x_m: x,
+                y_m: y,
+                heading_deg: rng.gen_range(-180.0..180.0),
+            });
+        }
+    }
+    let cx = starts.iter().map(|u| u.x_m).sum::<f64>() / starts.len().max(1) as f64;
+    let cy = starts.iter().map(|u| u.y_m).sum::<f64>() / starts.len().max(1) as f64;
+    s.uav.start_m = [cx * 0.85, cy * 0.85, 3.0];
+    s.ugvs = starts;
+    if model == ModelKind::Dynamic {
+        s.uav.agent.beacon_rate_hz = 3.0;
+        s.radio.uav_to_ugv.delay_s = 0.1;
+    }
+    s.time.time_limit_s = 240.0;
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid() {
+        let s = default_scenario();
+        assert_eq!(s.name, "kinematic-5");
+        assert_eq!(s.n_ugvs(), 5);
+    }
+
+    #[test]
+    fn every_config_file_loads() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut seen = 0;
+        let mut stack = vec![root];
+        while let Some(dir) = stack.pop() {
+            for e in std::fs::read_dir(&dir).expect("configs dir") {
+                let p = e.expect("entry").path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.extension().is_some_and(|x| x == "toml") && dir.file_name().is_some_and(|d| d != "sweeps") {
+                    load(&p).unwrap_or_else(|e| panic!("{e}"));
+                    seen += 1;
+                }
+            }
+        }
+        assert!(seen >= 6, "only {seen} scenario files found");
+    }
+
+    #[test]
+    fn unknown_field_is_reported_with_its_line() {
+        let text = DEFAULT_SCENARIO.replace("[target]", "[target]\nradius_typo = 3");
+        let e = parse(&text, "x.toml").expect_err("must fail");
+        let m = e.to_string();
+        assert!(m.starts_with("x.toml:"), "{m}");
+        assert!(m.contains("radius_typo") && m.contains("line"), "{m}");
+    }
+
+    #[test]
+    fn physics_errors_name_the_field() {
+        let mut s = default_scenario();
+        s.radio.ugv_to_ugv.loss = 1.5;
+        let m = s.validate("f.toml").expect_err("loss").to_string();
+        assert!(m.contains("radio.ugv_to_ugv.loss"), "{m}");
+        let mut s = default_scenario();
+        s.target.d_t_m = 0.3;
+        let m = s.validate("f.toml").expect_err("d_t").to_string();
+        assert!(m.contains("target.d_t_m") && m.contains("too small"), "{m}");
+        let mut s = default_scenario();
+        s.ugvs[1] = s.ugvs[0];
+        let m = s.validate("f.toml").expect_err("overlap").to_string();
+        assert!(m.contains("ugvs[1]"), "{m}");
+        let mut s = default_scenario();
+        s.uav.body.max_rotor_speed_radps = 100.0;
+        assert!(s.validate("f.toml").is_err());
+    }
+
+    #[test]
+    fn resolved_toml_round_trips() {
+        let s = default_scenario();
+        let back = parse(&s.to_toml(), "resolved").expect("resolved scenario parses");
+        assert_eq!(back, s);
+    }
+}

@@ -1,0 +1,403 @@
+//! The world: integrates every body, carries the radio, detects contacts and evaluates
+//! the success figures. It is stepped in lockstep: for each tick, every live vehicle
+//! gets [`World::input`], answers with [`World::apply`] (in vehicle-index order), then
+//! [`World::advance`] integrates one control period.
+
+use crate::radio::{LinkStats, Radio};
+use crate::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use swarm_model::metrics::{self, Formation, UgvTruth};
+use swarm_model::quadrotor::{self, QuadState};
+use swarm_model::radio::{LinkClass, Payload, Phase};
+use swarm_model::unicycle::{self, UgvCommand, UgvState};
+use swarm_model::{Vector2, Vector3, VehicleId};
+use swarm_scenario::Scenario;
+
+#[derive(Debug, Clone, Copy)]
+struct UgvBody {
+    state: UgvState,
+    cmd: UgvCommand,
+    alive: bool,
+    phase: Phase,
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// The formation held for `hold_s`.
+    Formation,
+    TimeLimit,
+    /// Stopped from outside (signal).
+    Interrupted,
+}
+
+/// The outcome figures of SPEC "Success".
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    pub scenario: String,
+    pub model: String,
+    pub seed: u64,
+    pub mode: String,
+    pub success: bool,
+    pub end_reason: EndReason,
+    pub sim_time_s: f64,
+    pub ticks: u64,
+    pub time_to_formation_s: Option<f64>,
+    pub n_ugvs: usize,
+    pub n_ugvs_alive: usize,
+    pub radius_error_max_m: f64,
+    pub spacing_error_max_deg: f64,
+    pub heading_error_max_deg: f64,
+    pub uav_hover_error_m: f64,
+    pub uav_speed_mps: f64,
+    pub all_parked: bool,
+    /// Smallest surface-to-surface gap seen between two bodies (or a body and an obstacle).
+    pub min_separation_m: f64,
+    /// Number of contacts that began (a pair of bodies starting to overlap).
+    pub overlaps: u64,
+    pub links: BTreeMap<String, LinkStats>,
+}
+
+/// What one vehicle looks like in trajectory.csv.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryRow {
+    pub t_s: f64,
+    pub id: VehicleId,
+    pub pos: Vector3<f64>,
+    pub heading_rad: f64,
+    pub speed_mps: f64,
+    pub phase: Option<Phase>,
+    pub alive: bool,
+}
+
+pub const TRAJECTORY_HEADER: &str = "time_s,vehicle,x_m,y_m,z_m,heading_rad,speed_mps,phase,alive";
+
+impl TrajectoryRow {
+    pub fn to_csv(&self) -> String {
+        let phase = self
+            .phase
+            .map(|p| format!("{p:?}").to_lowercase())
+            .unwrap_or_else(|| "-".into());
+        format!(
+            "{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
+            self.t_s,
+            self.id,
+            self.pos.x,
+            self.pos.y,
+            self.pos.z,
+            self.heading_rad,
+            self.speed_mps,
+            phase,
+            u8::from(self.alive)
+        )
+    }
+}
+
+pub struct World {
+    s: Scenario,
+    dt_s: f64,
+    substeps: u32,
+    tick: u64,
+    uav: QuadState,
+    uav_rotors: [f64; 4],
+    uav_alive: bool,
+    ugvs: Vec<UgvBody>,
+    radio: Radio,
+    min_gap_m: f64,
+    overlaps: u64,
+    in_contact: Vec<bool>,
+    formation: Formation,
+    ok_since: Option<f64>,
+    traj_every: u64,
+}
+
+impl World {
+    pub fn new(s: &Scenario) -> Self {
+        let n = s.ugvs.len();
+        let st = s.uav.start_m;
+        let hover = s.uav.body.hover_rotor_speed();
+        let ugvs = s
+            .ugvs
+            .iter()
+            .map(|u| UgvBody {
+                state: UgvState {
+                    x_m: u.x_m,
+                    y_m: u.y_m,
+                    heading_rad: swarm_model::wrap_pi(u.heading_deg.to_radians()),
+                },
+                cmd: UgvCommand::STOP,
+                alive: true,
+                phase: Phase::Waiting,
+            })
+            .collect();
+        let n_bodies = n + s.obstacles.len();
+        let traj_every = (s.time.control_rate_hz / s.time.trajectory_rate_hz).round().max(1.0) as u64;
+        let mut w = Self {
+            dt_s: s.time.dt_s(),
+            substeps: s.time.physics_substeps,
+            tick: 0,
+            uav: QuadState {
+                pos: Vector3::new(st[0], st[1], st[2]),
+                ..QuadState::default()
+            },
+            uav_rotors: [hover; 4],
+            uav_alive: true,
+            ugvs,
+            radio: Radio::new(&s.radio, s.seed, n + 1, s.time.dt_s()),
+            min_gap_m: f64::INFINITY,
+            overlaps: 0,
+            in_contact: vec![false; n_bodies * n_bodies],
+            formation: Formation::default(),
+            ok_since: None,
+            traj_every,
+            s: s.clone(),
+        };
+        w.check_contacts();
+        w.evaluate();
+        w
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.s
+    }
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+    pub fn t_s(&self) -> f64 {
+        self.tick as f64 * self.dt_s
+    }
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+    /// Dense indices of every vehicle: 0 = UAV, 1..=n = UGVs.
+    pub fn n_vehicles(&self) -> usize {
+        self.ugvs.len() + 1
+    }
+    pub fn is_alive(&self, id: VehicleId) -> bool {
+        match id {
+            VehicleId::Uav => self.uav_alive,
+            VehicleId::Ugv(k) => self.ugvs.get(k as usize).is_some_and(|u| u.alive),
+        }
+    }
+    /// Marks a vehicle dead: its body stays where it stopped, an obstacle for the others.
+    pub fn kill(&mut self, id: VehicleId) {
+        match id {
+            VehicleId::Uav => {
+                self.uav_alive = false;
+            }
+            VehicleId::Ugv(k) => {
+                if let Some(u) = self.ugvs.get_mut(k as usize) {
+                    u.alive = false;
+                    u.cmd = UgvCommand::STOP;
+                }
+            }
+        }
+    }
+
+    /// The input of vehicle `id` for the current tick (its inbox is taken from the radio).
+    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
+        let own = match id {
+            VehicleId::Uav => OwnState::Uav(self.uav),
+            VehicleId::Ugv(k) => OwnState::Ugv(self.ugvs.get(k as usize).map(|u| u.state).unwrap_or_default()),
+        };
+        let mut inbox = Vec::new();
+        self.radio.take_due(id.index(), self.tick, &mut inbox);
+        VehicleInput {
+            tick: self.tick,
+            t_s: self.t_s(),
+            own,
+            inbox,
+        }
+    }
+
+    /// Applies the answer of vehicle `id` for the current tick. Call in vehicle-index order.
+    pub fn apply(&mut self, id: VehicleId, out: &VehicleOutput) {
+        if !self.is_alive(id) {
+            return;
+        }
+        match (id, out.command) {
+            (VehicleId::Uav, Command::Uav(r)) => self.uav_rotors = r,
+            (VehicleId::Ugv(k), Command::Ugv(c)) => {
+                if let Some(u) = self.ugvs.get_mut(k as usize) {
+                    u.cmd = c.saturate(&self.s.ugv.body);
+                }
+            }
+            _ => {}
+        }
+        for p in &out.outbox {
+            self.broadcast(id, *p);
+        }
+    }
+
+    fn broadcast(&mut self, from: VehicleId, p: Payload) {
+        if let (VehicleId::Ugv(k), Payload::UgvStatus { phase, .. }) = (from, p) {
+            if let Some(u) = self.ugvs.get_mut(k as usize) {
+                u.phase = phase;
+            }
+        }
+        let class = match from {
+            VehicleId::Uav => LinkClass::UavToUgv,
+            VehicleId::Ugv(_) => LinkClass::UgvToUgv,
+        };
+        for k in 0..self.ugvs.len() {
+            let to = VehicleId::Ugv(k as u16);
+            if to == from || !self.ugvs[k].alive {
+                continue;
+            }
+            self.radio.send(class, from.index(), to.index(), self.tick, p);
+        }
+    }
+
+    /// Integrates one control period, checks contacts and the formation. Returns the end
+    /// reason when the run is over.
+    pub fn advance(&mut self) -> Option<EndReason> {
+        let h = self.dt_s / self.substeps as f64;
+        for _ in 0..self.substeps {
+            if self.uav_alive {
+                self.uav = quadrotor::step_rk4(&self.s.uav.body, &self.uav, self.uav_rotors, h);
+                if self.uav.pos.z < 0.0 {
+                    self.uav.pos.z = 0.0;
+                    self.uav.vel = Vector3::zeros();
+                }
+            }
+            for u in &mut self.ugvs {
+                let c = if u.alive { u.cmd } else { UgvCommand::STOP };
+                u.state = unicycle::step_exact(&u.state, c, h);
+            }
+            self.check_contacts();
+        }
+        self.tick += 1;
+        self.evaluate();
+        let t = self.t_s();
+        if self.formation.ok && self.overlaps == 0 {
+            let since = *self.ok_since.get_or_insert(t);
+            if self.s.time.stop_on_formation && t - since >= self.s.time.hold_s - 1e-9 {
+                return Some(EndReason::Formation);
+            }
+        } else {
+            self.ok_since = None;
+        }
+        if t >= self.s.time.time_limit_s - 1e-9 {
+            return Some(EndReason::TimeLimit);
+        }
+        None
+    }
+
+    fn check_contacts(&mut self) {
+        let r = self.s.ugv.body.radius_m;
+        let n = self.ugvs.len();
+        let nb = n + self.s.obstacles.len();
+        for i in 0..n {
+            let pi = Vector2::new(self.ugvs[i].state.x_m, self.ugvs[i].state.y_m);
+            for j in (i + 1)..nb {
+                let (pj, rj) = if j < n {
+                    (Vector2::new(self.ugvs[j].state.x_m, self.ugvs[j].state.y_m), r)
+                } else {
+                    let o = &self.s.obstacles[j - n];
+                    (Vector2::new(o.x_m, o.y_m), o.radius_m)
+                };
+                let gap = (pi - pj).norm() - r - rj;
+                if gap < self.min_gap_m {
+                    self.min_gap_m = gap;
+                }
+                let c = &mut self.in_contact[i * nb + j];
+                if gap < 0.0 {
+                    if !*c {
+                        *c = true;
+                        self.overlaps += 1;
+                    }
+                } else {
+                    *c = false;
+                }
+            }
+        }
+    }
+
+    fn evaluate(&mut self) {
+        let truths: Vec<UgvTruth> = self
+            .ugvs
+            .iter()
+            .filter(|u| u.alive)
+            .map(|u| UgvTruth {
+                pos: Vector2::new(u.state.x_m, u.state.y_m),
+                heading_rad: u.state.heading_rad,
+                u1_mps: u.cmd.u1_mps,
+                u2_radps: u.cmd.u2_radps,
+            })
+            .collect();
+        self.formation = metrics::formation(
+            Vector2::new(self.s.target.x_m, self.s.target.y_m),
+            self.s.target.d_t_m,
+            Vector2::new(self.uav.pos.x, self.uav.pos.y),
+            self.uav.vel.norm(),
+            &truths,
+            &self.s.thresholds,
+        );
+    }
+
+    pub fn formation(&self) -> &Formation {
+        &self.formation
+    }
+
+    /// Trajectory rows of every vehicle, when this tick is a sampling tick.
+    pub fn trajectory_rows(&self, out: &mut Vec<TrajectoryRow>) {
+        if !self.tick.is_multiple_of(self.traj_every) {
+            return;
+        }
+        let t = self.t_s();
+        out.push(TrajectoryRow {
+            t_s: t,
+            id: VehicleId::Uav,
+            pos: self.uav.pos,
+            heading_rad: self.uav.att.z,
+            speed_mps: self.uav.vel.norm(),
+            phase: None,
+            alive: self.uav_alive,
+        });
+        for (k, u) in self.ugvs.iter().enumerate() {
+            out.push(TrajectoryRow {
+                t_s: t,
+                id: VehicleId::Ugv(k as u16),
+                pos: Vector3::new(u.state.x_m, u.state.y_m, 0.0),
+                heading_rad: u.state.heading_rad,
+                speed_mps: u.cmd.u1_mps,
+                phase: Some(u.phase),
+                alive: u.alive,
+            });
+        }
+    }
+
+    /// The outcome figures now.
+    pub fn metrics(&self, mode: &str, end: EndReason) -> Metrics {
+        let f = &self.formation;
+        let t = self.t_s();
+        let held = self
+            .ok_since
+            .is_some_and(|since| t - since >= self.s.time.hold_s - 1e-9);
+        let success = held && self.overlaps == 0;
+        Metrics {
+            scenario: self.s.name.clone(),
+            model: format!("{:?}", self.s.model).to_lowercase(),
+            seed: self.s.seed,
+            mode: mode.to_string(),
+            success,
+            end_reason: end,
+            sim_time_s: self.t_s(),
+            ticks: self.tick,
+            time_to_formation_s: if success { self.ok_since } else { None },
+            n_ugvs: self.ugvs.len(),
+            n_ugvs_alive: self.ugvs.iter().filter(|u| u.alive).count(),
+            radius_error_max_m: f.radius_error_max_m,
+            spacing_error_max_deg: f.spacing_error_max_deg,
+            heading_error_max_deg: f.heading_error_max_deg,
+            uav_hover_error_m: f.uav_hover_error_m,
+            uav_speed_mps: f.uav_speed_mps,
+            all_parked: f.all_parked,
+            min_separation_m: self.min_gap_m,
+            overlaps: self.overlaps,
+            links: self.radio.stats(),
+        }
+    }
+}
