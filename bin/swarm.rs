@@ -97,6 +97,7 @@ fn report(e: &SwarmError) -> i32 {
     let kind = match e {
         SwarmError::Invalid(_) => "invalid input",
         SwarmError::Runtime(_) => "run failed",
+        SwarmError::Interrupted(_) => "stopped",
     };
     eprintln!("swarm: {kind}: {e:#}");
     e.exit_code()

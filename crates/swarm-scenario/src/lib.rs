@@ -14,6 +14,9 @@ use swarm_model::planning::CircleObstacle;
 use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
+mod radio;
+pub use radio::*;
+
 /// The embedded default scenario, the same text as `configs/thesis/kinematic-5.toml`.
 pub const DEFAULT_SCENARIO: &str = include_str!("../../../configs/thesis/kinematic-5.toml");
 pub const DEFAULT_SCENARIO_NAME: &str = "kinematic-5 (embedded default)";
@@ -103,31 +106,6 @@ pub struct UgvConfig {
     pub body: UgvParams,
     #[serde(default)]
     pub agent: UgvAgentParams,
-}
-
-/// Delay and loss of one link class.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LinkConfig {
-    pub delay_s: f64,
-    /// Bernoulli loss probability in [0, 1].
-    pub loss: f64,
-}
-
-impl Default for LinkConfig {
-    fn default() -> Self {
-        Self {
-            delay_s: 0.1,
-            loss: 0.0,
-        }
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields, default)]
-pub struct RadioConfig {
-    pub uav_to_ugv: LinkConfig,
-    pub ugv_to_ugv: LinkConfig,
 }
 
 /// The planar arena (bounds of the PRM's samples).
@@ -337,23 +315,9 @@ impl Scenario {
                 format!("must be finite with z ≥ 0, got {:?}", u.start_m),
             ));
         }
-        for (name, l) in [
-            ("radio.uav_to_ugv", &self.radio.uav_to_ugv),
-            ("radio.ugv_to_ugv", &self.radio.ugv_to_ugv),
-        ] {
-            if !(l.delay_s >= 0.0 && l.delay_s.is_finite()) {
-                return Err(bad(
-                    &format!("{name}.delay_s"),
-                    format!("must be ≥ 0, got {}", l.delay_s),
-                ));
-            }
-            if !(0.0..=1.0).contains(&l.loss) {
-                return Err(bad(
-                    &format!("{name}.loss"),
-                    format!("must be in [0, 1], got {}", l.loss),
-                ));
-            }
-        }
+        self.radio
+            .validate(self.ugvs.len())
+            .map_err(|e| bad(&e.field, e.message))?;
         let ar = &self.arena;
         if !(ar.min_m[0] < ar.max_m[0] && ar.min_m[1] < ar.max_m[1]) {
             return Err(bad(

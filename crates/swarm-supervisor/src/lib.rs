@@ -1,6 +1,7 @@
 //! The supervisor of swarm: resolves a scenario, prepares the run directory, runs the
 //! swarm (as processes, or in this process) and writes the results and a summary.
 
+pub mod procs;
 pub mod progress;
 pub mod rundir;
 
@@ -16,6 +17,8 @@ pub const EXIT_OK: i32 = 0;
 pub const EXIT_RUNTIME: i32 = 1;
 /// Exit status: invalid input (scenario file, arguments).
 pub const EXIT_INVALID: i32 = 2;
+/// Exit status: stopped by SIGINT/SIGTERM (partial results flushed).
+pub const EXIT_INTERRUPTED: i32 = 130;
 
 /// An error with the exit status it maps to.
 #[derive(Debug, thiserror::Error)]
@@ -24,6 +27,8 @@ pub enum SwarmError {
     Invalid(anyhow::Error),
     #[error(transparent)]
     Runtime(anyhow::Error),
+    #[error("interrupted; partial results are in {}", .0.display())]
+    Interrupted(PathBuf),
 }
 
 impl SwarmError {
@@ -31,6 +36,7 @@ impl SwarmError {
         match self {
             SwarmError::Invalid(_) => EXIT_INVALID,
             SwarmError::Runtime(_) => EXIT_RUNTIME,
+            SwarmError::Interrupted(_) => EXIT_INTERRUPTED,
         }
     }
 }
@@ -85,12 +91,36 @@ pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf)
     let mut out = swarm_world::output::RunDir::create(&dir, &s)
         .with_context(|| format!("cannot create run directory {}", dir.display()))
         .map_err(SwarmError::Runtime)?;
-    let mut bar = progress::Progress::new(&s, req.quiet, &mut out);
-    let m = swarm_world::run_in_process(&s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
+    if req.in_process {
+        if req.mode == Mode::Realtime {
+            return Err(SwarmError::Invalid(anyhow::anyhow!(
+                "--in-process runs in lockstep only (realtime needs processes)"
+            )));
+        }
+        let mut bar = progress::Progress::new(&s, req.quiet, &mut out);
+        let m = swarm_world::run_in_process(&s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
+        bar.finish();
+        out.write_metrics(&m)
+            .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
+            .map_err(SwarmError::Runtime)?;
+        return Ok((m, dir));
+    }
+    // Processes: the world writes trajectory.csv and metrics.json itself.
+    drop(out);
+    let mut sink = swarm_world::runner::NullObserver;
+    let mut bar = progress::Progress::new(&s, req.quiet, &mut sink);
+    let outcome = procs::run_processes(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""));
     bar.finish();
-    out.write_metrics(&m)
-        .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
+    let outcome = outcome?;
+    let text = std::fs::read_to_string(dir.join("metrics.json"))
+        .with_context(|| format!("the world wrote no {}", dir.join("metrics.json").display()))
         .map_err(SwarmError::Runtime)?;
+    let m: Metrics = serde_json::from_str(&text)
+        .context("metrics.json")
+        .map_err(SwarmError::Runtime)?;
+    if outcome.interrupted {
+        return Err(SwarmError::Interrupted(dir));
+    }
     Ok((m, dir))
 }
 

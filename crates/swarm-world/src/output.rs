@@ -38,6 +38,17 @@ impl RunDir {
         })
     }
 
+    /// Opens a run directory the supervisor created (scenario.toml already written):
+    /// starts trajectory.csv.
+    pub fn open_existing(path: &Path) -> std::io::Result<Self> {
+        let mut trajectory = BufWriter::new(File::create(path.join("trajectory.csv"))?);
+        writeln!(trajectory, "{TRAJECTORY_HEADER}")?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            trajectory,
+        })
+    }
+
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.trajectory.flush()
     }

@@ -1,8 +1,63 @@
 //! The radio medium: takes what vehicles send, decides per recipient whether and when it
-//! arrives (the link class's delay and loss), and hands each vehicle its due messages.
+//! arrives, and hands each vehicle its due messages.
 //!
-//! Every random decision draws from its own seeded stream (one per link class and
-//! impairment), so changing one figure does not reshuffle the others.
+//! # What happens to one message
+//!
+//! [`Radio::send`] is called once per sender → recipient copy. The figures are the link
+//! class's (`[radio.uav_to_ugv]`, `[radio.ugv_to_ugv]`) with the ordered pair's overrides
+//! (`[[radio.pairs]]`) applied. The message then goes through, in this order (the first
+//! that drops it is the one counted):
+//!
+//! 1. **Rate cap** (`rate_msgs_per_s`, `rate_burst_msgs`): a token bucket per link class
+//!    and ordered pair, full at the first message, refilled at `rate_msgs_per_s` tokens per
+//!    second of send time up to `rate_burst_msgs`; a message finding less than one token is
+//!    dropped (`rate_limited`). Since a vehicle broadcasts each message to every recipient
+//!    at once, this is a per-sender cap on transmissions, metered per recipient. A message
+//!    above the cap consumes no token.
+//! 2. **Partition** (`[[radio.partitions]]`): while a window [start_s, end_s) holds (send
+//!    time, with 1 ns tolerance at the edges), a message between two vehicles of different
+//!    groups is dropped (`dropped_partition`); vehicles of no group are unaffected.
+//! 3. **Range** (`range_m`, `range_start_m`): with d the ground distance between sender and
+//!    recipient at send time, a message with d > range_m is dropped (`dropped_range`); with
+//!    `range_start_m` = d₀ set, one with d₀ < d ≤ range_m = d₁ is dropped with probability
+//!    p(d) = 3x² − 2x³, x = ln(d/d₀) / ln(d₁/d₀). x is the share of the link margin used up
+//!    under a log-distance path-loss model (PL(d) = PL(d₀) + 10·n·log₁₀(d/d₀) dB, whatever
+//!    the exponent n); the smoothstep makes p rise from 0 to 1 with zero slope at both ends.
+//! 4. **Random loss** (`loss`): Bernoulli (`dropped_loss`).
+//! 5. **Burst loss** (`burst_*`, netem `gemodel p r 1-h 1-k`): a Gilbert–Elliott chain per
+//!    link class and ordered pair, starting good; each message is lost with probability
+//!    1-h (bad) or 1-k (good) of the current state (`dropped_burst`), then the chain steps
+//!    (good → bad with p, bad → good with r). The chain steps once for every message given
+//!    to `send` on that pair, whatever the other impairments did, so a mean bad run lasts
+//!    1/r messages and the stationary bad share is p/(p+r).
+//! 6. **Delay** (`delay_s`, `jitter_s`, `distribution`): `delay_s + jitter_s·X` with X a
+//!    standardised uniform on [−1, 1], normal or Pareto (see
+//!    [`swarm_scenario::DelayDistribution`]), clipped at 0.
+//! 7. **Reorder** (`reorder`, netem `reorder`): with this probability the message skips its
+//!    delay: it arrives at its send time, so it is delivered at the next control tick and
+//!    overtakes whatever of that pair is still in flight.
+//! 8. **Duplication** (`duplicate`): with this probability a second copy is queued too,
+//!    with its own delay and reorder draws (`duplicated`).
+//!
+//! A copy that arrives at `delivered_s` is delivered at the first control tick at or after
+//! it, never in the tick it was sent; a recipient gets its messages in arrival order, ties
+//! by send sequence. Delay jitter and `reorder` can thus reorder a pair's messages:
+//! `reordered` counts the copies delivered before a copy sent earlier on the same ordered
+//! pair (whatever the cause).
+//!
+//! Counters (per link class): `sent` counts calls of `send`; `delivered` counts copies
+//! queued for delivery (duplicates included); `dropped` = `dropped_loss` +
+//! `dropped_burst` + `dropped_range` + `dropped_partition` + `rate_limited`; so
+//! `delivered + dropped = sent + duplicated`.
+//!
+//! # Determinism
+//!
+//! Every random decision draws from its own seeded stream per link class and impairment
+//! (`radio/<class>/<impairment>`), and every call of `send` draws the same count from each
+//! stream whatever the figures and whatever happened to the message (loss 1, burst 2,
+//! range 1, duplicate 1, reorder 2, delay 4: two per copy), so changing one figure does not
+//! reshuffle the others. The loss stream is the one of earlier versions, so runs without
+//! impairments are bit-for-bit those of before.
 
 use rand::Rng;
 use rand::SeedableRng;
@@ -10,7 +65,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use swarm_model::radio::{Delivery, LinkClass, Payload};
-use swarm_scenario::{LinkConfig, RadioConfig};
+use swarm_scenario::{vehicle_index, DelayDistribution, LinkConfig, RadioConfig, PARETO_SHAPE};
 
 /// A 64-bit seed for the stream `name` of a run seeded with `seed` (splitmix64 over an
 /// FNV-1a hash of the name): independent streams, stable across versions.
@@ -27,27 +82,116 @@ pub fn stream_seed(seed: u64, name: &str) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Message counts of one link class (one count per sender → recipient copy).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+/// Message counts of one link class (one count per sender → recipient copy); see the
+/// module documentation for what each counts.
+/// (Missing counters read as 0, so a metrics.json of before the breakdown still parses.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct LinkStats {
     pub sent: u64,
     pub delivered: u64,
     pub dropped: u64,
+    pub dropped_loss: u64,
+    pub dropped_burst: u64,
+    pub dropped_range: u64,
+    pub dropped_partition: u64,
+    pub rate_limited: u64,
+    pub duplicated: u64,
+    pub reordered: u64,
 }
 
-struct Link {
-    cfg: LinkConfig,
-    loss_rng: ChaCha8Rng,
+/// The random numbers of one message, the same count whatever the figures.
+struct Draws {
+    loss: f64,
+    burst_loss: f64,
+    burst_step: f64,
+    range: f64,
+    duplicate: f64,
+    reorder: [f64; 2],
+    delay: [[f64; 2]; 2],
+}
+
+/// The streams of one link class.
+struct Streams {
+    loss: ChaCha8Rng,
+    burst: ChaCha8Rng,
+    range: ChaCha8Rng,
+    duplicate: ChaCha8Rng,
+    reorder: ChaCha8Rng,
+    delay: ChaCha8Rng,
+}
+
+impl Streams {
+    fn new(seed: u64, class: &str) -> Self {
+        let s = |imp: &str| ChaCha8Rng::seed_from_u64(stream_seed(seed, &format!("radio/{class}/{imp}")));
+        Self {
+            loss: s("loss"),
+            burst: s("burst"),
+            range: s("range"),
+            duplicate: s("duplicate"),
+            reorder: s("reorder"),
+            delay: s("delay"),
+        }
+    }
+
+    fn draw(&mut self) -> Draws {
+        Draws {
+            loss: self.loss.gen(),
+            burst_loss: self.burst.gen(),
+            burst_step: self.burst.gen(),
+            range: self.range.gen(),
+            duplicate: self.duplicate.gen(),
+            reorder: [self.reorder.gen(), self.reorder.gen()],
+            delay: [
+                [self.delay.gen(), self.delay.gen()],
+                [self.delay.gen(), self.delay.gen()],
+            ],
+        }
+    }
+}
+
+/// What the medium remembers of one (link class, ordered pair).
+struct PairState {
+    /// Gilbert–Elliott state.
+    bad: bool,
+    /// Token bucket: tokens and the send time they were counted at.
+    tokens: f64,
+    refilled_s: f64,
+    /// The latest (delivery tick, arrival time bits) queued on this pair.
+    latest: (u64, u64),
+}
+
+/// A partition window with each vehicle's group (dense index → group).
+struct Window {
+    start_s: f64,
+    end_s: f64,
+    group: Vec<Option<usize>>,
+}
+
+impl Window {
+    fn separates(&self, t_s: f64, a: u16, b: u16) -> bool {
+        if !(t_s >= self.start_s - 1e-9 && t_s < self.end_s - 1e-9) {
+            return false;
+        }
+        let g = |v: u16| self.group.get(v as usize).copied().flatten();
+        matches!((g(a), g(b)), (Some(x), Some(y)) if x != y)
+    }
 }
 
 /// The medium between all vehicles of a run.
 pub struct Radio {
     dt_s: f64,
-    links: [Link; 2],
+    links: [LinkConfig; 2],
+    streams: [Streams; 2],
+    /// Resolved figures (both classes) of the ordered pairs with overrides.
+    overrides: BTreeMap<(u16, u16), [LinkConfig; 2]>,
+    /// Only for pairs whose figures need a memory (burst, rate cap, variable delay).
+    pairs: BTreeMap<(usize, u16, u16), PairState>,
+    windows: Vec<Window>,
     stats: [LinkStats; 2],
     seq: u64,
-    /// Per recipient (dense index): (delivery tick, sequence) → message.
-    queues: Vec<BTreeMap<(u64, u64), Delivery>>,
+    /// Per recipient (dense index): (delivery tick, arrival time bits, sequence) → message.
+    queues: Vec<BTreeMap<(u64, u64, u64), Delivery>>,
 }
 
 fn class_index(c: LinkClass) -> usize {
@@ -57,44 +201,202 @@ fn class_index(c: LinkClass) -> usize {
     }
 }
 
+/// A standardised draw of `dist` (mean 0; half-width 1 for the uniform, standard deviation
+/// 1 for the others) from two uniforms in [0, 1).
+fn standard(dist: DelayDistribution, u: [f64; 2]) -> f64 {
+    match dist {
+        DelayDistribution::Uniform => 2.0 * u[0] - 1.0,
+        // Box–Muller (the cosine branch); 1 − u is in (0, 1].
+        DelayDistribution::Normal => (-2.0 * (1.0 - u[0]).ln()).sqrt() * (std::f64::consts::TAU * u[1]).cos(),
+        // Inverse CDF of Pareto(1, α), then standardised.
+        DelayDistribution::Pareto => {
+            let a = PARETO_SHAPE;
+            let y = (1.0 - u[0]).powf(-1.0 / a);
+            let mean = a / (a - 1.0);
+            let sd = (a / ((a - 1.0) * (a - 1.0) * (a - 2.0))).sqrt();
+            (y - mean) / sd
+        }
+    }
+}
+
+/// Loss probability of the range curve at ground distance `d_m` (1 beyond `range_m`).
+pub fn range_loss(cfg: &LinkConfig, d_m: f64) -> f64 {
+    if d_m > cfg.range_m {
+        return 1.0;
+    }
+    match cfg.range_start_m {
+        Some(d0) if d_m > d0 && d0 < cfg.range_m => {
+            let x = ((d_m / d0).ln() / (cfg.range_m / d0).ln()).clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        }
+        _ => 0.0,
+    }
+}
+
+fn needs_pair_state(c: &LinkConfig) -> bool {
+    c.burst_p > 0.0 || c.burst_loss_good > 0.0 || c.rate_msgs_per_s.is_finite() || c.jitter_s > 0.0 || c.reorder > 0.0
+}
+
 impl Radio {
+    /// The medium of a run with `n_vehicles` vehicles (dense indices; UAV 0), stepped every
+    /// `dt_s`. `cfg` is expected to be validated (names that are no vehicle are ignored).
     pub fn new(cfg: &RadioConfig, seed: u64, n_vehicles: usize, dt_s: f64) -> Self {
-        let link = |c: LinkConfig, name: &str| Link {
-            cfg: c,
-            loss_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, &format!("radio/{name}/loss"))),
-        };
+        let n_ugvs = n_vehicles.saturating_sub(1);
+        let mut overrides = BTreeMap::new();
+        for p in &cfg.pairs {
+            if let (Some(a), Some(b)) = (vehicle_index(&p.from, n_ugvs), vehicle_index(&p.to, n_ugvs)) {
+                overrides
+                    .entry((a, b))
+                    .or_insert([cfg.uav_to_ugv.with(p), cfg.ugv_to_ugv.with(p)]);
+            }
+        }
+        let windows = cfg
+            .partitions
+            .iter()
+            .map(|w| {
+                let mut group = vec![None; n_vehicles];
+                for (g, names) in w.groups.iter().enumerate() {
+                    for name in names {
+                        if let Some(slot) = vehicle_index(name, n_ugvs).and_then(|v| group.get_mut(v as usize)) {
+                            *slot = Some(g);
+                        }
+                    }
+                }
+                Window {
+                    start_s: w.start_s,
+                    end_s: w.end_s,
+                    group,
+                }
+            })
+            .collect();
         Self {
             dt_s,
-            links: [
-                link(cfg.uav_to_ugv, LinkClass::UavToUgv.name()),
-                link(cfg.ugv_to_ugv, LinkClass::UgvToUgv.name()),
+            links: [cfg.uav_to_ugv, cfg.ugv_to_ugv],
+            streams: [
+                Streams::new(seed, LinkClass::UavToUgv.name()),
+                Streams::new(seed, LinkClass::UgvToUgv.name()),
             ],
+            overrides,
+            pairs: BTreeMap::new(),
+            windows,
             stats: [LinkStats::default(); 2],
             seq: 0,
             queues: (0..n_vehicles).map(|_| BTreeMap::new()).collect(),
         }
     }
 
-    /// Sends `payload` from `sender` at tick `tick` to `recipient` over link class `class`.
-    pub fn send(&mut self, class: LinkClass, sender: u16, recipient: u16, tick: u64, payload: Payload) {
+    /// The figures that apply to `sender` → `recipient` over `class`.
+    pub fn figures(&self, class: LinkClass, sender: u16, recipient: u16) -> LinkConfig {
         let ci = class_index(class);
-        let link = &mut self.links[ci];
+        self.overrides
+            .get(&(sender, recipient))
+            .map_or(self.links[ci], |o| o[ci])
+    }
+
+    /// Sends `payload` from `sender` at tick `tick` to `recipient` over link class `class`;
+    /// `distance_m` is their ground distance at send time (for the range figures).
+    pub fn send(
+        &mut self,
+        class: LinkClass,
+        sender: u16,
+        recipient: u16,
+        tick: u64,
+        payload: Payload,
+        distance_m: f64,
+    ) {
+        let ci = class_index(class);
+        let cfg = self.figures(class, sender, recipient);
+        let d = self.streams[ci].draw();
         self.stats[ci].sent += 1;
         self.seq += 1;
-        // Draw for every message so the stream does not depend on the loss figure's zero.
-        let u: f64 = link.loss_rng.gen();
-        if u < link.cfg.loss {
-            self.stats[ci].dropped += 1;
+        let sent_s = tick as f64 * self.dt_s;
+        let mut state = if needs_pair_state(&cfg) {
+            Some(self.pairs.entry((ci, sender, recipient)).or_insert(PairState {
+                bad: false,
+                tokens: cfg.rate_burst_msgs,
+                refilled_s: sent_s,
+                latest: (0, 0),
+            }))
+        } else {
+            None
+        };
+        let mut rate_limited = false;
+        let mut burst_lost = false;
+        if let Some(st) = state.as_deref_mut() {
+            if cfg.rate_msgs_per_s.is_finite() {
+                st.tokens = (st.tokens + (sent_s - st.refilled_s) * cfg.rate_msgs_per_s).min(cfg.rate_burst_msgs);
+                st.refilled_s = sent_s;
+                if st.tokens >= 1.0 - 1e-9 {
+                    st.tokens -= 1.0;
+                } else {
+                    rate_limited = true;
+                }
+            }
+            let p_loss = if st.bad {
+                cfg.burst_loss_bad
+            } else {
+                cfg.burst_loss_good
+            };
+            burst_lost = d.burst_loss < p_loss;
+            st.bad = if st.bad {
+                d.burst_step >= cfg.burst_r
+            } else {
+                d.burst_step < cfg.burst_p
+            };
+        }
+        let stats = &mut self.stats[ci];
+        let counter = if rate_limited {
+            Some(&mut stats.rate_limited)
+        } else if self.windows.iter().any(|w| w.separates(sent_s, sender, recipient)) {
+            Some(&mut stats.dropped_partition)
+        } else if d.range < range_loss(&cfg, distance_m) || distance_m > cfg.range_m {
+            Some(&mut stats.dropped_range)
+        } else if d.loss < cfg.loss {
+            Some(&mut stats.dropped_loss)
+        } else if burst_lost {
+            Some(&mut stats.dropped_burst)
+        } else {
+            None
+        };
+        if let Some(c) = counter {
+            *c += 1;
+            stats.dropped += 1;
             return;
         }
-        let sent_s = tick as f64 * self.dt_s;
-        let delivered_s = sent_s + link.cfg.delay_s;
-        // Delivered at the first control step at or after its arrival, never the same step.
-        let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
-        let due = due.max(tick + 1);
-        if let Some(q) = self.queues.get_mut(recipient as usize) {
+        let Some(q) = self.queues.get_mut(recipient as usize) else {
+            return;
+        };
+        let copies = if d.duplicate < cfg.duplicate {
+            stats.duplicated += 1;
+            2
+        } else {
+            1
+        };
+        for k in 0..copies {
+            if k > 0 {
+                self.seq += 1;
+            }
+            let delay_s = if d.reorder[k] < cfg.reorder {
+                0.0
+            } else if cfg.jitter_s > 0.0 {
+                (cfg.delay_s + cfg.jitter_s * standard(cfg.distribution, d.delay[k])).max(0.0)
+            } else {
+                cfg.delay_s
+            };
+            let delivered_s = sent_s + delay_s;
+            // Delivered at the first control step at or after its arrival, never the same step.
+            let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
+            let due = due.max(tick + 1);
+            let key = (due, delivered_s.to_bits());
+            if let Some(st) = state.as_deref_mut() {
+                if key < st.latest {
+                    stats.reordered += 1;
+                } else {
+                    st.latest = key;
+                }
+            }
             q.insert(
-                (due, self.seq),
+                (key.0, key.1, self.seq),
                 Delivery {
                     sender,
                     sent_s,
@@ -102,7 +404,7 @@ impl Radio {
                     payload,
                 },
             );
-            self.stats[ci].delivered += 1;
+            stats.delivered += 1;
         }
     }
 
@@ -144,15 +446,16 @@ mod tests {
         let cfg = RadioConfig {
             uav_to_ugv: LinkConfig {
                 delay_s: 0.5,
-                loss: 0.0,
+                ..LinkConfig::default()
             },
             ugv_to_ugv: LinkConfig {
                 delay_s: 0.1,
-                loss: 0.0,
+                ..LinkConfig::default()
             },
+            ..RadioConfig::default()
         };
         let mut r = Radio::new(&cfg, 1, 3, 0.02);
-        r.send(LinkClass::UavToUgv, 0, 1, 10, beacon());
+        r.send(LinkClass::UavToUgv, 0, 1, 10, beacon(), 0.0);
         let mut out = Vec::new();
         r.take_due(1, 34, &mut out);
         assert!(out.is_empty());
@@ -167,15 +470,16 @@ mod tests {
             uav_to_ugv: LinkConfig {
                 delay_s: 0.0,
                 loss: 0.3,
+                ..LinkConfig::default()
             },
-            ugv_to_ugv: LinkConfig::default(),
+            ..RadioConfig::default()
         };
         let n = 20_000u64;
         let run = |seed| {
             let mut r = Radio::new(&cfg, seed, 2, 0.02);
             let mut got = Vec::new();
             for k in 0..n {
-                r.send(LinkClass::UavToUgv, 0, 1, k, beacon());
+                r.send(LinkClass::UavToUgv, 0, 1, k, beacon(), 0.0);
             }
             r.take_due(1, u64::MAX, &mut got);
             (

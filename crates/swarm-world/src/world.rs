@@ -23,7 +23,7 @@ struct UgvBody {
 }
 
 /// Why a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EndReason {
     /// The formation held for `hold_s`.
@@ -34,7 +34,7 @@ pub enum EndReason {
 }
 
 /// The outcome figures of SPEC "Success".
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Metrics {
     pub scenario: String,
     pub model: String,
@@ -241,12 +241,20 @@ impl World {
             VehicleId::Uav => LinkClass::UavToUgv,
             VehicleId::Ugv(_) => LinkClass::UgvToUgv,
         };
+        let (fx, fy) = match from {
+            VehicleId::Uav => (self.uav.pos.x, self.uav.pos.y),
+            VehicleId::Ugv(k) => self
+                .ugvs
+                .get(k as usize)
+                .map_or((f64::NAN, f64::NAN), |u| (u.state.x_m, u.state.y_m)),
+        };
         for k in 0..self.ugvs.len() {
             let to = VehicleId::Ugv(k as u16);
             if to == from || !self.ugvs[k].alive {
                 continue;
             }
-            self.radio.send(class, from.index(), to.index(), self.tick, p);
+            let d = (self.ugvs[k].state.x_m - fx).hypot(self.ugvs[k].state.y_m - fy);
+            self.radio.send(class, from.index(), to.index(), self.tick, p, d);
         }
     }
 

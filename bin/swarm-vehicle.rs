@@ -1,0 +1,77 @@
+//! `swarm-vehicle NAME`: one vehicle's process (`uav-0`, `ugv-3`, …), normally started by
+//! `swarm run`. It runs the vehicle's onboard controller loop against the world.
+
+use anyhow::Context;
+use clap::Parser;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+use swarm_ipc::vehicle_loop::{self, VehicleOptions};
+use swarm_model::VehicleId;
+use swarm_world::vehicle::Vehicle;
+
+#[derive(Parser)]
+#[command(
+    name = "swarm-vehicle",
+    about = "One vehicle process of a swarm run (started by `swarm run`)"
+)]
+struct Args {
+    /// The vehicle: uav-0, ugv-0, ugv-1, …
+    name: String,
+    /// The run's iceoryx2 prefix.
+    #[arg(long, default_value = "swarm_manual_")]
+    prefix: String,
+    /// The scenario (default: the embedded kinematic-5).
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// lockstep or realtime.
+    #[arg(long, default_value = "lockstep")]
+    mode: String,
+    /// The world's pid: exit when it is gone.
+    #[arg(long)]
+    world_pid: Option<i32>,
+    /// Seconds to look for the world's services before giving up.
+    #[arg(long, default_value_t = 3.0)]
+    connect_timeout_s: f64,
+}
+
+fn main() {
+    let args = Args::parse();
+    swarm_ipc::set_process_name(&args.name);
+    if let Err(e) = run(&args) {
+        eprintln!("{}: {e:#}", args.name);
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    let id = VehicleId::parse(&args.name)
+        .with_context(|| format!("`{}` is not a vehicle name (uav-0, ugv-0, ugv-1, …)", args.name))?;
+    let shutdown = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&shutdown)).context("signal handler")?;
+    // SIGINT from a terminal reaches the whole process group: the supervisor decides.
+    // SAFETY: ignoring a signal has no preconditions.
+    unsafe {
+        signal_hook::low_level::register(signal_hook::consts::SIGINT, || {}).context("SIGINT")?;
+    }
+    let s = match &args.scenario {
+        Some(p) => swarm_scenario::load(p)?,
+        None => swarm_scenario::default_scenario(),
+    };
+    if let VehicleId::Ugv(k) = id {
+        anyhow::ensure!(
+            (k as usize) < s.ugvs.len(),
+            "the scenario has only {} UGVs",
+            s.ugvs.len()
+        );
+    }
+    let vehicle = Vehicle::build(&s, id).context("building the onboard controller")?;
+    let opts = VehicleOptions {
+        realtime: args.mode == "realtime",
+        connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
+        world_pid: args.world_pid,
+    };
+    vehicle_loop::run(&s, &args.prefix, id, vehicle, &opts, &shutdown)?;
+    Ok(())
+}

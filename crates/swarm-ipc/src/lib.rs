@@ -1,0 +1,124 @@
+//! iceoryx2 plumbing of swarm: the per-run isolated configuration, the services sized
+//! from the scenario, the lockstep and realtime loops of the world and vehicle
+//! processes, and the clean-up of a run's shared memory.
+//!
+//! The world creates every service (it owns them) and the vehicles open them. Wake-ups
+//! go through iceoryx2 events: nothing busy-polls, and an idle swarm blocks in the kernel.
+
+pub mod cleanup;
+pub mod clock;
+pub mod vehicle_loop;
+pub mod world_loop;
+
+use iceoryx2::prelude::*;
+
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("iceoryx2: {0}")]
+    Iox(String),
+    #[error("no world is running for this run (iceoryx2 prefix `{prefix}`): service `{service}` does not exist after {waited_s:.1} s")]
+    NoWorld {
+        prefix: String,
+        service: String,
+        waited_s: f64,
+    },
+    #[error("the world process (pid {pid}) is gone")]
+    WorldGone { pid: i32 },
+    #[error("start-up: {0} did not connect within {1:.1} s")]
+    StartupTimeout(String, f64),
+    #[error("lockstep: {vehicles} did not answer tick {tick} within {timeout_s:.1} s")]
+    NoReply {
+        vehicles: String,
+        tick: u64,
+        timeout_s: f64,
+    },
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("interrupted")]
+    Interrupted,
+    #[error("{vehicle}: {message}")]
+    Vehicle { vehicle: String, message: String },
+}
+
+pub(crate) fn iox<E: std::fmt::Debug>(context: &str) -> impl FnOnce(E) -> IpcError + '_ {
+    move |e| IpcError::Iox(format!("{context}: {e:?}"))
+}
+
+/// A run's iceoryx2 configuration: the default configuration (never a config file found
+/// on disk, so a stray file cannot change behaviour) with the run's own prefix.
+pub fn config(prefix: &str) -> Result<Config, IpcError> {
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(iox("prefix"))?;
+    Ok(cfg)
+}
+
+/// A fresh prefix for a run started by process `pid`: `swarm_<pid>_<nonce>_`. The pid
+/// lets a later run recognise the leftovers of a supervisor that was SIGKILLed.
+pub fn new_prefix(pid: u32, nonce: u64) -> String {
+    format!("swarm_{pid}_{nonce:x}_")
+}
+
+/// Creates a node of this process.
+pub fn node(cfg: &Config, name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    set_log_level(LogLevel::Error);
+    NodeBuilder::new()
+        .name(&NodeName::new(name).map_err(iox("node name"))?)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(iox("node"))
+}
+
+pub(crate) fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(s).map_err(iox("service name"))
+}
+
+/// Capacity of one inbox / outbox sample for a run with `n_vehicles`.
+pub fn radio_capacity(n_vehicles: usize) -> usize {
+    4 * n_vehicles + 16
+}
+
+/// Process set-up for a child of the supervisor: its name as `ps` shows it (`uav-0`,
+/// `ugv-3`, `world`) and the signal it gets when the supervisor dies.
+pub fn set_process_name(name: &str) {
+    let mut buf = [0u8; 16];
+    let b = name.as_bytes();
+    let n = b.len().min(15);
+    buf[..n].copy_from_slice(&b[..n]);
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes.
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, buf.as_ptr() as libc::c_ulong, 0, 0, 0);
+    }
+}
+
+/// Asks the kernel to send `signal` to this process when its parent dies. Returns false
+/// when the parent is already gone (the caller should exit).
+pub fn die_with_parent(signal: i32, expected_parent: i32) -> bool {
+    // SAFETY: plain prctl/getppid calls.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, signal as libc::c_ulong, 0, 0, 0);
+        libc::getppid() == expected_parent
+    }
+}
+
+/// Waits on `listener` for at most `d`. Never hands the kernel a zero timeout: iceoryx2's
+/// socket-based listener turns a timeout that rounds to zero into SO_RCVTIMEO = 0, which
+/// blocks forever (found in a realtime run that deadlocked; regression test
+/// `realtime_run_completes_near_wall_time`). Very short waits poll once instead.
+pub fn wait_at_most<F: FnMut(EventActivation)>(
+    listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+    d: std::time::Duration,
+    cb: F,
+) -> Result<u64, IpcError> {
+    let r = if d < std::time::Duration::from_micros(200) {
+        listener.try_wait(cb)
+    } else {
+        listener.timed_wait(cb, d)
+    };
+    match r {
+        Ok(n) => Ok(n),
+        // A signal interrupted the wait: the caller looks at its shutdown flag.
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
+        Err(e) => Err(IpcError::Iox(format!("wait: {e:?}"))),
+    }
+}

@@ -1,0 +1,168 @@
+//! The vehicle process's loop: opens its input and the shared output service (the world
+//! created them), then answers each input with its command and radio messages — in
+//! lockstep as each input arrives, in realtime on its own control-rate timer using the
+//! latest state it has. Blocks on its input event; never busy-polls.
+
+use crate::{clock, iox, radio_capacity, service_name, IpcError};
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use swarm_model::VehicleId;
+use swarm_scenario::Scenario;
+use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_STOP};
+use swarm_world::vehicle::{Vehicle, VehicleInput};
+
+pub struct VehicleOptions {
+    pub realtime: bool,
+    /// How long to retry opening the services before concluding there is no world.
+    pub connect_timeout: Duration,
+    /// The world's pid: the vehicle exits when it is gone.
+    pub world_pid: Option<i32>,
+}
+
+fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the process exists.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+/// Runs one vehicle until the world stops it. `vehicle` is its onboard controller.
+pub fn run(
+    s: &Scenario,
+    prefix: &str,
+    id: VehicleId,
+    mut vehicle: Vehicle,
+    opts: &VehicleOptions,
+    shutdown: &AtomicBool,
+) -> Result<u64, IpcError> {
+    let cfg = crate::config(prefix)?;
+    let node = crate::node(&cfg, &id.name())?;
+    let in_name_s = swarm_wire::input_service(id.index());
+    let in_name = service_name(&in_name_s)?;
+    let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+    let start = Instant::now();
+    // Open with retries: the world may still be creating its services.
+    let (in_service, in_event, out_service, out_event) = loop {
+        let attempt = (|| {
+            let a = node
+                .service_builder(&in_name)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<InHeader>()
+                .open()
+                .ok()?;
+            let b = node.service_builder(&in_name).event().open().ok()?;
+            let c = node
+                .service_builder(&out_name)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<OutHeader>()
+                .open()
+                .ok()?;
+            let d = node.service_builder(&out_name).event().open().ok()?;
+            Some((a, b, c, d))
+        })();
+        if let Some(x) = attempt {
+            break x;
+        }
+        if start.elapsed() >= opts.connect_timeout || shutdown.load(Ordering::Relaxed) {
+            return Err(IpcError::NoWorld {
+                prefix: prefix.to_string(),
+                service: in_name_s,
+                waited_s: start.elapsed().as_secs_f64(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let n_vehicles = s.ugvs.len() + 1;
+    let subscriber = in_service
+        .subscriber_builder()
+        .create()
+        .map_err(iox("input subscriber"))?;
+    let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
+    let publisher = out_service
+        .publisher_builder()
+        .initial_max_slice_len(radio_capacity(n_vehicles))
+        .create()
+        .map_err(iox("output publisher"))?;
+    let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
+    let dt_s = s.time.dt_s();
+    let mut wire = Vec::with_capacity(radio_capacity(n_vehicles));
+    let mut steps = 0u64;
+    let mut pending: Option<VehicleInput> = None;
+    let period = Duration::from_secs_f64(dt_s);
+    let mut next_step = Instant::now();
+    loop {
+        if shutdown.load(Ordering::Relaxed) {
+            return Ok(steps);
+        }
+        let mut stop = false;
+        let wait = if opts.realtime {
+            next_step
+                .saturating_duration_since(Instant::now())
+                .min(Duration::from_millis(100))
+        } else {
+            Duration::from_millis(200)
+        };
+        crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        // Drain every sample: lockstep answers each; realtime merges them (latest state,
+        // every inbox message).
+        while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
+            let input = swarm_wire::decode_input(sample.user_header(), sample.payload());
+            if opts.realtime {
+                pending = Some(match pending.take() {
+                    Some(mut p) => {
+                        p.inbox.extend(input.inbox);
+                        VehicleInput {
+                            inbox: p.inbox,
+                            ..input
+                        }
+                    }
+                    None => input,
+                });
+            } else {
+                let out = vehicle.step(dt_s, &input);
+                send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
+                steps += 1;
+            }
+        }
+        if opts.realtime && Instant::now() >= next_step {
+            if let Some(input) = pending.take() {
+                let out = vehicle.step(dt_s, &input);
+                send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
+                steps += 1;
+            }
+            next_step += period;
+            if next_step < Instant::now() {
+                next_step = Instant::now() + period;
+            }
+        }
+        if stop {
+            return Ok(steps);
+        }
+        if let Some(pid) = opts.world_pid {
+            if !alive(pid) {
+                return Err(IpcError::WorldGone { pid });
+            }
+        }
+    }
+}
+
+fn send(
+    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
+    notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    id: VehicleId,
+    tick: u64,
+    out: &swarm_world::vehicle::VehicleOutput,
+    wire: &mut Vec<WireRadio>,
+) -> Result<(), IpcError> {
+    wire.clear();
+    wire.extend(
+        out.outbox
+            .iter()
+            .map(|p| swarm_wire::encode_payload(id.index(), 0.0, 0.0, p)),
+    );
+    let mut sample = publisher.loan_slice_uninit(wire.len()).map_err(iox("loan reply"))?;
+    *sample.user_header_mut() = swarm_wire::encode_output_header(id.index(), tick, out, clock::mono_ns());
+    let sample = sample.write_from_slice(wire);
+    sample.send().map_err(iox("send reply"))?;
+    notifier.notify().map_err(iox("notify reply"))?;
+    Ok(())
+}

@@ -1,0 +1,343 @@
+//! The world process's loops. The world owns every service of a run: it creates them
+//! with limits sized from the scenario's vehicle count, waits until every vehicle has
+//! connected (naming the ones that did not), then steps [`swarm_world::World`]:
+//!
+//! * **lockstep**: each tick it writes every live vehicle's state and inbox in place into
+//!   a loaned sample, sends and notifies, then blocks on the reply event until every live
+//!   vehicle answered that tick; answers are applied in vehicle-index order, which makes
+//!   the run bit-for-bit the in-process run.
+//! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
+//!   sent last (a late command leaves the last one in force), and publishes each tick.
+
+use crate::{clock, iox, radio_capacity, service_name, IpcError};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use swarm_model::VehicleId;
+use swarm_scenario::Scenario;
+use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
+use swarm_world::runner::Observer;
+use swarm_world::vehicle::VehicleOutput;
+use swarm_world::{EndReason, Metrics, World};
+
+/// How the world paces itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    Lockstep,
+    Realtime,
+}
+
+/// Options of the world loop.
+#[derive(Debug, Clone)]
+pub struct WorldOptions {
+    pub pacing: Pacing,
+    /// How long vehicles may take to connect.
+    pub startup_timeout: Duration,
+    /// Lockstep: how long the world waits for a tick's answers before failing.
+    pub reply_timeout: Duration,
+}
+
+impl Default for WorldOptions {
+    fn default() -> Self {
+        Self {
+            pacing: Pacing::Lockstep,
+            startup_timeout: Duration::from_secs(20),
+            reply_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+type InPub = Publisher<ipc::Service, [WireRadio], InHeader>;
+type OutSub = Subscriber<ipc::Service, [WireRadio], OutHeader>;
+
+struct Port {
+    id: VehicleId,
+    publisher: InPub,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], InHeader>,
+}
+
+/// The world's side of a run's services.
+pub struct WorldPorts {
+    _node: Node<ipc::Service>,
+    ports: Vec<Port>,
+    out_sub: OutSub,
+    out_listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    out_service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>,
+    capacity: usize,
+    wire: Vec<WireRadio>,
+}
+
+impl WorldPorts {
+    /// Creates every service of the run (the world is their only creator).
+    pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
+        let cfg = crate::config(prefix)?;
+        let node = crate::node(&cfg, "world")?;
+        let capacity = radio_capacity(n_vehicles);
+        let mut ports = Vec::with_capacity(n_vehicles);
+        for i in 0..n_vehicles as u16 {
+            let name = service_name(&swarm_wire::input_service(i))?;
+            let service = node
+                .service_builder(&name)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<InHeader>()
+                .max_publishers(1)
+                .max_subscribers(1)
+                .max_nodes(3)
+                .subscriber_max_buffer_size(4)
+                .history_size(0)
+                .enable_safe_overflow(true)
+                .create()
+                .map_err(iox("create input service"))?;
+            let event = node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(1)
+                .max_nodes(3)
+                .create()
+                .map_err(iox("create input event"))?;
+            let publisher = service
+                .publisher_builder()
+                .initial_max_slice_len(capacity)
+                .max_loaned_samples(2)
+                .create()
+                .map_err(iox("input publisher"))?;
+            let notifier = event.notifier_builder().create().map_err(iox("input notifier"))?;
+            ports.push(Port {
+                id: VehicleId::from_index(i),
+                publisher,
+                notifier,
+                service,
+            });
+        }
+        let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+        let out_service = node
+            .service_builder(&out_name)
+            .publish_subscribe::<[WireRadio]>()
+            .user_header::<OutHeader>()
+            .max_publishers(n_vehicles)
+            .max_subscribers(1)
+            .max_nodes(n_vehicles + 2)
+            .subscriber_max_buffer_size(4 * n_vehicles + 4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox("create output service"))?;
+        let out_event = node
+            .service_builder(&out_name)
+            .event()
+            .max_notifiers(n_vehicles)
+            .max_listeners(1)
+            .max_nodes(n_vehicles + 2)
+            .create()
+            .map_err(iox("create output event"))?;
+        let out_sub = out_service
+            .subscriber_builder()
+            .buffer_size(4 * n_vehicles + 4)
+            .create()
+            .map_err(iox("output subscriber"))?;
+        let out_listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
+        Ok(Self {
+            _node: node,
+            ports,
+            out_sub,
+            out_listener,
+            out_service,
+            capacity,
+            wire: Vec::with_capacity(capacity),
+        })
+    }
+
+    /// Waits until every vehicle has connected (subscribed to its input, publishing on
+    /// the output), or names the ones missing.
+    pub fn wait_for_vehicles(&self, timeout: Duration, shutdown: &AtomicBool) -> Result<(), IpcError> {
+        let start = Instant::now();
+        loop {
+            let missing: Vec<String> = self
+                .ports
+                .iter()
+                .filter(|p| p.service.dynamic_config().number_of_subscribers() < 1)
+                .map(|p| p.id.name())
+                .collect();
+            let publishers = self.out_service.dynamic_config().number_of_publishers();
+            if missing.is_empty() && publishers >= self.ports.len() {
+                return Ok(());
+            }
+            if shutdown.load(Ordering::Relaxed) || start.elapsed() >= timeout {
+                let who = if missing.is_empty() {
+                    format!(
+                        "{} of {} vehicles' outputs",
+                        self.ports.len() - publishers,
+                        self.ports.len()
+                    )
+                } else {
+                    missing.join(", ")
+                };
+                if shutdown.load(Ordering::Relaxed) {
+                    return Err(IpcError::Interrupted);
+                }
+                return Err(IpcError::StartupTimeout(who, timeout.as_secs_f64()));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    fn publish(&mut self, world: &mut World, i: usize) -> Result<(), IpcError> {
+        let port = &self.ports[i];
+        let input = world.input(port.id);
+        self.wire.clear();
+        self.wire
+            .extend(input.inbox.iter().take(self.capacity).map(swarm_wire::encode_delivery));
+        let mut header = swarm_wire::encode_input_header(&input, 0);
+        header.n_inbox = self.wire.len() as u32;
+        let mut sample = port
+            .publisher
+            .loan_slice_uninit(self.wire.len())
+            .map_err(iox("loan input"))?;
+        header.sent_mono_ns = clock::mono_ns();
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(&self.wire);
+        sample.send().map_err(iox("send input"))?;
+        port.notifier
+            .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+            .map_err(iox("notify input"))?;
+        Ok(())
+    }
+
+    /// Tells every vehicle to stop.
+    pub fn stop_all(&self) {
+        for p in &self.ports {
+            let _ = p.notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
+        }
+    }
+
+    /// Drains the reply subscriber into `replies` (the latest reply per vehicle for `tick`,
+    /// or the latest of any tick when `tick` is None).
+    fn drain(&mut self, tick: Option<u64>, replies: &mut [Option<VehicleOutput>]) -> Result<(), IpcError> {
+        while let Some(sample) = self.out_sub.receive().map_err(iox("receive reply"))? {
+            let h = *sample.user_header();
+            if tick.is_some_and(|t| h.tick != t) {
+                continue;
+            }
+            if let Some(slot) = replies.get_mut(h.vehicle as usize) {
+                *slot = Some(swarm_wire::decode_output(&h, sample.payload()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs the world to its end; returns its metrics (also on an interruption).
+pub fn run(
+    s: &Scenario,
+    ports: &mut WorldPorts,
+    opts: &WorldOptions,
+    shutdown: &AtomicBool,
+    obs: &mut dyn Observer,
+) -> Result<Metrics, IpcError> {
+    let mut world = World::new(s);
+    let n = world.n_vehicles();
+    let mut rows = Vec::new();
+    world.trajectory_rows(&mut rows);
+    obs.rows(&rows)?;
+    let mode = match opts.pacing {
+        Pacing::Lockstep => "lockstep",
+        Pacing::Realtime => "realtime",
+    };
+    let dt = Duration::from_secs_f64(world.dt_s());
+    let start = Instant::now();
+    let mut replies: Vec<Option<VehicleOutput>> = vec![None; n];
+    let end = loop {
+        if shutdown.load(Ordering::Relaxed) {
+            break EndReason::Interrupted;
+        }
+        let tick = world.tick();
+        match opts.pacing {
+            Pacing::Lockstep => {
+                for (i, r) in replies.iter_mut().enumerate() {
+                    *r = None;
+                    if world.is_alive(VehicleId::from_index(i as u16)) {
+                        ports.publish(&mut world, i)?;
+                    }
+                }
+                let deadline = Instant::now() + opts.reply_timeout;
+                loop {
+                    ports.drain(Some(tick), &mut replies)?;
+                    let waiting: Vec<usize> = (0..n)
+                        .filter(|&i| replies[i].is_none() && world.is_alive(VehicleId::from_index(i as u16)))
+                        .collect();
+                    if waiting.is_empty() {
+                        break;
+                    }
+                    if shutdown.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let now = Instant::now();
+                    if now >= deadline {
+                        return Err(IpcError::NoReply {
+                            vehicles: waiting
+                                .iter()
+                                .map(|&i| VehicleId::from_index(i as u16).name())
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                            tick,
+                            timeout_s: opts.reply_timeout.as_secs_f64(),
+                        });
+                    }
+                    // Wake on a reply, or every 100 ms to look at the shutdown flag.
+                    let wait = (deadline - now).min(Duration::from_millis(100));
+                    crate::wait_at_most(&ports.out_listener, wait, |_| {})?;
+                }
+                if shutdown.load(Ordering::Relaxed) {
+                    break EndReason::Interrupted;
+                }
+                for (i, r) in replies.iter().enumerate() {
+                    if let Some(out) = r {
+                        world.apply(VehicleId::from_index(i as u16), out);
+                    }
+                }
+            }
+            Pacing::Realtime => {
+                // Publish the state of this tick, then collect replies until the next
+                // tick is due on the wall clock.
+                for i in 0..n {
+                    if world.is_alive(VehicleId::from_index(i as u16)) {
+                        ports.publish(&mut world, i)?;
+                    }
+                }
+                let due = start + dt * (tick as u32 + 1);
+                for r in replies.iter_mut() {
+                    *r = None;
+                }
+                loop {
+                    ports.drain(None, &mut replies)?;
+                    let now = Instant::now();
+                    if now >= due || shutdown.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    crate::wait_at_most(&ports.out_listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
+                }
+                for (i, r) in replies.iter().enumerate() {
+                    if let Some(out) = r {
+                        world.apply(VehicleId::from_index(i as u16), out);
+                    }
+                }
+            }
+        }
+        let end = world.advance();
+        rows.clear();
+        world.trajectory_rows(&mut rows);
+        if !rows.is_empty() {
+            obs.rows(&rows)?;
+        }
+        obs.tick(&world);
+        if let Some(e) = end {
+            break e;
+        }
+    };
+    // The caller stops the vehicles ([`WorldPorts::stop_all`]) once the results are safe.
+    Ok(world.metrics(mode, end))
+}

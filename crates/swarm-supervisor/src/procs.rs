@@ -1,0 +1,358 @@
+//! Running a scenario as processes: one world process and one process per vehicle,
+//! each a child of the supervisor. Start-up handshake (every process ready before t = 0),
+//! watching (a vehicle that dies without a scheduled fault fails the run), signals
+//! (SIGINT/SIGTERM stop every child within 2 s with partial results flushed), children
+//! that never outlive the supervisor (PR_SET_PDEATHSIG), and clean-up of the run's shared
+//! memory afterwards.
+
+use crate::{Mode, SwarmError};
+use anyhow::{anyhow, Context};
+use serde::Serialize;
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use swarm_model::VehicleId;
+use swarm_scenario::Scenario;
+
+/// One process of a run, as `processes.json` lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessRecord {
+    pub name: String,
+    pub pid: u32,
+    /// `exited 0`, `exited 1`, `killed by signal 9`, or `running`.
+    pub exit_status: String,
+    pub exit_code: Option<i32>,
+    pub signal: Option<i32>,
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn pid(&self) -> u32 {
+        self.child.id()
+    }
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                self.status = Some(s);
+            }
+        }
+        self.status
+    }
+    fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: sending a signal to our own, not yet reaped, child.
+            unsafe {
+                libc::kill(self.child.id() as i32, sig);
+            }
+        }
+    }
+    fn record(&self) -> ProcessRecord {
+        let (exit_status, exit_code, signal) = match self.status {
+            Some(s) => match (s.code(), s.signal()) {
+                (Some(c), _) => (format!("exited {c}"), Some(c), None),
+                (None, Some(sig)) => (format!("killed by signal {sig}"), None, Some(sig)),
+                _ => ("unknown".into(), None, None),
+            },
+            None => ("running".into(), None, None),
+        };
+        ProcessRecord {
+            name: self.name.clone(),
+            pid: self.pid(),
+            exit_status,
+            exit_code,
+            signal,
+        }
+    }
+}
+
+/// Where the world and vehicle executables are: beside the running `swarm`.
+pub fn sibling_exe(name: &str) -> Result<PathBuf, SwarmError> {
+    let me = std::env::current_exe()
+        .context("cannot find the running executable")
+        .map_err(SwarmError::Runtime)?;
+    let p = me.with_file_name(name);
+    if p.exists() {
+        Ok(p)
+    } else {
+        Err(SwarmError::Runtime(anyhow!(
+            "cannot find `{name}` next to {} (build with `cargo build --release`)",
+            me.display()
+        )))
+    }
+}
+
+fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, piped: bool) -> anyhow::Result<Proc> {
+    let mut cmd = Command::new(exe);
+    cmd.args(args).stdin(Stdio::null());
+    if piped {
+        cmd.stdout(Stdio::piped());
+    } else {
+        cmd.stdout(Stdio::null());
+    }
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    let parent = unsafe { libc::getpid() };
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, parent_death_signal as libc::c_ulong, 0, 0, 0);
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("cannot start {name} ({})", exe.display()))?;
+    Ok(Proc {
+        name: name.to_string(),
+        child,
+        status: None,
+    })
+}
+
+/// The result of a multi-process run.
+pub struct ProcsOutcome {
+    pub processes: Vec<ProcessRecord>,
+    pub interrupted: bool,
+    pub leftovers: Vec<PathBuf>,
+}
+
+/// Runs `s` (whose resolved scenario.toml is already in `dir`) as processes.
+pub fn run_processes(
+    s: &Scenario,
+    dir: &Path,
+    mode: Mode,
+    shutdown: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<ProcsOutcome, SwarmError> {
+    swarm_ipc::cleanup::remove_orphaned_runs();
+    let nonce = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
+    let world_exe = sibling_exe("swarm-world")?;
+    let vehicle_exe = sibling_exe("swarm-vehicle")?;
+    let mut procs: Vec<Proc> = Vec::new();
+    let result = supervise(
+        s,
+        dir,
+        mode,
+        shutdown,
+        progress,
+        &prefix,
+        &world_exe,
+        &vehicle_exe,
+        &mut procs,
+    );
+    // Whatever happened: nothing of the run survives.
+    for p in &procs {
+        p.signal(libc::SIGKILL);
+    }
+    for p in &mut procs {
+        if p.status.is_none() {
+            p.status = p.child.wait().ok();
+        }
+    }
+    let leftovers = swarm_ipc::cleanup::remove_prefix(&prefix);
+    let processes: Vec<ProcessRecord> = procs.iter().map(Proc::record).collect();
+    let _ = swarm_world::output::write_atomic(
+        &dir.join("processes.json"),
+        serde_json::to_string_pretty(&processes).unwrap_or_default().as_bytes(),
+    );
+    let interrupted = result?;
+    Ok(ProcsOutcome {
+        processes,
+        interrupted,
+        leftovers,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn supervise(
+    s: &Scenario,
+    dir: &Path,
+    mode: Mode,
+    shutdown: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+    prefix: &str,
+    world_exe: &Path,
+    vehicle_exe: &Path,
+    procs: &mut Vec<Proc>,
+) -> Result<bool, SwarmError> {
+    let rt = |e: anyhow::Error| {
+        if shutdown.load(Ordering::Relaxed) {
+            SwarmError::Interrupted(dir.to_path_buf())
+        } else {
+            SwarmError::Runtime(e)
+        }
+    };
+    let world_args = vec![
+        "--prefix".into(),
+        prefix.to_string(),
+        "--run-dir".into(),
+        dir.display().to_string(),
+        "--mode".into(),
+        mode.name().into(),
+    ];
+    let mut world = spawn(world_exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
+    let stdout = world.child.stdout.take();
+    procs.push(world);
+    let (tx, rx) = mpsc::channel::<String>();
+    if let Some(out) = stdout {
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    // Handshake 1: the world has created the services.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    wait_line(&rx, "ready", deadline, procs, shutdown).map_err(rt)?;
+    let world_pid = procs[0].pid().to_string();
+    let scenario_path = dir.join("scenario.toml").display().to_string();
+    for i in 0..=s.ugvs.len() as u16 {
+        let id = VehicleId::from_index(i);
+        let args = vec![
+            id.name(),
+            "--prefix".into(),
+            prefix.to_string(),
+            "--scenario".into(),
+            scenario_path.clone(),
+            "--mode".into(),
+            mode.name().into(),
+            "--world-pid".into(),
+            world_pid.clone(),
+            "--connect-timeout-s".into(),
+            "10".into(),
+        ];
+        procs.push(spawn(vehicle_exe, &args, &id.name(), libc::SIGKILL, false).map_err(rt)?);
+    }
+    // Handshake 2: every vehicle is connected; the world starts t = 0.
+    wait_line(
+        &rx,
+        "running",
+        Instant::now() + Duration::from_secs(30),
+        procs,
+        shutdown,
+    )
+    .map_err(rt)?;
+    // Watch.
+    let mut interrupted = false;
+    let mut stop_sent: Option<Instant> = None;
+    let mut world_done = false;
+    let mut clean_exit_seen: Option<Instant> = None;
+    loop {
+        while let Ok(line) = rx.try_recv() {
+            if let Some(t) = line.strip_prefix("progress ").and_then(|t| t.parse::<f64>().ok()) {
+                progress(t);
+            } else if line == "done" {
+                world_done = true;
+            }
+        }
+        if shutdown.load(Ordering::Relaxed) && stop_sent.is_none() {
+            interrupted = true;
+            procs[0].signal(libc::SIGTERM);
+            stop_sent = Some(Instant::now());
+        }
+        if let Some(st) = procs[0].poll() {
+            // The world is done: vehicles got their stop event; give them a moment.
+            let until = Instant::now() + Duration::from_millis(1500);
+            while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none()) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if !st.success() && !interrupted {
+                return Err(SwarmError::Runtime(anyhow!(
+                    "the world process failed ({}); see its message above",
+                    describe(st)
+                )));
+            }
+            return Ok(interrupted);
+        }
+        for i in 1..procs.len() {
+            if let Some(st) = procs[i].poll() {
+                if interrupted || world_done {
+                    continue;
+                }
+                // A vehicle exits 0 only when the world stopped it: the world's `done`
+                // may still be on its way through the pipe. Give it a moment.
+                if st.success() && clean_exit_seen.get_or_insert_with(Instant::now).elapsed() < Duration::from_secs(1) {
+                    continue;
+                }
+                procs[0].signal(libc::SIGTERM);
+                let name = procs[i].name.clone();
+                let pid = procs[i].pid();
+                // let the world flush its partial results
+                let until = Instant::now() + Duration::from_millis(1500);
+                while Instant::now() < until && procs[0].poll().is_none() {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                return Err(SwarmError::Runtime(anyhow!(
+                    "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
+                    describe(st),
+                    dir.display()
+                )));
+            }
+        }
+        if let Some(t0) = stop_sent {
+            if t0.elapsed() > Duration::from_millis(1500) {
+                return Ok(true); // the caller kills what is left
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn describe(st: ExitStatus) -> String {
+    match (st.code(), st.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown status".into(),
+    }
+}
+
+fn wait_line(
+    rx: &mpsc::Receiver<String>,
+    want: &str,
+    deadline: Instant,
+    procs: &mut [Proc],
+    shutdown: &AtomicBool,
+) -> anyhow::Result<()> {
+    loop {
+        match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(line) if line == want => return Ok(()),
+            Ok(_) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let st = procs[0].child.wait().ok();
+                procs[0].status = st;
+                return Err(anyhow!(
+                    "the world process exited during start-up ({}); see its message above",
+                    st.map(describe).unwrap_or_default()
+                ));
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        for p in procs.iter_mut().skip(1) {
+            if let Some(st) = p.poll() {
+                return Err(anyhow!("{} exited during start-up ({})", p.name, describe(st)));
+            }
+        }
+        if shutdown.load(Ordering::Relaxed) {
+            return Err(anyhow!("interrupted during start-up"));
+        }
+        if Instant::now() >= deadline {
+            return Err(anyhow!("start-up timed out waiting for the world to report `{want}`"));
+        }
+    }
+}

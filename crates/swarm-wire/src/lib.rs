@@ -1,0 +1,277 @@
+//! Wire types of swarm: every sample that crosses a process boundary, as `#[repr(C)]`,
+//! `ZeroCopySend`, fixed-size, with a versioned `#[type_name]` and units in the field
+//! names, plus the service names and the lossless conversions to and from the model's
+//! types (so a lockstep run over iceoryx2 is bit-for-bit the in-process run).
+//!
+//! Services of one run (all under the run's own iceoryx2 prefix):
+//!
+//! | service | pattern | payload | who |
+//! |---|---|---|---|
+//! | `swarm/in/<i>` | publish-subscribe | [`InHeader`] + `[WireRadio]` inbox | world → vehicle i |
+//! | `swarm/in/<i>` | event | tick ready / [`EVENT_STOP`] | world → vehicle i |
+//! | `swarm/out` | publish-subscribe | [`OutHeader`] + `[WireRadio]` outbox | every vehicle → world |
+//! | `swarm/out` | event | reply ready | every vehicle → world |
+
+use iceoryx2::prelude::*;
+use swarm_model::quadrotor::QuadState;
+use swarm_model::radio::{Delivery, Payload, Phase};
+use swarm_model::unicycle::{UgvCommand, UgvState};
+use swarm_model::{Vector2, Vector3};
+use swarm_world::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
+
+/// Event id of "a new input is ready" / "a reply is ready".
+pub const EVENT_DATA: usize = 0;
+/// Event id by which the world tells a vehicle to stop.
+pub const EVENT_STOP: usize = 1;
+
+pub fn input_service(index: u16) -> String {
+    format!("swarm/in/{index}")
+}
+pub const OUTPUT_SERVICE: &str = "swarm/out";
+
+/// What kind of body a state or command belongs to.
+pub const KIND_UAV: u32 = 1;
+pub const KIND_UGV: u32 = 2;
+
+/// Radio payload kinds.
+pub const RADIO_UAV_BEACON: u32 = 1;
+pub const RADIO_UGV_STATUS: u32 = 2;
+
+/// One radio message on the wire (sent or delivered).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm.WireRadio.v1")]
+pub struct WireRadio {
+    pub sender: u32,
+    /// [`RADIO_UAV_BEACON`] or [`RADIO_UGV_STATUS`].
+    pub kind: u32,
+    pub sent_s: f64,
+    pub delivered_s: f64,
+    /// Beacon: V_L x, y (m). Status: x, y (m), vx, vy (m/s).
+    pub data: [f64; 4],
+    /// Beacon: on-target (0/1). Status: phase.
+    pub flag: u32,
+    pub _pad: u32,
+}
+
+/// Header of the world's sample to one vehicle; the inbox follows as the slice payload.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm.InHeader.v1")]
+pub struct InHeader {
+    pub tick: u64,
+    pub t_s: f64,
+    /// Monotonic clock (ns) when the world sent it, for latency figures.
+    pub sent_mono_ns: u64,
+    /// [`KIND_UAV`] or [`KIND_UGV`].
+    pub kind: u32,
+    /// Number of valid inbox entries in the slice.
+    pub n_inbox: u32,
+    /// UAV: pos (m), vel (m/s), att φ θ ψ (rad), att rates (rad/s). UGV: x, y (m), heading (rad).
+    pub state: [f64; 12],
+}
+
+/// Header of a vehicle's reply; its outbox follows as the slice payload.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm.OutHeader.v1")]
+pub struct OutHeader {
+    pub tick: u64,
+    pub sent_mono_ns: u64,
+    /// Dense vehicle index.
+    pub vehicle: u32,
+    pub kind: u32,
+    pub n_outbox: u32,
+    pub _pad: u32,
+    /// UAV: rotor speeds (rad/s). UGV: u1 (m/s), u2 (rad/s), 0, 0.
+    pub command: [f64; 4],
+}
+
+pub fn encode_payload(sender: u16, sent_s: f64, delivered_s: f64, p: &Payload) -> WireRadio {
+    match *p {
+        Payload::UavBeacon { vl, on_target } => WireRadio {
+            sender: sender as u32,
+            kind: RADIO_UAV_BEACON,
+            sent_s,
+            delivered_s,
+            data: [vl.x, vl.y, 0.0, 0.0],
+            flag: u32::from(on_target),
+            _pad: 0,
+        },
+        Payload::UgvStatus { pos, vel, phase } => WireRadio {
+            sender: sender as u32,
+            kind: RADIO_UGV_STATUS,
+            sent_s,
+            delivered_s,
+            data: [pos.x, pos.y, vel.x, vel.y],
+            flag: phase as u32,
+            _pad: 0,
+        },
+    }
+}
+
+pub fn decode_payload(w: &WireRadio) -> Option<Payload> {
+    match w.kind {
+        RADIO_UAV_BEACON => Some(Payload::UavBeacon {
+            vl: Vector2::new(w.data[0], w.data[1]),
+            on_target: w.flag != 0,
+        }),
+        RADIO_UGV_STATUS => Some(Payload::UgvStatus {
+            pos: Vector2::new(w.data[0], w.data[1]),
+            vel: Vector2::new(w.data[2], w.data[3]),
+            phase: Phase::from_u8(w.flag as u8),
+        }),
+        _ => None,
+    }
+}
+
+pub fn encode_delivery(d: &Delivery) -> WireRadio {
+    encode_payload(d.sender, d.sent_s, d.delivered_s, &d.payload)
+}
+
+pub fn decode_delivery(w: &WireRadio) -> Option<Delivery> {
+    Some(Delivery {
+        sender: w.sender as u16,
+        sent_s: w.sent_s,
+        delivered_s: w.delivered_s,
+        payload: decode_payload(w)?,
+    })
+}
+
+/// Fills an input header (the inbox is written separately into the slice).
+pub fn encode_input_header(input: &VehicleInput, sent_mono_ns: u64) -> InHeader {
+    let mut state = [0.0; 12];
+    let kind = match input.own {
+        OwnState::Uav(s) => {
+            state[0..3].copy_from_slice(s.pos.as_slice());
+            state[3..6].copy_from_slice(s.vel.as_slice());
+            state[6..9].copy_from_slice(s.att.as_slice());
+            state[9..12].copy_from_slice(s.att_rate.as_slice());
+            KIND_UAV
+        }
+        OwnState::Ugv(s) => {
+            state[0] = s.x_m;
+            state[1] = s.y_m;
+            state[2] = s.heading_rad;
+            KIND_UGV
+        }
+    };
+    InHeader {
+        tick: input.tick,
+        t_s: input.t_s,
+        sent_mono_ns,
+        kind,
+        n_inbox: input.inbox.len() as u32,
+        state,
+    }
+}
+
+/// Rebuilds the vehicle's input from a header and its inbox slice.
+pub fn decode_input(h: &InHeader, inbox: &[WireRadio]) -> VehicleInput {
+    let s = &h.state;
+    let own = if h.kind == KIND_UAV {
+        OwnState::Uav(QuadState {
+            pos: Vector3::new(s[0], s[1], s[2]),
+            vel: Vector3::new(s[3], s[4], s[5]),
+            att: Vector3::new(s[6], s[7], s[8]),
+            att_rate: Vector3::new(s[9], s[10], s[11]),
+        })
+    } else {
+        OwnState::Ugv(UgvState {
+            x_m: s[0],
+            y_m: s[1],
+            heading_rad: s[2],
+        })
+    };
+    let n = (h.n_inbox as usize).min(inbox.len());
+    VehicleInput {
+        tick: h.tick,
+        t_s: h.t_s,
+        own,
+        inbox: inbox[..n].iter().filter_map(decode_delivery).collect(),
+    }
+}
+
+pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_mono_ns: u64) -> OutHeader {
+    let (kind, command) = match out.command {
+        Command::Uav(r) => (KIND_UAV, r),
+        Command::Ugv(c) => (KIND_UGV, [c.u1_mps, c.u2_radps, 0.0, 0.0]),
+    };
+    OutHeader {
+        tick,
+        sent_mono_ns,
+        vehicle: vehicle as u32,
+        kind,
+        n_outbox: out.outbox.len() as u32,
+        _pad: 0,
+        command,
+    }
+}
+
+pub fn decode_output(h: &OutHeader, outbox: &[WireRadio]) -> VehicleOutput {
+    let command = if h.kind == KIND_UAV {
+        Command::Uav(h.command)
+    } else {
+        Command::Ugv(UgvCommand {
+            u1_mps: h.command[0],
+            u2_radps: h.command[1],
+        })
+    };
+    let n = (h.n_outbox as usize).min(outbox.len());
+    VehicleOutput {
+        command,
+        outbox: outbox[..n].iter().filter_map(decode_payload).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conversions_are_lossless() {
+        let d = Delivery {
+            sender: 3,
+            sent_s: 0.1 + 0.2,
+            delivered_s: 1.0 / 3.0,
+            payload: Payload::UgvStatus {
+                pos: Vector2::new(1.0e-7, -3.25),
+                vel: Vector2::new(0.1, std::f64::consts::PI),
+                phase: Phase::ToSlot,
+            },
+        };
+        assert_eq!(decode_delivery(&encode_delivery(&d)), Some(d));
+        let b = Delivery {
+            payload: Payload::UavBeacon {
+                vl: Vector2::new(2.0, 1.0),
+                on_target: true,
+            },
+            ..d
+        };
+        assert_eq!(decode_delivery(&encode_delivery(&b)), Some(b));
+        let input = VehicleInput {
+            tick: 7,
+            t_s: 0.14,
+            own: OwnState::Uav(QuadState {
+                pos: Vector3::new(1.0, 2.0, 3.0),
+                vel: Vector3::new(0.1, 0.2, 0.3),
+                att: Vector3::new(0.01, -0.02, 0.03),
+                att_rate: Vector3::new(1e-9, 2e-9, 3e-9),
+            }),
+            inbox: vec![d, b],
+        };
+        let h = encode_input_header(&input, 0);
+        let wires: Vec<WireRadio> = input.inbox.iter().map(encode_delivery).collect();
+        assert_eq!(decode_input(&h, &wires), input);
+        let out = VehicleOutput {
+            command: Command::Ugv(UgvCommand {
+                u1_mps: 0.3,
+                u2_radps: -0.7,
+            }),
+            outbox: vec![d.payload],
+        };
+        let oh = encode_output_header(2, 7, &out, 0);
+        let w: Vec<WireRadio> = out.outbox.iter().map(|p| encode_payload(2, 0.0, 0.0, p)).collect();
+        assert_eq!(decode_output(&oh, &w), out);
+    }
+}

@@ -1,0 +1,132 @@
+//! Helpers of the end-to-end tests: run the real binaries, wait for conditions (never
+//! sleep and hope), inspect processes and shared memory.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn swarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarm"))
+}
+
+pub fn vehicle_exe() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_swarm-vehicle"))
+}
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn thesis(name: &str) -> PathBuf {
+    repo().join("configs/thesis").join(format!("{name}.toml"))
+}
+
+/// A fresh output directory under the target dir (removed first).
+pub fn out_dir(name: &str) -> PathBuf {
+    let d = repo().join("target/e2e").join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = swarm().args(args).stdin(Stdio::null()).output().expect("run swarm");
+    assert!(
+        out.status.success(),
+        "swarm {args:?} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+pub fn metrics(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("metrics.json")).expect("metrics.json");
+    serde_json::from_str(&text).expect("metrics.json parses")
+}
+
+pub fn processes(dir: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("processes.json")).expect("processes.json");
+    serde_json::from_str(&text).expect("processes.json parses")
+}
+
+/// Polls `cond` every 10 ms until it holds or `timeout` passes.
+pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    cond()
+}
+
+/// Whether `pid` is a live (not zombie) process.
+pub fn pid_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(s) => {
+            let state = s.rsplit(')').next().and_then(|r| r.split_whitespace().next());
+            !matches!(state, Some("Z") | Some("X"))
+        }
+        Err(_) => false,
+    }
+}
+
+/// Direct children of `pid` (from /proc).
+pub fn children_of(pid: i32) -> Vec<i32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        if let Ok(s) = std::fs::read_to_string(format!("/proc/{p}/stat")) {
+            let rest: Vec<&str> = s.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+            if rest.get(1).and_then(|v| v.parse::<i32>().ok()) == Some(pid) {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// The process name (`comm`) of `pid`.
+pub fn comm(pid: i32) -> String {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .unwrap_or_default()
+        .trim()
+        .to_string()
+}
+
+/// Files of a supervisor's runs (prefix `swarm_<pid>_`) in /dev/shm and the iceoryx2 root.
+pub fn shm_of_supervisor(pid: u32) -> Vec<PathBuf> {
+    let prefix = format!("swarm_{pid}_");
+    let mut out = Vec::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+    while let Some(d) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&d) else { continue };
+        for e in rd.flatten() {
+            if e.path().is_dir() {
+                stack.push(e.path());
+            } else if e.file_name().to_string_lossy().starts_with(&prefix) {
+                out.push(e.path());
+            }
+        }
+    }
+    out
+}
+
+pub fn signal(child: &Child, sig: i32) {
+    // SAFETY: signalling our own child.
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
+}
+
+/// Number of data rows in a trajectory.csv.
+pub fn trajectory_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("trajectory.csv"))
+        .map(|s| s.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}

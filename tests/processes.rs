@@ -1,0 +1,263 @@
+//! End-to-end tests of the multi-process system: they spawn the real `swarm` binary,
+//! which spawns the world and one process per vehicle over iceoryx2. Every run gets its
+//! own iceoryx2 prefix from its supervisor, so these tests run in parallel.
+
+mod common;
+
+use common::*;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+#[test]
+fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
+    let dir = out_dir("k5-procs");
+    let dir_in = out_dir("k5-inproc");
+    run_ok(&["run", "--out", dir.to_str().unwrap(), "-q"]);
+    run_ok(&["run", "--in-process", "--out", dir_in.to_str().unwrap(), "-q"]);
+    let procs = processes(&dir);
+    let names: Vec<&str> = procs.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["world", "uav-0", "ugv-0", "ugv-1", "ugv-2", "ugv-3", "ugv-4"]);
+    let mut pids: Vec<u64> = procs.iter().map(|p| p["pid"].as_u64().unwrap()).collect();
+    pids.sort();
+    pids.dedup();
+    assert_eq!(pids.len(), 7, "seven distinct OS processes");
+    for p in &procs {
+        assert_eq!(p["exit_code"], 0, "{p}");
+    }
+    let m = metrics(&dir);
+    assert_eq!(m["success"], true, "{m}");
+    assert_eq!(m["mode"], "lockstep");
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(a.len() > 10_000);
+    assert!(a == b, "the lockstep trajectory differs from the in-process one");
+    // the figures agree too (mode aside)
+    let mi = metrics(&dir_in);
+    for k in [
+        "time_to_formation_s",
+        "radius_error_max_m",
+        "spacing_error_max_deg",
+        "min_separation_m",
+        "links",
+    ] {
+        assert_eq!(m[k], mi[k], "{k}");
+    }
+}
+
+#[test]
+fn processes_show_up_named_by_vehicle() {
+    // A realtime run lasts long enough to look at it with /proc.
+    let dir = out_dir("names");
+    let mut child = swarm()
+        .args([
+            "run",
+            "tests/data/short.toml",
+            "--mode",
+            "realtime",
+            "-q",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let sup = child.id() as i32;
+    let mut names = Vec::new();
+    let seen = wait_for(Duration::from_secs(10), || {
+        names = children_of(sup).into_iter().map(comm).collect::<Vec<_>>();
+        names.sort();
+        names == ["uav-0", "ugv-0", "ugv-1", "world"]
+    });
+    signal(&child, libc::SIGINT);
+    let _ = child.wait();
+    assert!(seen, "children were {names:?}");
+}
+
+#[test]
+fn all_six_thesis_scenarios_succeed_as_processes() {
+    for name in [
+        "dynamic-3",
+        "dynamic-4",
+        "kinematic-3",
+        "kinematic-5",
+        "kinematic-3-obstacles",
+        "kinematic-5-obstacles",
+    ] {
+        let dir = out_dir(&format!("thesis-{name}"));
+        run_ok(&[
+            "run",
+            thesis(name).to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "-q",
+        ]);
+        let m = metrics(&dir);
+        println!("{name}: {m}");
+        assert_eq!(m["success"], true, "{name}: {m}");
+        assert_eq!(m["overlaps"], 0);
+        assert_eq!(processes(&dir).len(), m["n_ugvs"].as_u64().unwrap() as usize + 2);
+    }
+}
+
+#[test]
+fn realtime_run_completes_near_wall_time() {
+    let dir = out_dir("realtime");
+    let t0 = Instant::now();
+    run_ok(&[
+        "run",
+        "tests/data/short.toml",
+        "--mode",
+        "realtime",
+        "-q",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let wall = t0.elapsed().as_secs_f64();
+    let m = metrics(&dir);
+    let sim = m["sim_time_s"].as_f64().unwrap();
+    println!("realtime: sim {sim:.2} s in {wall:.2} s wall");
+    assert_eq!(m["success"], true, "{m}");
+    assert_eq!(m["mode"], "realtime");
+    // start-up and shut-down add a little; the loop itself is paced by the wall clock
+    assert!(wall >= sim * 0.95, "ran faster than real time: {wall} < {sim}");
+    assert!(wall <= sim * 1.5 + 3.0, "far slower than real time: {wall} vs {sim}");
+}
+
+#[test]
+fn sigint_stops_every_child_within_2_s_and_keeps_partial_results() {
+    let dir = out_dir("sigint");
+    let mut child = swarm()
+        .args(["run", "--mode", "realtime", "-q", "--out", dir.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let sup = child.id();
+    let mut kids = Vec::new();
+    assert!(
+        wait_for(Duration::from_secs(15), || {
+            kids = children_of(sup as i32);
+            kids.len() == 7 && trajectory_rows(&dir) > 0
+        }),
+        "the run did not start"
+    );
+    // let it run a little, then interrupt
+    std::thread::sleep(Duration::from_millis(500));
+    let t0 = Instant::now();
+    signal(&child, libc::SIGINT);
+    let status = child.wait().unwrap();
+    let took = t0.elapsed();
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    assert_eq!(status.code(), Some(130), "{status}");
+    for k in &kids {
+        assert!(!pid_alive(*k), "child {k} ({}) still alive", comm(*k));
+    }
+    assert!(shm_of_supervisor(sup).is_empty(), "{:?}", shm_of_supervisor(sup));
+    let m = metrics(&dir);
+    assert_eq!(m["end_reason"], "interrupted");
+    assert!(m["sim_time_s"].as_f64().unwrap() > 0.0);
+    assert!(trajectory_rows(&dir) > 0);
+    assert_eq!(processes(&dir).len(), 7);
+}
+
+#[test]
+fn sigkill_of_the_supervisor_takes_every_child_with_it() {
+    let dir = out_dir("sigkill");
+    let mut child = swarm()
+        .args(["run", "--mode", "realtime", "-q", "--out", dir.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let sup = child.id();
+    let mut kids = Vec::new();
+    assert!(
+        wait_for(Duration::from_secs(15), || {
+            kids = children_of(sup as i32);
+            kids.len() == 7
+        }),
+        "the run did not start"
+    );
+    signal(&child, libc::SIGKILL);
+    let _ = child.wait();
+    let gone = wait_for(Duration::from_secs(2), || kids.iter().all(|k| !pid_alive(*k)));
+    assert!(
+        gone,
+        "children left: {:?}",
+        kids.iter().filter(|k| pid_alive(**k)).collect::<Vec<_>>()
+    );
+    // the world, last of the run, removes what the run left
+    assert!(
+        wait_for(Duration::from_secs(3), || shm_of_supervisor(sup).is_empty()),
+        "{:?}",
+        shm_of_supervisor(sup)
+    );
+}
+
+#[test]
+fn two_runs_at_the_same_time_do_not_interfere() {
+    let a = out_dir("par-a");
+    let b = out_dir("par-b");
+    let spawn = |d: &std::path::Path, file: &str| {
+        swarm()
+            .args(["run", file, "-q", "--out", d.to_str().unwrap()])
+            .current_dir(repo())
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut ca = spawn(&a, "configs/thesis/kinematic-5.toml");
+    let mut cb = spawn(&b, "configs/thesis/dynamic-3.toml");
+    assert!(ca.wait().unwrap().success());
+    assert!(cb.wait().unwrap().success());
+    let (ma, mb) = (metrics(&a), metrics(&b));
+    assert_eq!(ma["success"], true);
+    assert_eq!(mb["success"], true);
+    assert_eq!(ma["scenario"], "kinematic-5");
+    assert_eq!(mb["scenario"], "dynamic-3");
+    assert_eq!(ma["n_ugvs"], 5);
+    assert_eq!(mb["n_ugvs"], 3);
+}
+
+#[test]
+fn a_vehicle_started_by_hand_without_a_world_fails_clearly() {
+    let prefix = format!("swarm_{}_manualtest_", std::process::id());
+    let t0 = Instant::now();
+    let out = std::process::Command::new(vehicle_exe())
+        .args(["ugv-0", "--prefix", &prefix, "--connect-timeout-s", "2"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(took < Duration::from_secs(5), "took {took:?}");
+    assert!(err.contains("ugv-0") && err.contains("no world is running"), "{err}");
+    // its node's leftovers are its own prefix only; remove them
+    for f in shm_of_supervisor(std::process::id()) {
+        let _ = std::fs::remove_file(f);
+    }
+}
+
+#[test]
+fn invalid_scenario_exits_2_naming_file_line_and_field() {
+    let dir = out_dir("invalid");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string(thesis("kinematic-3"))
+        .unwrap()
+        .replace("d_t_m = 1.1547", "d_t_m = 1.1547\nradius = 2");
+    std::fs::write(&bad, text).unwrap();
+    let out_path = dir.join("out");
+    let out = swarm()
+        .args(["run", bad.to_str().unwrap(), "--out", out_path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("line") && err.contains("radius"),
+        "{err}"
+    );
+    assert!(!out_path.exists(), "nothing half-written");
+}
