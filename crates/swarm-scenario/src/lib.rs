@@ -14,6 +14,7 @@ use swarm_model::planning::CircleObstacle;
 use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
+pub mod faults;
 mod radio;
 pub use radio::*;
 
@@ -150,6 +151,10 @@ pub struct Scenario {
     pub arena: ArenaConfig,
     #[serde(default)]
     pub thresholds: Thresholds,
+    #[serde(default)]
+    pub faults: Vec<faults::Fault>,
+    #[serde(default)]
+    pub restart: faults::RestartConfig,
 }
 
 fn default_ugv() -> UgvConfig {
@@ -359,6 +364,9 @@ impl Scenario {
                     return Err(bad(&format!("ugvs[{i}]"), format!("starts inside obstacles[{j}]")));
                 }
             }
+        }
+        if let Err((field, message)) = faults::validate(&self.faults, &self.restart, self.ugvs.len()) {
+            return Err(bad(&field, message));
         }
         if t.hold_s >= t.time_limit_s {
             return Err(bad("time.hold_s", "must be shorter than time.time_limit_s".into()));
