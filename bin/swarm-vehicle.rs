@@ -34,6 +34,10 @@ struct Args {
     /// Seconds to look for the world's services before giving up.
     #[arg(long, default_value_t = 3.0)]
     connect_timeout_s: f64,
+    /// A restart: say hello to the world, and build the controller from the body's
+    /// current state on the first input.
+    #[arg(long)]
+    rejoin: bool,
 }
 
 fn main() {
@@ -66,11 +70,22 @@ fn run(args: &Args) -> anyhow::Result<()> {
             s.ugvs.len()
         );
     }
-    let vehicle = Vehicle::build(&s, id).context("building the onboard controller")?;
+    // SWARM_TRIVIAL_CONTROLLER=1 (inherited from the supervisor; used by `swarm-bench`):
+    // answer every input with a zero command and no radio messages, so a run measures the
+    // IPC and the world alone.
+    let trivial = std::env::var("SWARM_TRIVIAL_CONTROLLER").is_ok_and(|v| v == "1");
+    let vehicle = if trivial {
+        Some(Vehicle::Trivial)
+    } else if args.rejoin {
+        None // built from the first input: the body's current state
+    } else {
+        Some(Vehicle::build(&s, id).context("building the onboard controller")?)
+    };
     let opts = VehicleOptions {
         realtime: args.mode == "realtime",
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         world_pid: args.world_pid,
+        rejoin: args.rejoin,
     };
     vehicle_loop::run(&s, &args.prefix, id, vehicle, &opts, &shutdown)?;
     Ok(())

@@ -43,6 +43,12 @@ impl Observer for Reporter<'_> {
     fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()> {
         self.dir.rows(rows)
     }
+    fn actions(&mut self, actions: &[(swarm_model::VehicleId, swarm_world::faults::Action)]) {
+        for (id, a) in actions {
+            println!("fault {} {id}", a.name());
+        }
+        let _ = std::io::stdout().flush();
+    }
     fn tick(&mut self, world: &swarm_world::World) {
         let t = world.t_s();
         if t - self.last >= 0.5 {

@@ -48,6 +48,21 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Run a grid of scenario parameters × seeds, several runs at a time (see
+    /// configs/sweeps/); finished runs in --out are not run again.
+    Sweep {
+        /// Sweep file (TOML); see configs/sweeps/.
+        sweep: PathBuf,
+        /// Output directory (default: runs/sweeps/<name>/); rerun on the same one to resume.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at a time (default: the number of cores).
+        #[arg(long, short, value_parser = clap::value_parser!(u32).range(1..))]
+        jobs: Option<u32>,
+        /// No progress bar or summary table.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 fn main() {
@@ -87,6 +102,47 @@ fn main() {
                     swarm_supervisor::EXIT_OK
                 }
                 Err(e) => report(&e),
+            }
+        }
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            quiet,
+        } => {
+            let shutdown = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
+                    eprintln!("swarm: cannot install signal handler: {e}");
+                    std::process::exit(swarm_supervisor::EXIT_RUNTIME);
+                }
+            }
+            let req = swarm_supervisor::sweep::SweepRequest {
+                sweep,
+                out,
+                jobs: jobs.map(|j| j as usize),
+                quiet,
+            };
+            match swarm_supervisor::sweep::run(&req, &shutdown) {
+                Ok(o) => {
+                    if !quiet {
+                        print!("{}", o.summary_md);
+                    }
+                    print!("{}", o.report());
+                    if o.failed > 0 {
+                        eprintln!(
+                            "swarm: run failed: {} of {} runs failed (see error.txt in their run directories)",
+                            o.failed, o.total
+                        );
+                        swarm_supervisor::EXIT_RUNTIME
+                    } else {
+                        swarm_supervisor::EXIT_OK
+                    }
+                }
+                Err(e) => {
+                    eprintln!("swarm: {}: {e}", e.kind());
+                    e.exit_code()
+                }
             }
         }
     };

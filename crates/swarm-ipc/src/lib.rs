@@ -75,7 +75,7 @@ pub(crate) fn service_name(s: &str) -> Result<ServiceName, IpcError> {
 
 /// Capacity of one inbox / outbox sample for a run with `n_vehicles`.
 pub fn radio_capacity(n_vehicles: usize) -> usize {
-    4 * n_vehicles + 16
+    swarm_world::world::inbox_capacity(n_vehicles)
 }
 
 /// Process set-up for a child of the supervisor: its name as `ps` shows it (`uav-0`,

@@ -18,6 +18,8 @@ pub struct VehicleOptions {
     pub connect_timeout: Duration,
     /// The world's pid: the vehicle exits when it is gone.
     pub world_pid: Option<i32>,
+    /// A restarted vehicle: clean up its dead predecessor, then say hello.
+    pub rejoin: bool,
 }
 
 fn alive(pid: i32) -> bool {
@@ -30,12 +32,16 @@ pub fn run(
     s: &Scenario,
     prefix: &str,
     id: VehicleId,
-    mut vehicle: Vehicle,
+    mut vehicle: Option<Vehicle>,
     opts: &VehicleOptions,
     shutdown: &AtomicBool,
 ) -> Result<u64, IpcError> {
     let cfg = crate::config(prefix)?;
     let node = crate::node(&cfg, &id.name())?;
+    if opts.rejoin {
+        // the crashed predecessor's ports still hold its places in the services
+        node.try_cleanup_dead_nodes();
+    }
     let in_name_s = swarm_wire::input_service(id.index());
     let in_name = service_name(&in_name_s)?;
     let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
@@ -83,6 +89,17 @@ pub fn run(
         .create()
         .map_err(iox("output publisher"))?;
     let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
+    if opts.rejoin {
+        let mut sample = publisher.loan_slice_uninit(0).map_err(iox("loan hello"))?;
+        *sample.user_header_mut() = OutHeader {
+            tick: swarm_wire::TICK_HELLO,
+            vehicle: id.index() as u32,
+            sent_mono_ns: clock::mono_ns(),
+            ..OutHeader::default()
+        };
+        sample.write_from_slice(&[]).send().map_err(iox("send hello"))?;
+        notifier.notify().map_err(iox("notify hello"))?;
+    }
     let dt_s = s.time.dt_s();
     let mut wire = Vec::with_capacity(radio_capacity(n_vehicles));
     let mut steps = 0u64;
@@ -118,14 +135,16 @@ pub fn run(
                     None => input,
                 });
             } else {
-                let out = vehicle.step(dt_s, &input);
+                let v = ensure_built(&mut vehicle, s, id, &input)?;
+                let out = v.step(dt_s, &input);
                 send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
                 steps += 1;
             }
         }
         if opts.realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
-                let out = vehicle.step(dt_s, &input);
+                let v = ensure_built(&mut vehicle, s, id, &input)?;
+                let out = v.step(dt_s, &input);
                 send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
                 steps += 1;
             }
@@ -143,6 +162,26 @@ pub fn run(
             }
         }
     }
+}
+
+/// The controller, built on the first input when the vehicle rejoins.
+fn ensure_built<'a>(
+    v: &'a mut Option<Vehicle>,
+    s: &Scenario,
+    id: VehicleId,
+    input: &VehicleInput,
+) -> Result<&'a mut Vehicle, IpcError> {
+    if v.is_none() {
+        let built = Vehicle::rejoin(s, id, input.t_s, Some(input.own)).map_err(|e| IpcError::Vehicle {
+            vehicle: id.name(),
+            message: e.to_string(),
+        })?;
+        *v = Some(built);
+    }
+    v.as_mut().ok_or_else(|| IpcError::Vehicle {
+        vehicle: id.name(),
+        message: "no controller".into(),
+    })
 }
 
 fn send(

@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
 use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
+use swarm_world::faults::Action;
 use swarm_world::runner::Observer;
 use swarm_world::vehicle::VehicleOutput;
 use swarm_world::{EndReason, Metrics, World};
@@ -35,8 +36,12 @@ pub struct WorldOptions {
     pub pacing: Pacing,
     /// How long vehicles may take to connect.
     pub startup_timeout: Duration,
-    /// Lockstep: how long the world waits for a tick's answers before failing.
+    /// Lockstep: how long the world waits for a vehicle's answer before it records a
+    /// missed deadline and goes on without it (the last command stays in force until the
+    /// motor watchdog stops it; the world stops waiting for it until it answers again).
     pub reply_timeout: Duration,
+    /// How long a restarted vehicle gets to connect again.
+    pub rejoin_timeout: Duration,
 }
 
 impl Default for WorldOptions {
@@ -44,7 +49,8 @@ impl Default for WorldOptions {
         Self {
             pacing: Pacing::Lockstep,
             startup_timeout: Duration::from_secs(20),
-            reply_timeout: Duration::from_secs(10),
+            reply_timeout: Duration::from_secs(1),
+            rejoin_timeout: Duration::from_secs(15),
         }
     }
 }
@@ -68,6 +74,10 @@ pub struct WorldPorts {
     out_service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>,
     capacity: usize,
     wire: Vec<WireRadio>,
+    /// Vehicles that sent their hello since the last look (restarts).
+    hello: Vec<bool>,
+    /// Vehicles that answered (any tick) since the last look.
+    heard: Vec<bool>,
 }
 
 impl WorldPorts {
@@ -148,6 +158,8 @@ impl WorldPorts {
             out_service,
             capacity,
             wire: Vec::with_capacity(capacity),
+            hello: vec![false; n_vehicles],
+            heard: vec![false; n_vehicles],
         })
     }
 
@@ -219,6 +231,16 @@ impl WorldPorts {
     fn drain(&mut self, tick: Option<u64>, replies: &mut [Option<VehicleOutput>]) -> Result<(), IpcError> {
         while let Some(sample) = self.out_sub.receive().map_err(iox("receive reply"))? {
             let h = *sample.user_header();
+            let v = h.vehicle as usize;
+            if h.tick == swarm_wire::TICK_HELLO {
+                if let Some(x) = self.hello.get_mut(v) {
+                    *x = true;
+                }
+                continue;
+            }
+            if let Some(x) = self.heard.get_mut(v) {
+                *x = true;
+            }
             if tick.is_some_and(|t| h.tick != t) {
                 continue;
             }
@@ -228,6 +250,30 @@ impl WorldPorts {
         }
         Ok(())
     }
+}
+
+fn wait_hello(ports: &mut WorldPorts, i: usize, timeout: Duration, shutdown: &AtomicBool) -> Result<(), IpcError> {
+    let deadline = Instant::now() + timeout;
+    let mut scratch: Vec<Option<VehicleOutput>> = vec![None; ports.ports.len()];
+    while !ports.hello[i] {
+        ports.drain(Some(u64::MAX - 1), &mut scratch)?;
+        if ports.hello[i] || shutdown.load(Ordering::Relaxed) {
+            break;
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Err(IpcError::StartupTimeout(
+                format!("{} (restarted)", VehicleId::from_index(i as u16)),
+                timeout.as_secs_f64(),
+            ));
+        }
+        crate::wait_at_most(
+            &ports.out_listener,
+            (deadline - now).min(Duration::from_millis(100)),
+            |_| {},
+        )?;
+    }
+    Ok(())
 }
 
 /// Runs the world to its end; returns its metrics (also on an interruption).
@@ -250,6 +296,9 @@ pub fn run(
     let dt = Duration::from_secs_f64(world.dt_s());
     let start = Instant::now();
     let mut replies: Vec<Option<VehicleOutput>> = vec![None; n];
+    let mut silent = vec![false; n];
+    let mut rejoining = vec![false; n];
+    let mut last_heard = vec![0u64; n];
     let end = loop {
         if shutdown.load(Ordering::Relaxed) {
             break EndReason::Interrupted;
@@ -257,39 +306,52 @@ pub fn run(
         let tick = world.tick();
         match opts.pacing {
             Pacing::Lockstep => {
+                // A restarted vehicle must be connected again before it gets its input.
+                for (i, r) in rejoining.iter_mut().enumerate() {
+                    if *r && world.expects_answer(VehicleId::from_index(i as u16)) {
+                        wait_hello(ports, i, opts.rejoin_timeout, shutdown)?;
+                        *r = false;
+                    }
+                }
                 for (i, r) in replies.iter_mut().enumerate() {
                     *r = None;
-                    if world.is_alive(VehicleId::from_index(i as u16)) {
+                    if world.expects_answer(VehicleId::from_index(i as u16)) {
                         ports.publish(&mut world, i)?;
                     }
                 }
                 let deadline = Instant::now() + opts.reply_timeout;
                 loop {
                     ports.drain(Some(tick), &mut replies)?;
-                    let waiting: Vec<usize> = (0..n)
-                        .filter(|&i| replies[i].is_none() && world.is_alive(VehicleId::from_index(i as u16)))
-                        .collect();
-                    if waiting.is_empty() {
-                        break;
+                    for (i, (quiet, heard)) in silent.iter_mut().zip(ports.heard.iter_mut()).enumerate() {
+                        if *quiet && *heard {
+                            *quiet = false;
+                            world.record_event(VehicleId::from_index(i as u16), "recovered");
+                        }
+                        *heard = false;
                     }
-                    if shutdown.load(Ordering::Relaxed) {
+                    let waiting: Vec<usize> = (0..n)
+                        .filter(|&i| {
+                            replies[i].is_none() && !silent[i] && world.expects_answer(VehicleId::from_index(i as u16))
+                        })
+                        .collect();
+                    if waiting.is_empty() || shutdown.load(Ordering::Relaxed) {
                         break;
                     }
                     let now = Instant::now();
                     if now >= deadline {
-                        return Err(IpcError::NoReply {
-                            vehicles: waiting
-                                .iter()
-                                .map(|&i| VehicleId::from_index(i as u16).name())
-                                .collect::<Vec<_>>()
-                                .join(", "),
-                            tick,
-                            timeout_s: opts.reply_timeout.as_secs_f64(),
-                        });
+                        // Missed deadline: record it and go on without them.
+                        for &i in &waiting {
+                            silent[i] = true;
+                            world.record_event(VehicleId::from_index(i as u16), "missed_deadline");
+                        }
+                        break;
                     }
                     // Wake on a reply, or every 100 ms to look at the shutdown flag.
-                    let wait = (deadline - now).min(Duration::from_millis(100));
-                    crate::wait_at_most(&ports.out_listener, wait, |_| {})?;
+                    crate::wait_at_most(
+                        &ports.out_listener,
+                        (deadline - now).min(Duration::from_millis(100)),
+                        |_| {},
+                    )?;
                 }
                 if shutdown.load(Ordering::Relaxed) {
                     break EndReason::Interrupted;
@@ -304,7 +366,7 @@ pub fn run(
                 // Publish the state of this tick, then collect replies until the next
                 // tick is due on the wall clock.
                 for i in 0..n {
-                    if world.is_alive(VehicleId::from_index(i as u16)) {
+                    if world.expects_answer(VehicleId::from_index(i as u16)) {
                         ports.publish(&mut world, i)?;
                     }
                 }
@@ -321,13 +383,34 @@ pub fn run(
                     crate::wait_at_most(&ports.out_listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
                 }
                 for (i, r) in replies.iter().enumerate() {
+                    let id = VehicleId::from_index(i as u16);
                     if let Some(out) = r {
-                        world.apply(VehicleId::from_index(i as u16), out);
+                        world.apply(id, out);
+                        last_heard[i] = tick;
+                        if silent[i] {
+                            silent[i] = false;
+                            world.record_event(id, "recovered");
+                        }
+                    } else if world.expects_answer(id) && !silent[i] && tick >= last_heard[i] + 2 {
+                        // silent for 2 control periods
+                        silent[i] = true;
+                        world.record_event(id, "silent");
                     }
                 }
             }
         }
         let end = world.advance();
+        let actions = world.take_actions();
+        for (id, a) in &actions {
+            if *a == Action::Restart {
+                rejoining[id.index() as usize] = true;
+                ports.hello[id.index() as usize] = false;
+                last_heard[id.index() as usize] = world.tick();
+            }
+        }
+        if !actions.is_empty() {
+            obs.actions(&actions);
+        }
         rows.clear();
         world.trajectory_rows(&mut rows);
         if !rows.is_empty() {

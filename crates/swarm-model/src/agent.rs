@@ -567,8 +567,9 @@ pub struct UavAgent {
 }
 
 impl UavAgent {
-    /// Plans the flight from `start` to above `target` (PRM over `obstacles` inside
-    /// `bounds` when `via_points`, seeded by `seed`).
+    /// Plans the flight from `start` (at time `t0_s`) to above `target` (PRM over
+    /// `obstacles` inside `bounds` when `via_points`, seeded by `seed`).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         p: UavAgentParams,
         quad: QuadParams,
@@ -577,6 +578,7 @@ impl UavAgent {
         obstacles: &[CircleObstacle],
         bounds: (Vector2<f64>, Vector2<f64>),
         seed: u64,
+        t0_s: f64,
     ) -> Result<Self, PlanError> {
         let goal = Vector3::new(target.x, target.y, p.altitude_m);
         let trajectory = if p.via_points {
@@ -594,9 +596,9 @@ impl UavAgent {
             if let Some(last) = pts.last_mut() {
                 *last = goal;
             }
-            Trajectory::through_via_points(&pts, 0.0, p.via_speed_mps, 1.0)
+            Trajectory::through_via_points(&pts, t0_s, p.via_speed_mps, 1.0)
         } else {
-            Trajectory::quintic(start, goal, 0.0, p.flight_time_s)
+            Trajectory::quintic(start, goal, t0_s, p.flight_time_s)
         };
         Ok(Self {
             p,
@@ -604,7 +606,7 @@ impl UavAgent {
             target,
             trajectory,
             controller: QuadController::new(p.gains),
-            next_beacon_s: 0.0,
+            next_beacon_s: t0_s,
             on_target: false,
         })
     }

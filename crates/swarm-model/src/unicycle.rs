@@ -15,6 +15,9 @@ pub struct UgvParams {
     pub half_axle_m: f64,
     /// Body radius used for contacts (SPEC default 0.2 m).
     pub radius_m: f64,
+    /// The motor drivers' watchdog: with no fresh command for this long the wheels stop
+    /// (a frozen or dead controller does not drive on blindly).
+    pub command_timeout_s: f64,
 }
 
 impl Default for UgvParams {
@@ -24,6 +27,7 @@ impl Default for UgvParams {
             max_turn_radps: std::f64::consts::FRAC_PI_3,
             half_axle_m: 0.1,
             radius_m: 0.2,
+            command_timeout_s: 0.2,
         }
     }
 }

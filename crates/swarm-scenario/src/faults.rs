@@ -215,21 +215,27 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize) -> Res
             VehicleId::Ugv(k) => (*k as usize) < n_ugvs,
         });
         let Some(id) = id else {
-            return Err((field("vehicle"), format!("no vehicle `{}` in this scenario", f.vehicle())));
+            return Err((
+                field("vehicle"),
+                format!("no vehicle `{}` in this scenario", f.vehicle()),
+            ));
         };
         if !(f.at_s().is_finite() && f.at_s() >= 0.0) {
             return Err((field("at_s"), format!("must be a time ≥ 0, got {}", f.at_s())));
         }
         match f {
             Fault::Freeze { duration_s, .. } if !(duration_s.is_finite() && *duration_s > 0.0) => {
-                return Err((field("duration_s"), format!("must be a positive time, got {duration_s}")));
+                return Err((
+                    field("duration_s"),
+                    format!("must be a positive time, got {duration_s}"),
+                ));
             }
             Fault::SensorNoise { duration_s, .. }
             | Fault::SensorBias { duration_s, .. }
             | Fault::SensorDropout { duration_s, .. }
             | Fault::StuckWheel { duration_s, .. }
             | Fault::Motor { duration_s, .. }
-                if !(*duration_s > 0.0) =>
+                if duration_s.is_nan() || *duration_s <= 0.0 =>
             {
                 return Err((field("duration_s"), format!("must be positive, got {duration_s}")));
             }

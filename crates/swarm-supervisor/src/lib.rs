@@ -4,6 +4,7 @@
 pub mod procs;
 pub mod progress;
 pub mod rundir;
+pub mod sweep;
 
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -103,7 +104,7 @@ pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf)
         out.write_metrics(&m)
             .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
             .map_err(SwarmError::Runtime)?;
-        return Ok((m, dir));
+        return check_failed(m, dir);
     }
     // Processes: the world writes trajectory.csv and metrics.json itself.
     drop(out);
@@ -120,6 +121,19 @@ pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf)
         .map_err(SwarmError::Runtime)?;
     if outcome.interrupted {
         return Err(SwarmError::Interrupted(dir));
+    }
+    check_failed(m, dir)
+}
+
+/// A run that ended because of a fault it cannot go on from is a runtime failure (its
+/// results are written all the same).
+fn check_failed(m: Metrics, dir: PathBuf) -> Result<(Metrics, PathBuf), SwarmError> {
+    if m.end_reason == swarm_world::EndReason::Failed {
+        let why = m.failure.clone().unwrap_or_else(|| "a fault ended the run".into());
+        return Err(SwarmError::Runtime(anyhow::anyhow!(
+            "{why}; results are in {}",
+            dir.display()
+        )));
     }
     Ok((m, dir))
 }

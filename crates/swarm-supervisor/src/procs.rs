@@ -17,6 +17,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
+use swarm_world::faults::Action;
 
 /// One process of a run, as `processes.json` lists it.
 #[derive(Debug, Clone, Serialize)]
@@ -27,12 +28,16 @@ pub struct ProcessRecord {
     pub exit_status: String,
     pub exit_code: Option<i32>,
     pub signal: Option<i32>,
+    /// Ended by a scheduled fault (kill, crash).
+    pub by_fault: bool,
 }
 
 struct Proc {
     name: String,
     child: Child,
     status: Option<ExitStatus>,
+    /// Killed by a scheduled fault: its exit is no failure.
+    expected_exit: bool,
 }
 
 impl Proc {
@@ -70,6 +75,7 @@ impl Proc {
             exit_status,
             exit_code,
             signal,
+            by_fault: self.expected_exit,
         }
     }
 }
@@ -116,6 +122,7 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
         name: name.to_string(),
         child,
         status: None,
+        expected_exit: false,
     })
 }
 
@@ -135,10 +142,13 @@ pub fn run_processes(
     progress: &mut dyn FnMut(f64),
 ) -> Result<ProcsOutcome, SwarmError> {
     swarm_ipc::cleanup::remove_orphaned_runs();
+    // Unique per run, also for runs started from threads of one process (sweeps).
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let nonce = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0);
+        .unwrap_or(0)
+        .wrapping_add(RUNS.fetch_add(1, Ordering::Relaxed) << 48);
     let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
     let world_exe = sibling_exe("swarm-world")?;
     let vehicle_exe = sibling_exe("swarm-vehicle")?;
@@ -222,9 +232,8 @@ fn supervise(
     wait_line(&rx, "ready", deadline, procs, shutdown).map_err(rt)?;
     let world_pid = procs[0].pid().to_string();
     let scenario_path = dir.join("scenario.toml").display().to_string();
-    for i in 0..=s.ugvs.len() as u16 {
-        let id = VehicleId::from_index(i);
-        let args = vec![
+    let vehicle_args = |id: VehicleId, rejoin: bool| {
+        let mut args = vec![
             id.name(),
             "--prefix".into(),
             prefix.to_string(),
@@ -237,7 +246,14 @@ fn supervise(
             "--connect-timeout-s".into(),
             "10".into(),
         ];
-        procs.push(spawn(vehicle_exe, &args, &id.name(), libc::SIGKILL, false).map_err(rt)?);
+        if rejoin {
+            args.push("--rejoin".into());
+        }
+        args
+    };
+    for i in 0..=s.ugvs.len() as u16 {
+        let id = VehicleId::from_index(i);
+        procs.push(spawn(vehicle_exe, &vehicle_args(id, false), &id.name(), libc::SIGKILL, false).map_err(rt)?);
     }
     // Handshake 2: every vehicle is connected; the world starts t = 0.
     wait_line(
@@ -259,6 +275,13 @@ fn supervise(
                 progress(t);
             } else if line == "done" {
                 world_done = true;
+            } else if let Some(rest) = line.strip_prefix("fault ") {
+                let mut it = rest.split_whitespace();
+                if let (Some(action), Some(name)) = (it.next(), it.next()) {
+                    if let (Some(a), Some(id)) = (Action::parse(action), VehicleId::parse(name)) {
+                        inject(procs, a, id, |id| vehicle_args(id, true), vehicle_exe).map_err(rt)?;
+                    }
+                }
             }
         }
         if shutdown.load(Ordering::Relaxed) && stop_sent.is_none() {
@@ -282,7 +305,7 @@ fn supervise(
         }
         for i in 1..procs.len() {
             if let Some(st) = procs[i].poll() {
-                if interrupted || world_done {
+                if interrupted || world_done || procs[i].expected_exit {
                     continue;
                 }
                 // A vehicle exits 0 only when the world stopped it: the world's `done`
@@ -312,6 +335,36 @@ fn supervise(
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+}
+
+/// Carries out a process fault the world scheduled.
+fn inject(
+    procs: &mut Vec<Proc>,
+    a: Action,
+    id: VehicleId,
+    args: impl Fn(VehicleId) -> Vec<String>,
+    vehicle_exe: &Path,
+) -> anyhow::Result<()> {
+    let name = id.name();
+    let Some(i) = procs.iter().rposition(|p| p.name == name) else {
+        return Ok(());
+    };
+    match a {
+        Action::Kill | Action::Crash => {
+            // A crash is an abrupt death too (SIGKILL: no core file, no clean-up).
+            procs[i].expected_exit = true;
+            procs[i].signal(libc::SIGKILL);
+        }
+        Action::Freeze => procs[i].signal(libc::SIGSTOP),
+        Action::Resume => procs[i].signal(libc::SIGCONT),
+        Action::Restart => {
+            if procs[i].status.is_none() {
+                procs[i].status = procs[i].child.wait().ok();
+            }
+            procs.push(spawn(vehicle_exe, &args(id), &name, libc::SIGKILL, false)?);
+        }
+    }
+    Ok(())
 }
 
 fn describe(st: ExitStatus) -> String {

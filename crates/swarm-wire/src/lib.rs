@@ -29,6 +29,9 @@ pub fn input_service(index: u16) -> String {
 }
 pub const OUTPUT_SERVICE: &str = "swarm/out";
 
+/// `OutHeader::tick` of a restarted vehicle's first sample: "I am connected again".
+pub const TICK_HELLO: u64 = u64::MAX;
+
 /// What kind of body a state or command belongs to.
 pub const KIND_UAV: u32 = 1;
 pub const KIND_UGV: u32 = 2;

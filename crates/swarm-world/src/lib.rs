@@ -3,6 +3,7 @@
 //! in one process. The world process of the multi-process system is a thin shell around
 //! [`world::World`]; the vehicle processes around [`vehicle::Vehicle`].
 
+pub mod faults;
 pub mod output;
 pub mod radio;
 pub mod runner;

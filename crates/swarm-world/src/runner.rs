@@ -2,6 +2,7 @@
 //! stepped in sequence in one process (vehicles in index order, as the lockstep world
 //! applies their answers).
 
+use crate::faults::Action;
 use crate::vehicle::Vehicle;
 use crate::world::{EndReason, Metrics, TrajectoryRow, World};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -27,6 +28,8 @@ pub trait Observer {
     fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()>;
     /// Called after every tick (progress bars).
     fn tick(&mut self, _world: &World) {}
+    /// Process faults the world scheduled this tick (the supervisor acts on them).
+    fn actions(&mut self, _actions: &[(swarm_model::VehicleId, Action)]) {}
 }
 
 /// Discards everything.
@@ -74,7 +77,7 @@ pub fn run_in_process(s: &Scenario, shutdown: &AtomicBool, obs: &mut dyn Observe
         }
         for (i, v) in vehicles.iter_mut().enumerate() {
             let id = VehicleId::from_index(i as u16);
-            if !world.is_alive(id) {
+            if !world.expects_answer(id) {
                 continue;
             }
             let input = world.input(id);
@@ -82,6 +85,18 @@ pub fn run_in_process(s: &Scenario, shutdown: &AtomicBool, obs: &mut dyn Observe
             world.apply(id, &out);
         }
         let end = world.advance();
+        // Process faults: in one process only a restart needs doing (a fresh controller).
+        for (id, action) in world.take_actions() {
+            if action == Action::Restart {
+                let v = Vehicle::rejoin(s, id, world.t_s(), Some(world.own_state(id))).map_err(|source| {
+                    RunError::Plan {
+                        vehicle: id.name(),
+                        source,
+                    }
+                })?;
+                vehicles[id.index() as usize] = v;
+            }
+        }
         rows.clear();
         world.trajectory_rows(&mut rows);
         if !rows.is_empty() {

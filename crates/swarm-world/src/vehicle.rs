@@ -48,15 +48,28 @@ pub struct VehicleOutput {
 pub enum Vehicle {
     Uav(Box<UavAgent>),
     Ugv(Box<UgvAgent>),
+    /// Answers every input at once with a zero command and no messages (benchmarks of
+    /// the IPC and the world alone).
+    Trivial,
 }
 
 impl Vehicle {
     /// Builds the onboard controller of `id` from the scenario (the UAV plans its path here).
     pub fn build(s: &Scenario, id: VehicleId) -> Result<Self, PlanError> {
+        Self::rejoin(s, id, 0.0, None)
+    }
+
+    /// Builds the controller of a vehicle (re)starting at `t0_s` from its body's current
+    /// state `own` (a restarted process): the UAV plans from where it is; a UGV starts its
+    /// reference robot at its own pose on its first step anyway.
+    pub fn rejoin(s: &Scenario, id: VehicleId, t0_s: f64, own: Option<OwnState>) -> Result<Self, PlanError> {
         let target = Vector2::new(s.target.x_m, s.target.y_m);
         match id {
             VehicleId::Uav => {
-                let st = s.uav.start_m;
+                let st = match own {
+                    Some(OwnState::Uav(q)) => [q.pos.x, q.pos.y, q.pos.z],
+                    _ => s.uav.start_m,
+                };
                 let agent = UavAgent::new(
                     s.uav.agent,
                     s.uav.body,
@@ -68,6 +81,7 @@ impl Vehicle {
                         Vector2::new(s.arena.max_m[0], s.arena.max_m[1]),
                     ),
                     crate::radio::stream_seed(s.seed, "uav/prm"),
+                    t0_s,
                 )?;
                 Ok(Vehicle::Uav(Box::new(agent)))
             }
@@ -92,7 +106,8 @@ impl Vehicle {
             }
             // A state of the wrong kind is a wiring bug; answer with a safe command.
             (Vehicle::Uav(_), _) => Command::Uav([0.0; 4]),
-            (Vehicle::Ugv(_), _) => Command::Ugv(UgvCommand::STOP),
+            (Vehicle::Ugv(_), _) | (Vehicle::Trivial, OwnState::Ugv(_)) => Command::Ugv(UgvCommand::STOP),
+            (Vehicle::Trivial, OwnState::Uav(_)) => Command::Uav([0.0; 4]),
         };
         VehicleOutput { command, outbox }
     }

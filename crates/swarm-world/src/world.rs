@@ -3,6 +3,7 @@
 //! gets [`World::input`], answers with [`World::apply`] (in vehicle-index order), then
 //! [`World::advance`] integrates one control period.
 
+use crate::faults::{Action, EventRecord, Faults, Status};
 use crate::radio::{LinkStats, Radio};
 use crate::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
 use serde::Serialize;
@@ -18,6 +19,8 @@ use swarm_scenario::Scenario;
 struct UgvBody {
     state: UgvState,
     cmd: UgvCommand,
+    /// What the wheels did last period (after the watchdog and actuator faults).
+    applied: UgvCommand,
     alive: bool,
     phase: Phase,
 }
@@ -31,6 +34,8 @@ pub enum EndReason {
     TimeLimit,
     /// Stopped from outside (signal).
     Interrupted,
+    /// A fault the run cannot go on from (a restart limit exceeded): see `failure`.
+    Failed,
 }
 
 /// The outcome figures of SPEC "Success".
@@ -58,6 +63,15 @@ pub struct Metrics {
     /// Number of contacts that began (a pair of bodies starting to overlap).
     pub overlaps: u64,
     pub links: BTreeMap<String, LinkStats>,
+    /// Messages lost because a receive queue was full (after a long freeze).
+    #[serde(default)]
+    pub inbox_overflow: u64,
+    /// Faults applied and deadlines missed, in order.
+    #[serde(default)]
+    pub events: Vec<EventRecord>,
+    /// Why the run failed, when it did (end_reason `failed`).
+    #[serde(default)]
+    pub failure: Option<String>,
 }
 
 /// What one vehicle looks like in trajectory.csv.
@@ -68,11 +82,12 @@ pub struct TrajectoryRow {
     pub pos: Vector3<f64>,
     pub heading_rad: f64,
     pub speed_mps: f64,
+    pub turn_radps: f64,
     pub phase: Option<Phase>,
     pub alive: bool,
 }
 
-pub const TRAJECTORY_HEADER: &str = "time_s,vehicle,x_m,y_m,z_m,heading_rad,speed_mps,phase,alive";
+pub const TRAJECTORY_HEADER: &str = "time_s,vehicle,x_m,y_m,z_m,heading_rad,speed_mps,turn_radps,phase,alive";
 
 impl TrajectoryRow {
     pub fn to_csv(&self) -> String {
@@ -81,7 +96,7 @@ impl TrajectoryRow {
             .map(|p| format!("{p:?}").to_lowercase())
             .unwrap_or_else(|| "-".into());
         format!(
-            "{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
+            "{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
             self.t_s,
             self.id,
             self.pos.x,
@@ -89,6 +104,7 @@ impl TrajectoryRow {
             self.pos.z,
             self.heading_rad,
             self.speed_mps,
+            self.turn_radps,
             phase,
             u8::from(self.alive)
         )
@@ -111,6 +127,16 @@ pub struct World {
     formation: Formation,
     ok_since: Option<f64>,
     traj_every: u64,
+    faults: Faults,
+    /// Tick of each vehicle's last command (the motor watchdog).
+    last_cmd_tick: Vec<u64>,
+    inbox_overflow: u64,
+}
+
+/// How many messages a vehicle's receive queue holds per control step (the size of the
+/// inbox slice on the wire too).
+pub fn inbox_capacity(n_vehicles: usize) -> usize {
+    4 * n_vehicles + 16
 }
 
 impl World {
@@ -128,6 +154,7 @@ impl World {
                     heading_rad: swarm_model::wrap_pi(u.heading_deg.to_radians()),
                 },
                 cmd: UgvCommand::STOP,
+                applied: UgvCommand::STOP,
                 alive: true,
                 phase: Phase::Waiting,
             })
@@ -152,8 +179,12 @@ impl World {
             formation: Formation::default(),
             ok_since: None,
             traj_every,
+            faults: Faults::new(s),
+            last_cmd_tick: vec![0; n + 1],
+            inbox_overflow: 0,
             s: s.clone(),
         };
+        w.apply_schedule();
         w.check_contacts();
         w.evaluate();
         w
@@ -196,14 +227,52 @@ impl World {
         }
     }
 
-    /// The input of vehicle `id` for the current tick (its inbox is taken from the radio).
-    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
-        let own = match id {
+    /// Whether vehicle `id` is up this tick: the world sends it an input and waits for
+    /// its answer (not when dead, frozen or down for a restart).
+    pub fn expects_answer(&self, id: VehicleId) -> bool {
+        self.is_alive(id) && self.faults.status(id) == Status::Up
+    }
+
+    /// The true state of vehicle `id` (for a restarted controller's rejoin).
+    pub fn own_state(&self, id: VehicleId) -> OwnState {
+        match id {
             VehicleId::Uav => OwnState::Uav(self.uav),
             VehicleId::Ugv(k) => OwnState::Ugv(self.ugvs.get(k as usize).map(|u| u.state).unwrap_or_default()),
-        };
+        }
+    }
+
+    /// What the process layer must do now (signals, restarts), taken once.
+    pub fn take_actions(&mut self) -> Vec<(VehicleId, Action)> {
+        self.faults.take_actions()
+    }
+
+    /// Records something that happened to a vehicle (a missed deadline…).
+    pub fn record_event(&mut self, id: VehicleId, event: &str) {
+        let t = self.t_s();
+        self.faults.record(t, id, event);
+    }
+
+    fn apply_schedule(&mut self) {
+        let t = self.t_s();
+        for id in self.faults.on_tick(t) {
+            self.kill(id);
+        }
+    }
+
+    /// The input of vehicle `id` for the current tick (its inbox is taken from the radio).
+    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
+        let t = self.t_s();
+        let own = self.faults.sense(id, t, self.own_state(id));
         let mut inbox = Vec::new();
         self.radio.take_due(id.index(), self.tick, &mut inbox);
+        // A vehicle's receive queue holds `inbox_capacity` messages: beyond that the
+        // oldest are lost (a vehicle frozen for long comes back to the newest ones).
+        let cap = inbox_capacity(self.ugvs.len() + 1);
+        if inbox.len() > cap {
+            let excess = inbox.len() - cap;
+            self.inbox_overflow += excess as u64;
+            inbox.drain(..excess);
+        }
         VehicleInput {
             tick: self.tick,
             t_s: self.t_s(),
@@ -216,6 +285,9 @@ impl World {
     pub fn apply(&mut self, id: VehicleId, out: &VehicleOutput) {
         if !self.is_alive(id) {
             return;
+        }
+        if let Some(t) = self.last_cmd_tick.get_mut(id.index() as usize) {
+            *t = self.tick;
         }
         match (id, out.command) {
             (VehicleId::Uav, Command::Uav(r)) => self.uav_rotors = r,
@@ -262,21 +334,39 @@ impl World {
     /// reason when the run is over.
     pub fn advance(&mut self) -> Option<EndReason> {
         let h = self.dt_s / self.substeps as f64;
+        let t = self.t_s();
+        let timeout_ticks = (self.s.ugv.body.command_timeout_s / self.dt_s).round() as u64;
+        let ugv_cmds: Vec<UgvCommand> = self
+            .ugvs
+            .iter()
+            .enumerate()
+            .map(|(k, u)| {
+                let id = VehicleId::Ugv(k as u16);
+                let fresh = self.tick - self.last_cmd_tick[id.index() as usize] <= timeout_ticks;
+                let c = if u.alive && fresh { u.cmd } else { UgvCommand::STOP };
+                self.faults.actuate_ugv(id, t, c, &self.s.ugv.body)
+            })
+            .collect();
+        let rotors = self.faults.actuate_uav(t, self.uav_rotors);
         for _ in 0..self.substeps {
             if self.uav_alive {
-                self.uav = quadrotor::step_rk4(&self.s.uav.body, &self.uav, self.uav_rotors, h);
+                self.uav = quadrotor::step_rk4(&self.s.uav.body, &self.uav, rotors, h);
                 if self.uav.pos.z < 0.0 {
                     self.uav.pos.z = 0.0;
                     self.uav.vel = Vector3::zeros();
                 }
             }
-            for u in &mut self.ugvs {
-                let c = if u.alive { u.cmd } else { UgvCommand::STOP };
-                u.state = unicycle::step_exact(&u.state, c, h);
+            for (u, c) in self.ugvs.iter_mut().zip(&ugv_cmds) {
+                u.state = unicycle::step_exact(&u.state, *c, h);
+                u.applied = *c;
             }
             self.check_contacts();
         }
         self.tick += 1;
+        self.apply_schedule();
+        if self.faults.failure().is_some() {
+            return Some(EndReason::Failed);
+        }
         self.evaluate();
         let t = self.t_s();
         if self.formation.ok && self.overlaps == 0 {
@@ -331,8 +421,8 @@ impl World {
             .map(|u| UgvTruth {
                 pos: Vector2::new(u.state.x_m, u.state.y_m),
                 heading_rad: u.state.heading_rad,
-                u1_mps: u.cmd.u1_mps,
-                u2_radps: u.cmd.u2_radps,
+                u1_mps: u.applied.u1_mps,
+                u2_radps: u.applied.u2_radps,
             })
             .collect();
         self.formation = metrics::formation(
@@ -361,6 +451,7 @@ impl World {
             pos: self.uav.pos,
             heading_rad: self.uav.att.z,
             speed_mps: self.uav.vel.norm(),
+            turn_radps: self.uav.att_rate.z,
             phase: None,
             alive: self.uav_alive,
         });
@@ -370,7 +461,8 @@ impl World {
                 id: VehicleId::Ugv(k as u16),
                 pos: Vector3::new(u.state.x_m, u.state.y_m, 0.0),
                 heading_rad: u.state.heading_rad,
-                speed_mps: u.cmd.u1_mps,
+                speed_mps: u.applied.u1_mps,
+                turn_radps: u.applied.u2_radps,
                 phase: Some(u.phase),
                 alive: u.alive,
             });
@@ -406,6 +498,9 @@ impl World {
             min_separation_m: self.min_gap_m,
             overlaps: self.overlaps,
             links: self.radio.stats(),
+            inbox_overflow: self.inbox_overflow,
+            events: self.faults.events().to_vec(),
+            failure: self.faults.failure().map(str::to_string),
         }
     }
 }

@@ -1,0 +1,270 @@
+//! The baseline: bare iceoryx2 between a "world" (this process) and N child processes,
+//! with nothing of swarm on either side. The world publishes a fixed 384-byte sample
+//! (the size of swarm's `InHeader` + a 4-message inbox) and notifies each child; each child
+//! answers with a 64-byte sample (an `OutHeader`'s size) and a notify on the shared reply
+//! service; the world blocks on the reply event until all N answered. The services have
+//! exactly the limits swarm's world gives its own. N = 1 is the ping-pong.
+
+use crate::common::{ix, since, spawn, Hist, Pcts, Procs};
+use anyhow::{anyhow, Result};
+use iceoryx2::prelude::*;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+use swarm_ipc::clock::mono_ns;
+
+/// World → child: 384 bytes, like swarm's `InHeader` (128 B) + 4 `WireRadio` (64 B each).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("swbench.Ping.v1")]
+pub struct Ping {
+    pub tick: u64,
+    pub sent_ns: u64,
+    pub body: [u64; 46],
+}
+
+/// Child → world: 64 bytes, like swarm's `OutHeader` with an empty outbox.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("swbench.Pong.v1")]
+pub struct Pong {
+    pub tick: u64,
+    pub sent_ns: u64,
+    pub index: u32,
+    pub _pad: u32,
+    pub body: [u64; 5],
+}
+
+const EVENT_DATA: usize = 0;
+const EVENT_STOP: usize = 1;
+
+fn in_name(i: usize) -> String {
+    format!("bare/in/{i}")
+}
+const OUT_NAME: &str = "bare/out";
+
+fn sn(s: &str) -> Result<ServiceName> {
+    ServiceName::new(s).map_err(ix("service name"))
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct BareResult {
+    pub n: usize,
+    pub ticks: u64,
+    pub ticks_per_s: f64,
+    /// World: first publish → last reply received.
+    pub tick: Pcts,
+    /// One-way world → child (child's reply stamp − world's send stamp).
+    pub to_child: Pcts,
+    /// One-way child → world.
+    pub to_world: Pcts,
+    pub startup_s: f64,
+}
+
+/// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children.
+pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
+    let mut procs = Procs::new();
+    let cfg = swarm_ipc::config(&procs.prefix)?;
+    let node = swarm_ipc::node(&cfg, "bare-world")?;
+    let mut ins = Vec::with_capacity(n);
+    for i in 0..n {
+        let name = sn(&in_name(i))?;
+        let ps = node
+            .service_builder(&name)
+            .publish_subscribe::<Ping>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .max_nodes(3)
+            .subscriber_max_buffer_size(4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(ix("create in service"))?;
+        let ev = node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(1)
+            .max_nodes(3)
+            .create()
+            .map_err(ix("create in event"))?;
+        let publisher = ps.publisher_builder().create().map_err(ix("in publisher"))?;
+        let notifier = ev.notifier_builder().create().map_err(ix("in notifier"))?;
+        ins.push((ps, publisher, notifier));
+    }
+    let out = sn(OUT_NAME)?;
+    let out_ps = node
+        .service_builder(&out)
+        .publish_subscribe::<Pong>()
+        .max_publishers(n)
+        .max_subscribers(1)
+        .max_nodes(n + 2)
+        .subscriber_max_buffer_size(4 * n + 4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(ix("create out service"))?;
+    let out_ev = node
+        .service_builder(&out)
+        .event()
+        .max_notifiers(n)
+        .max_listeners(1)
+        .max_nodes(n + 2)
+        .create()
+        .map_err(ix("create out event"))?;
+    let sub = out_ps
+        .subscriber_builder()
+        .buffer_size(4 * n + 4)
+        .create()
+        .map_err(ix("out subscriber"))?;
+    let listener = out_ev.listener_builder().create().map_err(ix("out listener"))?;
+
+    let exe = std::env::current_exe()?;
+    let t0 = Instant::now();
+    for i in 0..n {
+        let args = vec!["bare-child".into(), procs.prefix.clone(), i.to_string()];
+        procs.kids.push(spawn(&exe, &args, &[])?);
+    }
+    loop {
+        let subs = ins
+            .iter()
+            .filter(|(ps, _, _)| ps.dynamic_config().number_of_subscribers() >= 1)
+            .count();
+        if subs == n && out_ps.dynamic_config().number_of_publishers() >= n {
+            break;
+        }
+        procs.check_alive()?;
+        if t0.elapsed() > Duration::from_secs(120) {
+            return Err(anyhow!("bare lockstep: only {subs} of {n} children connected"));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let startup_s = t0.elapsed().as_secs_f64();
+
+    let mut tick_h = Hist::new()?;
+    let mut to_child = Hist::new()?;
+    let mut to_world = Hist::new()?;
+    let mut sent = vec![0u64; n];
+    let mut seen = vec![false; n];
+    let mut start = Instant::now();
+    for tick in 0..warmup + ticks {
+        if tick == warmup {
+            start = Instant::now();
+        }
+        let record = tick >= warmup;
+        let ts = Instant::now();
+        for (i, (_, publisher, notifier)) in ins.iter().enumerate() {
+            seen[i] = false;
+            let sample = publisher.loan_uninit().map_err(ix("loan"))?;
+            sent[i] = mono_ns();
+            let sample = sample.write_payload(Ping {
+                tick,
+                sent_ns: sent[i],
+                body: [tick; 46],
+            });
+            sample.send().map_err(ix("send"))?;
+            notifier
+                .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+                .map_err(ix("notify"))?;
+        }
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut got = 0;
+        loop {
+            while let Some(s) = sub.receive().map_err(ix("receive"))? {
+                let now = mono_ns();
+                let i = s.index as usize;
+                if s.tick != tick || i >= n || seen[i] {
+                    continue;
+                }
+                seen[i] = true;
+                got += 1;
+                if record {
+                    to_child.record_ns(since(s.sent_ns, sent[i]));
+                    to_world.record_ns(since(now, s.sent_ns));
+                }
+            }
+            if got == n {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(anyhow!("bare lockstep: tick {tick}: {got} of {n} replies"));
+            }
+            swarm_ipc::wait_at_most(&listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
+        }
+        if record {
+            tick_h.record(ts.elapsed());
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    for (_, _, notifier) in &ins {
+        let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
+    }
+    procs.finish(Duration::from_secs(5));
+    Ok(BareResult {
+        n,
+        ticks,
+        ticks_per_s: ticks as f64 / wall,
+        tick: tick_h.pcts(),
+        to_child: to_child.pcts(),
+        to_world: to_world.pcts(),
+        startup_s,
+    })
+}
+
+/// The child side: answer every sample at once, stop on the stop event or when the
+/// bench is gone.
+pub fn child(prefix: &str, index: usize) -> Result<()> {
+    let cfg = swarm_ipc::config(prefix)?;
+    let node = swarm_ipc::node(&cfg, &format!("bare-{index}"))?;
+    let name = sn(&in_name(index))?;
+    let out = sn(OUT_NAME)?;
+    let in_ps = node
+        .service_builder(&name)
+        .publish_subscribe::<Ping>()
+        .open()
+        .map_err(ix("open in"))?;
+    let in_ev = node
+        .service_builder(&name)
+        .event()
+        .open()
+        .map_err(ix("open in event"))?;
+    let out_ps = node
+        .service_builder(&out)
+        .publish_subscribe::<Pong>()
+        .open()
+        .map_err(ix("open out"))?;
+    let out_ev = node
+        .service_builder(&out)
+        .event()
+        .open()
+        .map_err(ix("open out event"))?;
+    let sub = in_ps.subscriber_builder().create().map_err(ix("subscriber"))?;
+    let listener = in_ev.listener_builder().create().map_err(ix("listener"))?;
+    let publisher = out_ps.publisher_builder().create().map_err(ix("publisher"))?;
+    let notifier = out_ev.notifier_builder().create().map_err(ix("notifier"))?;
+    // SAFETY: getppid has no preconditions.
+    let parent = unsafe { libc::getppid() };
+    loop {
+        let mut stop = false;
+        swarm_ipc::wait_at_most(&listener, Duration::from_millis(200), |a| {
+            stop |= a.id.as_value() == EVENT_STOP
+        })?;
+        while let Some(s) = sub.receive().map_err(ix("receive"))? {
+            let tick = s.tick;
+            let sample = publisher.loan_uninit().map_err(ix("loan"))?;
+            let sample = sample.write_payload(Pong {
+                tick,
+                sent_ns: mono_ns(),
+                index: index as u32,
+                _pad: 0,
+                body: [0; 5],
+            });
+            sample.send().map_err(ix("send"))?;
+            notifier.notify().map_err(ix("notify"))?;
+        }
+        // SAFETY: as above.
+        if stop || unsafe { libc::getppid() } != parent {
+            return Ok(());
+        }
+    }
+}

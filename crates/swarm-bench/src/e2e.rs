@@ -1,0 +1,118 @@
+//! End to end: `swarm run SCENARIO --out DIR -q` as a user runs it (supervisor, world
+//! process, one process per vehicle), timed on the wall clock; the real-time factor is
+//! the run's `sim_time_s` (metrics.json) over that wall time, start-up included. While a
+//! run goes, the memory of its world and vehicle processes is sampled from
+//! `/proc/<pid>/smaps_rollup`.
+
+use crate::common::{children_of, comm, mem, sibling_exe, spawn, Mem};
+use anyhow::{anyhow, Context, Result};
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RunFigures {
+    pub scenario: String,
+    pub vehicles: usize,
+    pub success: bool,
+    pub sim_time_s: f64,
+    pub ticks: u64,
+    pub wall_s: f64,
+    pub realtime_factor: f64,
+    pub ticks_per_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MemFigures {
+    pub scenario: String,
+    pub vehicles: usize,
+    /// Samples taken while every process was up; the figures are from the middle one.
+    pub samples: usize,
+    pub world: Mem,
+    pub vehicle_pss_mean_kib: f64,
+    pub vehicle_pss_max_kib: u64,
+    pub vehicle_rss_mean_kib: f64,
+    pub vehicle_private_mean_kib: f64,
+}
+
+struct Sample {
+    world: Mem,
+    vehicles: Vec<Mem>,
+}
+
+/// Runs `swarm run file` to its end; with `sample_mem`, samples memory every 200 ms.
+pub fn swarm_run(file: &Path, out: &Path, sample_mem: bool) -> Result<(RunFigures, Option<MemFigures>)> {
+    let _ = std::fs::remove_dir_all(out);
+    let s = swarm_scenario::load(file)?;
+    let n = s.ugvs.len() + 1;
+    let args = vec![
+        "run".into(),
+        file.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "-q".into(),
+    ];
+    let t0 = Instant::now();
+    let mut child = spawn(&sibling_exe("swarm")?, &args, &[])?;
+    let pid = child.id();
+    let mut samples: Vec<Sample> = Vec::new();
+    let status = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if sample_mem {
+            let kids = children_of(pid);
+            if kids.len() == n + 1 {
+                let mut world = None;
+                let mut vehicles = Vec::with_capacity(n);
+                for k in kids {
+                    let Some(m) = mem(k) else { continue };
+                    if comm(k) == "world" {
+                        world = Some(m);
+                    } else {
+                        vehicles.push(m);
+                    }
+                }
+                if let (Some(world), true) = (world, vehicles.len() == n) {
+                    samples.push(Sample { world, vehicles });
+                }
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        } else {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    if !status.success() {
+        return Err(anyhow!("`swarm run {}` failed: {status}", file.display()));
+    }
+    let text = std::fs::read_to_string(out.join("metrics.json")).context("metrics.json")?;
+    let m: swarm_world::Metrics = serde_json::from_str(&text).context("metrics.json")?;
+    let figures = RunFigures {
+        scenario: m.scenario.clone(),
+        vehicles: n,
+        success: m.success,
+        sim_time_s: m.sim_time_s,
+        ticks: m.ticks,
+        wall_s,
+        realtime_factor: m.sim_time_s / wall_s,
+        ticks_per_s: m.ticks as f64 / wall_s,
+    };
+    let memf = if samples.is_empty() {
+        None
+    } else {
+        let mid = &samples[samples.len() / 2];
+        let nv = mid.vehicles.len() as f64;
+        Some(MemFigures {
+            scenario: m.scenario,
+            vehicles: n,
+            samples: samples.len(),
+            world: mid.world,
+            vehicle_pss_mean_kib: mid.vehicles.iter().map(|v| v.pss_kib as f64).sum::<f64>() / nv,
+            vehicle_pss_max_kib: mid.vehicles.iter().map(|v| v.pss_kib).max().unwrap_or(0),
+            vehicle_rss_mean_kib: mid.vehicles.iter().map(|v| v.rss_kib as f64).sum::<f64>() / nv,
+            vehicle_private_mean_kib: mid.vehicles.iter().map(|v| v.private_kib as f64).sum::<f64>() / nv,
+        })
+    };
+    Ok((figures, memf))
+}

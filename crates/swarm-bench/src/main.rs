@@ -1,0 +1,182 @@
+//! `swarm-bench`: the benchmarks of swarm, in one run on one machine (see the README's
+//! "Benchmarks" section; `scripts/bench.sh` builds everything and runs this).
+//!
+//! 1. latency of swarm's world → vehicle → world path (lockstep, realtime) against a
+//!    real `swarm-vehicle` with a trivial controller;
+//! 2. the same round trip over bare iceoryx2 (pub/sub + event) and a Unix socket;
+//! 3. lockstep scaling at N vehicle processes: the real world loop with trivial and real
+//!    controllers beside a bare iceoryx2 lockstep loop, plus the in-process compute;
+//! 4. the real-time factor of each thesis scenario (`swarm run`, lockstep);
+//! 5. memory (PSS) of the world and vehicle processes during a run.
+//!
+//! Prints a table and writes `results.json` and `results.md` into the output directory.
+
+mod bare;
+mod common;
+mod e2e;
+mod report;
+mod scaling;
+mod swarm_lat;
+mod uds;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "swarm-bench",
+    about = "Benchmarks of swarm: IPC latency, lockstep scaling, real-time factors, memory"
+)]
+struct Cli {
+    #[command(subcommand)]
+    child: Option<Child>,
+    /// A short run (about a quarter of the samples and ticks) to check that everything works.
+    #[arg(long)]
+    quick: bool,
+    /// Where results.json / results.md go (default: runs/bench-<unix time>/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Sections to run, comma-separated: latency, scaling, thesis, memory.
+    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,memory")]
+    only: Vec<String>,
+    /// Vehicle-process counts of the scaling section.
+    #[arg(long, value_delimiter = ',', default_value = "4,16,64,256")]
+    ns: Vec<usize>,
+    /// Vehicle-process counts of the memory section.
+    #[arg(long, value_delimiter = ',', default_value = "16,256")]
+    mem_ns: Vec<usize>,
+    /// The thesis scenarios.
+    #[arg(long, default_value = "configs/thesis")]
+    configs: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum Child {
+    /// (internal) a bare iceoryx2 child.
+    #[command(hide = true)]
+    BareChild { prefix: String, index: usize },
+    /// (internal) a Unix-socket ping-pong child.
+    #[command(hide = true)]
+    UdsChild { path: String },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match &cli.child {
+        Some(Child::BareChild { prefix, index }) => bare::child(prefix, *index),
+        Some(Child::UdsChild { path }) => uds::child(path),
+        None => run(&cli),
+    };
+    if let Err(e) = r {
+        eprintln!("swarm-bench: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: &Cli) -> Result<()> {
+    let started = Instant::now();
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let out = cli
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/bench-{stamp}")));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let tmp = out.join("work");
+    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
+    let want = |s: &str| cli.only.iter().any(|o| o == s);
+    let mut res = report::Results::new(cli.quick, stamp);
+
+    if want("latency") {
+        // The vehicle's scenario: kinematic-5 (50 Hz: in realtime the period is the
+        // vehicle's own control timer, so the realtime test takes 20 s).
+        let mut s = swarm_scenario::default_scenario();
+        s.name = "bench-latency".into();
+        let file = scaling::write_scenario(&s, &tmp)?;
+        step("latency: swarm lockstep");
+        res.latency.push(swarm_lat::run(&file, false, q(20_000), 500)?);
+        step("latency: swarm realtime (50 Hz)");
+        res.latency.push(swarm_lat::run(&file, true, q(1_000), 25)?);
+        step("latency: bare iceoryx2 ping-pong");
+        res.bare_pingpong = Some(bare::lockstep(1, q(20_000), 500)?);
+        step("latency: Unix socket ping-pong");
+        res.uds_pingpong = Some(uds::pingpong(q(20_000), 500)?);
+    }
+
+    if want("scaling") {
+        for &n in &cli.ns {
+            let ticks = q(match n {
+                0..=8 => 3000,
+                9..=32 => 2000,
+                33..=128 => 1000,
+                _ => 400,
+            });
+            let warmup = 50;
+            let s = scaling::scenario(n, ticks + warmup + 1, 1);
+            let file = scaling::write_scenario(&s, &tmp)?;
+            step(&format!("scaling N={n}: bare iceoryx2"));
+            res.bare_scaling.push(bare::lockstep(n, ticks, warmup)?);
+            step(&format!("scaling N={n}: swarm, trivial controllers"));
+            res.swarm_scaling.push(scaling::swarm(&s, &file, true, warmup)?);
+            step(&format!("scaling N={n}: swarm, real controllers"));
+            res.swarm_scaling.push(scaling::swarm(&s, &file, false, warmup)?);
+            step(&format!("scaling N={n}: in-process compute"));
+            res.compute.push(scaling::compute(&s, ticks)?);
+        }
+    }
+
+    if want("thesis") {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&cli.configs)
+            .with_context(|| format!("reading {}", cli.configs.display()))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        for f in files {
+            step(&format!("thesis: swarm run {}", f.display()));
+            let name = f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let (fig, _) = e2e::swarm_run(&f, &tmp.join(format!("thesis-{name}")), false)?;
+            res.thesis.push(fig);
+        }
+    }
+
+    if want("memory") {
+        for &n in &cli.mem_ns {
+            let ticks = q(if n > 64 { 500 } else { 1000 });
+            let mut s = scaling::scenario(n, ticks, 1);
+            s.name = format!("bench-mem-{n}");
+            let file = scaling::write_scenario(&s, &tmp)?;
+            step(&format!("memory N={n}: swarm run (real controllers)"));
+            let (fig, m) = e2e::swarm_run(&file, &tmp.join(format!("mem-{n}")), true)?;
+            res.e2e.push(fig);
+            if let Some(m) = m {
+                res.memory.push(m);
+            }
+        }
+    }
+
+    res.total_s = started.elapsed().as_secs_f64();
+    let md = report::markdown(&res);
+    print!("\n{md}");
+    std::fs::write(out.join("results.md"), &md)?;
+    std::fs::write(out.join("results.json"), serde_json::to_string_pretty(&res)?)?;
+    let _ = std::fs::remove_dir_all(&tmp);
+    eprintln!(
+        "swarm-bench: done in {:.0} s; results in {}/results.{{md,json}}",
+        res.total_s,
+        out.display()
+    );
+    Ok(())
+}
+
+fn step(what: &str) {
+    eprintln!("swarm-bench: {what}");
+}

@@ -1,0 +1,337 @@
+//! The results of one bench run: a serde struct (results.json) and its markdown tables
+//! (results.md, printed too), with the targets they are read against.
+
+use crate::bare::BareResult;
+use crate::common::Pcts;
+use crate::e2e::{MemFigures, RunFigures};
+use crate::scaling::{Compute, SwarmScaling};
+use crate::swarm_lat::SwarmLatency;
+use serde::Serialize;
+use std::fmt::Write;
+
+#[derive(Debug, Serialize)]
+pub struct Machine {
+    pub cpu: String,
+    pub cores: usize,
+    pub kernel: String,
+}
+
+impl Machine {
+    fn probe() -> Self {
+        let cpu = std::process::Command::new("lscpu")
+            .output()
+            .ok()
+            .and_then(|o| {
+                String::from_utf8_lossy(&o.stdout)
+                    .lines()
+                    .find_map(|l| l.strip_prefix("Model name:").map(|v| v.trim().to_string()))
+            })
+            .unwrap_or_else(|| "unknown".into());
+        let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+            .map(|s| s.trim().to_string())
+            .unwrap_or_default();
+        Self {
+            cpu,
+            cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
+            kernel,
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct Results {
+    pub machine: Machine,
+    pub unix_time: u64,
+    pub quick: bool,
+    pub total_s: f64,
+    pub latency: Vec<SwarmLatency>,
+    pub bare_pingpong: Option<BareResult>,
+    pub uds_pingpong: Option<BareResult>,
+    pub bare_scaling: Vec<BareResult>,
+    pub swarm_scaling: Vec<SwarmScaling>,
+    pub compute: Vec<Compute>,
+    pub thesis: Vec<RunFigures>,
+    pub e2e: Vec<RunFigures>,
+    pub memory: Vec<MemFigures>,
+}
+
+impl Results {
+    pub fn new(quick: bool, unix_time: u64) -> Self {
+        Self {
+            machine: Machine::probe(),
+            unix_time,
+            quick,
+            total_s: 0.0,
+            latency: Vec::new(),
+            bare_pingpong: None,
+            uds_pingpong: None,
+            bare_scaling: Vec::new(),
+            swarm_scaling: Vec::new(),
+            compute: Vec::new(),
+            thesis: Vec::new(),
+            e2e: Vec::new(),
+            memory: Vec::new(),
+        }
+    }
+}
+
+fn f(x: f64) -> String {
+    if !x.is_finite() {
+        "-".into()
+    } else if x >= 100.0 {
+        format!("{x:.0}")
+    } else if x >= 10.0 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.2}")
+    }
+}
+
+fn row(md: &mut String, what: &str, mode: &str, p: &Pcts) {
+    let _ = writeln!(
+        md,
+        "| {what} | {mode} | {} | {} | {} | {} |",
+        f(p.p50_us),
+        f(p.p99_us),
+        f(p.p999_us),
+        p.n
+    );
+}
+
+fn mib(kib: f64) -> String {
+    format!("{:.2}", kib / 1024.0)
+}
+
+fn verdict(ok: bool) -> &'static str {
+    if ok {
+        "met"
+    } else {
+        "**missed**"
+    }
+}
+
+pub fn markdown(r: &Results) -> String {
+    let mut md = String::new();
+    let m = &r.machine;
+    let _ = writeln!(
+        md,
+        "Machine: {}, {} cores (`nproc`), Linux {}.{}\n",
+        m.cpu,
+        m.cores,
+        m.kernel,
+        if r.quick { " Quick run (`--quick`)." } else { "" }
+    );
+
+    if !r.latency.is_empty() || r.bare_pingpong.is_some() {
+        md += "#### Latency (µs)\n\n";
+        md += "| path | mode | p50 | p99 | p99.9 | samples |\n|---|---|---|---|---|---|\n";
+        for l in &r.latency {
+            row(&mut md, "swarm world → vehicle → world", &l.mode, &l.round_trip);
+            row(&mut md, "  swarm world → vehicle", &l.mode, &l.to_vehicle);
+            row(&mut md, "  swarm vehicle → world", &l.mode, &l.to_world);
+            if let Some(p) = &l.publish_late {
+                row(&mut md, "  world tick lateness vs wall clock", &l.mode, p);
+            }
+        }
+        if let Some(b) = &r.bare_pingpong {
+            row(
+                &mut md,
+                "bare iceoryx2 pub/sub + event round trip",
+                "ping-pong",
+                &b.tick,
+            );
+            row(&mut md, "  bare iceoryx2 one way out", "ping-pong", &b.to_child);
+            row(&mut md, "  bare iceoryx2 one way back", "ping-pong", &b.to_world);
+        }
+        if let Some(u) = &r.uds_pingpong {
+            row(&mut md, "Unix stream socket round trip", "ping-pong", &u.tick);
+        }
+        md += "\n";
+        if let (Some(l), Some(b)) = (r.latency.iter().find(|l| l.mode == "lockstep"), &r.bare_pingpong) {
+            let _ = writeln!(
+                md,
+                "Round trip swarm lockstep / bare iceoryx2: p50 {:.2}×, p99 {:.2}×, p99.9 {:.2}× \
+                 ({} B in, 64 B back, one vehicle, blocking waits on both sides).\n",
+                l.round_trip.p50_us / b.tick.p50_us,
+                l.round_trip.p99_us / b.tick.p99_us,
+                l.round_trip.p999_us / b.tick.p999_us,
+                l.input_bytes
+            );
+        }
+    }
+
+    if !r.bare_scaling.is_empty() {
+        md += "#### Lockstep scaling (N vehicle processes, tick time in µs)\n\n";
+        md += "| N | bare ticks/s | bare p50 / p99 | swarm trivial ticks/s | trivial p50 / p99 | ratio (p50, 1/ticks·s⁻¹) | swarm real ticks/s | real p50 / p99 | real × real time @ 50 Hz |\n";
+        md += "|---|---|---|---|---|---|---|---|---|\n";
+        for b in &r.bare_scaling {
+            let t = r
+                .swarm_scaling
+                .iter()
+                .find(|s| s.n == b.n && s.controllers == "trivial");
+            let re = r.swarm_scaling.iter().find(|s| s.n == b.n && s.controllers == "real");
+            let cell = |s: Option<&SwarmScaling>| {
+                s.map(|s| (f(s.ticks_per_s), format!("{} / {}", f(s.tick.p50_us), f(s.tick.p99_us))))
+                    .unwrap_or_else(|| ("-".into(), "-".into()))
+            };
+            let (tt, tp) = cell(t);
+            let (rt, rp) = cell(re);
+            let ratio = t
+                .map(|t| {
+                    format!(
+                        "{:.2}× / {:.2}×",
+                        t.tick.p50_us / b.tick.p50_us,
+                        b.ticks_per_s / t.ticks_per_s
+                    )
+                })
+                .unwrap_or_else(|| "-".into());
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} / {} | {tt} | {tp} | {ratio} | {rt} | {rp} | {} |",
+                b.n,
+                f(b.ticks_per_s),
+                f(b.tick.p50_us),
+                f(b.tick.p99_us),
+                re.map(|s| f(s.realtime_factor)).unwrap_or_else(|| "-".into())
+            );
+        }
+        md += "\n";
+        if !r.compute.is_empty() {
+            md += "Where a tick goes (µs per tick; in-process compute, one core, no IPC; \
+                   IPC per vehicle = (tick p50 − world compute) / N):\n\n";
+            md += "| N | bare p50 per vehicle | world, trivial answers | of which `advance` | trivial: IPC per vehicle | world, real answers | agents (sum) | real: IPC + agents per vehicle |\n|---|---|---|---|---|---|---|---|\n";
+            for c in &r.compute {
+                let b = r.bare_scaling.iter().find(|b| b.n == c.n);
+                let t = r
+                    .swarm_scaling
+                    .iter()
+                    .find(|s| s.n == c.n && s.controllers == "trivial");
+                let re = r.swarm_scaling.iter().find(|s| s.n == c.n && s.controllers == "real");
+                let n = c.n as f64;
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                    c.n,
+                    b.map(|b| f(b.tick.p50_us / n)).unwrap_or_else(|| "-".into()),
+                    f(c.world_trivial_us),
+                    f(c.advance_trivial_us),
+                    t.map(|t| f((t.tick.p50_us - c.world_trivial_us) / n))
+                        .unwrap_or_else(|| "-".into()),
+                    f(c.world_real_us),
+                    f(c.agents_real_us),
+                    re.map(|t| f((t.tick.p50_us - c.world_real_us) / n))
+                        .unwrap_or_else(|| "-".into()),
+                );
+            }
+            md += "\n";
+        }
+    }
+
+    if !r.thesis.is_empty() {
+        md += "#### Thesis scenarios, `swarm run` in lockstep (wall time includes start-up)\n\n";
+        md += "| scenario | processes | sim time s | ticks | wall s | × real time | success |\n|---|---|---|---|---|---|---|\n";
+        for t in &r.thesis {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.1} | {} | {:.2} | {} | {} |",
+                t.scenario,
+                t.vehicles + 1,
+                t.sim_time_s,
+                t.ticks,
+                t.wall_s,
+                f(t.realtime_factor),
+                t.success
+            );
+        }
+        md += "\n";
+    }
+
+    if !r.e2e.is_empty() {
+        md += "#### Memory during `swarm run` (real controllers, random starts; MiB)\n\n";
+        md += "| N | sim s | wall s | × real time | world PSS | vehicle PSS mean / max | vehicle RSS mean | vehicle private mean |\n|---|---|---|---|---|---|---|---|\n";
+        for e in &r.e2e {
+            let mm = r.memory.iter().find(|m| m.vehicles == e.vehicles);
+            let (w, pss, rss, pv) = mm
+                .map(|m| {
+                    (
+                        mib(m.world.pss_kib as f64),
+                        format!(
+                            "{} / {}",
+                            mib(m.vehicle_pss_mean_kib),
+                            mib(m.vehicle_pss_max_kib as f64)
+                        ),
+                        mib(m.vehicle_rss_mean_kib),
+                        mib(m.vehicle_private_mean_kib),
+                    )
+                })
+                .unwrap_or_else(|| ("-".into(), "-".into(), "-".into(), "-".into()));
+            let _ = writeln!(
+                md,
+                "| {} | {:.1} | {:.2} | {} | {w} | {pss} | {rss} | {pv} |",
+                e.vehicles,
+                e.sim_time_s,
+                e.wall_s,
+                f(e.realtime_factor)
+            );
+        }
+        md += "\n";
+    }
+
+    // Targets.
+    let mut tg = String::new();
+    for b in &r.bare_scaling {
+        if let Some(t) = r
+            .swarm_scaling
+            .iter()
+            .find(|s| s.n == b.n && s.controllers == "trivial")
+        {
+            let ratio = t.tick.p50_us / b.tick.p50_us;
+            let _ = writeln!(
+                tg,
+                "| swarm lockstep tick ≤ 1.3× bare iceoryx2, N = {} | {ratio:.2}× (p50) | {} |",
+                b.n,
+                verdict(ratio <= 1.3)
+            );
+        }
+    }
+    if let Some(k) = r.thesis.iter().find(|t| t.scenario == "kinematic-5") {
+        let _ = writeln!(
+            tg,
+            "| kinematic-5 ≥ 100× real time in lockstep | {}× | {} |",
+            f(k.realtime_factor),
+            verdict(k.realtime_factor >= 100.0)
+        );
+    }
+    if let Some(s) = r.swarm_scaling.iter().find(|s| s.n == 256 && s.controllers == "real") {
+        let _ = writeln!(
+            tg,
+            "| 256 vehicle processes at 50 Hz ≥ 5× real time (world loop, real controllers) | {}× | {} |",
+            f(s.realtime_factor),
+            verdict(s.realtime_factor >= 5.0)
+        );
+    }
+    if let Some(e) = r.e2e.iter().find(|e| e.vehicles == 256) {
+        let _ = writeln!(
+            tg,
+            "| 256 vehicle processes at 50 Hz ≥ 5× real time (`swarm run`, start-up included) | {}× | {} |",
+            f(e.realtime_factor),
+            verdict(e.realtime_factor >= 5.0)
+        );
+    }
+    for mm in &r.memory {
+        let max = mm.vehicle_pss_max_kib as f64 / 1024.0;
+        let _ = writeln!(
+            tg,
+            "| each vehicle ≤ 8 MiB PSS, N = {} | max {max:.2} MiB | {} |",
+            mm.vehicles,
+            verdict(max <= 8.0)
+        );
+    }
+    if !tg.is_empty() {
+        md += "#### Targets\n\n| target | figure | |\n|---|---|---|\n";
+        md += &tg;
+        md += "\n";
+    }
+    let _ = writeln!(md, "Total bench time {:.0} s.", r.total_s);
+    md
+}

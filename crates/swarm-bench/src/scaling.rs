@@ -1,0 +1,274 @@
+//! Lockstep scaling: the real world loop (`swarm_ipc::world_loop::run` over
+//! `WorldPorts`, in this process) against N real `swarm-vehicle` processes, trivial or
+//! real controllers, timed per tick through the loop's `Observer::tick` hook (called once
+//! after every tick, so the interval between two calls is one whole tick: publish to every
+//! vehicle, wait for every reply, apply, advance). Plus the in-process cost of the world
+//! alone and of the agents, to split a tick into IPC and compute.
+
+use crate::common::{sibling_exe, spawn, Hist, Pcts, Procs};
+use anyhow::{Context, Result};
+use serde::Serialize;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+use swarm_ipc::world_loop::{self, Pacing, WorldOptions, WorldPorts};
+use swarm_model::agent::ModelKind;
+use swarm_model::VehicleId;
+use swarm_scenario::{Scenario, UgvStart};
+use swarm_world::runner::Observer;
+use swarm_world::vehicle::{Command, VehicleOutput};
+use swarm_world::world::TrajectoryRow;
+use swarm_world::World;
+
+/// A lockstep scenario with `n` vehicle processes (the UAV and n − 1 UGVs) that runs
+/// exactly `ticks` ticks: `random_starts(Kinematic, n − 1, seed)`, topped up when its
+/// 1.2 rad sector cannot hold that many UGVs 1 m apart (it gives up after 100 000 tries;
+/// at n − 1 = 255 it places fewer), with more UGVs on arcs beyond 14 m, 1.2 m apart.
+pub fn scenario(n: usize, ticks: u64, seed: u64) -> Scenario {
+    let want = n.saturating_sub(1).max(1);
+    let mut s = swarm_scenario::random_starts(ModelKind::Kinematic, want, seed);
+    let mut ring = 0;
+    while s.ugvs.len() < want {
+        let r = 15.0 + 1.2 * ring as f64;
+        let per = (2.0 * std::f64::consts::PI * r / 1.2).floor() as usize;
+        for k in 0..per {
+            if s.ugvs.len() >= want {
+                break;
+            }
+            let a = 2.0 * std::f64::consts::PI * k as f64 / per as f64;
+            s.ugvs.push(UgvStart {
+                x_m: r * a.cos(),
+                y_m: r * a.sin(),
+                heading_deg: (a.to_degrees() + 180.0) % 360.0 - 180.0,
+            });
+        }
+        ring += 1;
+    }
+    s.name = format!("bench-{n}");
+    s.time.time_limit_s = ticks as f64 * s.time.dt_s();
+    s.time.stop_on_formation = false;
+    s.time.hold_s = s.time.hold_s.min(s.time.time_limit_s / 2.0);
+    s
+}
+
+/// Writes `s` where a vehicle process can load it.
+pub fn write_scenario(s: &Scenario, dir: &Path) -> Result<std::path::PathBuf> {
+    std::fs::create_dir_all(dir)?;
+    let p = dir.join(format!("{}.toml", s.name));
+    std::fs::write(&p, s.to_toml()).with_context(|| format!("writing {}", p.display()))?;
+    // It must load back as what we run.
+    swarm_scenario::load(&p).with_context(|| format!("{} does not load", p.display()))?;
+    Ok(p)
+}
+
+struct TickTimer {
+    last: Option<Instant>,
+    count: u64,
+    warmup: u64,
+    hist: Hist,
+    first_recorded: Option<Instant>,
+}
+
+impl Observer for TickTimer {
+    fn rows(&mut self, _rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn tick(&mut self, _world: &World) {
+        let now = Instant::now();
+        if let Some(last) = self.last {
+            if self.count > self.warmup {
+                self.hist.record(now - last);
+            } else if self.count == self.warmup {
+                self.first_recorded = Some(last);
+            }
+        }
+        self.last = Some(now);
+        self.count += 1;
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SwarmScaling {
+    pub n: usize,
+    pub controllers: String,
+    pub ticks: u64,
+    /// Ticks per wall second over the recorded ticks.
+    pub ticks_per_s: f64,
+    pub realtime_factor: f64,
+    pub tick: Pcts,
+    /// Spawn of N vehicle processes until all connected.
+    pub startup_s: f64,
+}
+
+/// Runs the world loop for `s` against its vehicle processes.
+pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<SwarmScaling> {
+    let n = s.ugvs.len() + 1;
+    let mut procs = Procs::new();
+    let mut ports = WorldPorts::create(&procs.prefix, n)?;
+    let exe = sibling_exe("swarm-vehicle")?;
+    let env: &[(&str, &str)] = if trivial {
+        &[("SWARM_TRIVIAL_CONTROLLER", "1")]
+    } else {
+        &[]
+    };
+    let t0 = Instant::now();
+    for i in 0..n as u16 {
+        let args = vec![
+            VehicleId::from_index(i).name(),
+            "--prefix".into(),
+            procs.prefix.clone(),
+            "--scenario".into(),
+            file.display().to_string(),
+            "--mode".into(),
+            "lockstep".into(),
+            "--world-pid".into(),
+            std::process::id().to_string(),
+            "--connect-timeout-s".into(),
+            "120".into(),
+        ];
+        procs.kids.push(spawn(&exe, &args, env)?);
+    }
+    let shutdown = AtomicBool::new(false);
+    ports.wait_for_vehicles(Duration::from_secs(180), &shutdown)?;
+    let startup_s = t0.elapsed().as_secs_f64();
+    let opts = WorldOptions {
+        pacing: Pacing::Lockstep,
+        startup_timeout: Duration::from_secs(180),
+        reply_timeout: Duration::from_secs(60),
+        ..WorldOptions::default()
+    };
+    let mut timer = TickTimer {
+        last: None,
+        count: 0,
+        warmup,
+        hist: Hist::new()?,
+        first_recorded: None,
+    };
+    let m = world_loop::run(s, &mut ports, &opts, &shutdown, &mut timer)?;
+    let end = timer.last.unwrap_or_else(Instant::now);
+    let recorded = timer.hist.len();
+    let wall = timer
+        .first_recorded
+        .map(|t| (end - t).as_secs_f64())
+        .unwrap_or(f64::NAN);
+    ports.stop_all();
+    procs.finish(Duration::from_secs(10));
+    let ticks_per_s = recorded as f64 / wall;
+    let _ = m;
+    Ok(SwarmScaling {
+        n,
+        controllers: if trivial { "trivial" } else { "real" }.into(),
+        ticks: recorded,
+        ticks_per_s,
+        realtime_factor: ticks_per_s * s.time.dt_s(),
+        tick: timer.hist.pcts(),
+        startup_s,
+    })
+}
+
+/// What one tick costs in this process without any IPC: the world alone (inputs,
+/// applying answers, advancing: physics, contacts, formation figures) with every vehicle
+/// answering nothing new, and the real agents stepped in sequence.
+#[derive(Debug, Clone, Serialize)]
+pub struct Compute {
+    pub n: usize,
+    pub ticks: u64,
+    /// World only, trivial answers: `input` + `apply` per vehicle, then `advance`.
+    pub world_trivial_us: f64,
+    /// Of which `advance` (physics substeps with contact checks, formation figures).
+    pub advance_trivial_us: f64,
+    /// World with the real agents' answers (radio traffic included), without the agents.
+    pub world_real_us: f64,
+    /// Of which `input` (the radio handing out due messages) …
+    pub input_real_us: f64,
+    /// … and `apply` (the radio taking every recipient's copy of what was sent).
+    pub apply_real_us: f64,
+    /// Radio copies sent per tick (all recipients).
+    pub radio_sends_per_tick: f64,
+    /// Every agent's `step`, summed.
+    pub agents_real_us: f64,
+}
+
+pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
+    let n = s.ugvs.len() + 1;
+    // Trivial: the answers the trivial vehicle processes give (a command of the other
+    // kind, which the world ignores; no radio).
+    let mut w = World::new(s);
+    let mut t_world = Duration::ZERO;
+    let mut t_adv = Duration::ZERO;
+    let mut k = 0;
+    while k < ticks {
+        let t0 = Instant::now();
+        for i in 0..n as u16 {
+            let id = VehicleId::from_index(i);
+            let input = w.input(id);
+            let out = VehicleOutput {
+                command: match input.own {
+                    swarm_world::vehicle::OwnState::Uav(_) => Command::Ugv(swarm_model::unicycle::UgvCommand::STOP),
+                    swarm_world::vehicle::OwnState::Ugv(_) => Command::Uav([0.0; 4]),
+                },
+                outbox: Vec::new(),
+            };
+            w.apply(id, &out);
+        }
+        let t1 = Instant::now();
+        let end = w.advance();
+        let t2 = Instant::now();
+        t_world += t2 - t0;
+        t_adv += t2 - t1;
+        k += 1;
+        if end.is_some() {
+            break;
+        }
+    }
+    let per = |d: Duration, k: u64| d.as_secs_f64() * 1e6 / k.max(1) as f64;
+    let (world_trivial_us, advance_trivial_us) = (per(t_world, k), per(t_adv, k));
+    // Real agents.
+    let mut vehicles = swarm_world::runner::build_vehicles(s)?;
+    let mut w = World::new(s);
+    let dt = w.dt_s();
+    let mut t_world = Duration::ZERO;
+    let mut t_agents = Duration::ZERO;
+    let mut t_input = Duration::ZERO;
+    let mut t_apply = Duration::ZERO;
+    let mut k = 0;
+    while k < ticks {
+        for (i, v) in vehicles.iter_mut().enumerate() {
+            let id = VehicleId::from_index(i as u16);
+            let t0 = Instant::now();
+            let input = w.input(id);
+            let t1 = Instant::now();
+            let out = v.step(dt, &input);
+            let t2 = Instant::now();
+            w.apply(id, &out);
+            let t3 = Instant::now();
+            t_world += (t1 - t0) + (t3 - t2);
+            t_input += t1 - t0;
+            t_apply += t3 - t2;
+            t_agents += t2 - t1;
+        }
+        let t0 = Instant::now();
+        let end = w.advance();
+        t_world += t0.elapsed();
+        k += 1;
+        if end.is_some() {
+            break;
+        }
+    }
+    Ok(Compute {
+        n,
+        ticks: k,
+        world_trivial_us,
+        advance_trivial_us,
+        world_real_us: per(t_world, k),
+        input_real_us: per(t_input, k),
+        apply_real_us: per(t_apply, k),
+        radio_sends_per_tick: w.metrics("bench", swarm_world::EndReason::TimeLimit)
+            .links
+            .values()
+            .map(|l| l.sent as f64)
+            .sum::<f64>()
+            / k.max(1) as f64,
+        agents_real_us: per(t_agents, k),
+    })
+}

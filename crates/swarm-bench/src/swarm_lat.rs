@@ -1,0 +1,253 @@
+//! Latency of swarm's world → vehicle → world path, against a real `swarm-vehicle`
+//! process (trivial controller: `SWARM_TRIVIAL_CONTROLLER=1`, so its answer costs no
+//! agent time) running the real vehicle loop. The world side here creates the very
+//! services `swarm_ipc::world_loop::WorldPorts` creates (same names, wire types and
+//! limits) and publishes the same way (loan a slice, write the `InHeader` with
+//! `sent_mono_ns`, the inbox, send, notify), but also reads the reply's
+//! `OutHeader::sent_mono_ns`, which `WorldPorts` keeps to itself. Each input carries a
+//! 4-message inbox (what a UGV of kinematic-5 receives on a status tick): 384 bytes.
+
+use crate::common::{ix, sibling_exe, since, spawn, Hist, Pcts, Procs};
+use anyhow::{anyhow, Result};
+use iceoryx2::prelude::*;
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use swarm_ipc::clock::mono_ns;
+use swarm_model::quadrotor::QuadState;
+use swarm_model::radio::{Delivery, Payload, Phase};
+use swarm_model::Vector2;
+use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
+use swarm_world::vehicle::{OwnState, VehicleInput};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SwarmLatency {
+    pub mode: String,
+    pub samples: u64,
+    /// World's send stamp → world has the reply (world → vehicle → world).
+    pub round_trip: Pcts,
+    /// World's send stamp → the vehicle's reply stamp (includes, in realtime, the wait
+    /// for the vehicle's own control timer).
+    pub to_vehicle: Pcts,
+    /// The vehicle's reply stamp → world has it.
+    pub to_world: Pcts,
+    pub input_bytes: usize,
+    /// Realtime: how late the world published each tick against its wall-clock due time
+    /// (the world waits with the listener's timed wait, a socket timeout in jiffies).
+    pub publish_late: Option<Pcts>,
+}
+
+const INBOX: usize = 4;
+
+/// `realtime`: the vehicle runs its own control timer at the scenario's rate and the
+/// world publishes on the wall clock at the same rate; `samples` replies are recorded.
+pub fn run(scenario_file: &Path, realtime: bool, samples: u64, warmup: u64) -> Result<SwarmLatency> {
+    let s = swarm_scenario::load(scenario_file)?;
+    let n_vehicles = s.ugvs.len() + 1;
+    let mut procs = Procs::new();
+    let cfg = swarm_ipc::config(&procs.prefix)?;
+    let node = swarm_ipc::node(&cfg, "world")?;
+    let capacity = swarm_ipc::radio_capacity(n_vehicles);
+    let name = ServiceName::new(&swarm_wire::input_service(0)).map_err(ix("name"))?;
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireRadio]>()
+        .user_header::<InHeader>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(3)
+        .subscriber_max_buffer_size(4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(ix("create input service"))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(3)
+        .create()
+        .map_err(ix("create input event"))?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(capacity)
+        .max_loaned_samples(2)
+        .create()
+        .map_err(ix("input publisher"))?;
+    let notifier = event.notifier_builder().create().map_err(ix("input notifier"))?;
+    // The output service sized as for the whole scenario, as the world sizes it.
+    let out_name = ServiceName::new(swarm_wire::OUTPUT_SERVICE).map_err(ix("name"))?;
+    let out_service = node
+        .service_builder(&out_name)
+        .publish_subscribe::<[WireRadio]>()
+        .user_header::<OutHeader>()
+        .max_publishers(n_vehicles)
+        .max_subscribers(1)
+        .max_nodes(n_vehicles + 2)
+        .subscriber_max_buffer_size(4 * n_vehicles + 4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(ix("create output service"))?;
+    let out_event = node
+        .service_builder(&out_name)
+        .event()
+        .max_notifiers(n_vehicles)
+        .max_listeners(1)
+        .max_nodes(n_vehicles + 2)
+        .create()
+        .map_err(ix("create output event"))?;
+    let sub = out_service
+        .subscriber_builder()
+        .buffer_size(4 * n_vehicles + 4)
+        .create()
+        .map_err(ix("output subscriber"))?;
+    let listener = out_event.listener_builder().create().map_err(ix("output listener"))?;
+
+    let args = vec![
+        "uav-0".to_string(),
+        "--prefix".into(),
+        procs.prefix.clone(),
+        "--scenario".into(),
+        scenario_file.display().to_string(),
+        "--mode".into(),
+        if realtime { "realtime" } else { "lockstep" }.into(),
+        "--world-pid".into(),
+        std::process::id().to_string(),
+        "--connect-timeout-s".into(),
+        "30".into(),
+    ];
+    procs.kids.push(spawn(
+        &sibling_exe("swarm-vehicle")?,
+        &args,
+        &[("SWARM_TRIVIAL_CONTROLLER", "1")],
+    )?);
+    let t0 = Instant::now();
+    while service.dynamic_config().number_of_subscribers() < 1
+        || out_service.dynamic_config().number_of_publishers() < 1
+    {
+        procs.check_alive()?;
+        if t0.elapsed() > Duration::from_secs(30) {
+            return Err(anyhow!("swarm-vehicle did not connect"));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+
+    // A UAV state and a 4-message inbox, encoded the way the world encodes them.
+    let inbox: Vec<WireRadio> = (0..INBOX as u16)
+        .map(|k| {
+            swarm_wire::encode_delivery(&Delivery {
+                sender: k + 1,
+                sent_s: 0.1,
+                delivered_s: 0.2,
+                payload: Payload::UgvStatus {
+                    pos: Vector2::new(1.0, 2.0),
+                    vel: Vector2::new(0.1, 0.2),
+                    phase: Phase::Waiting,
+                },
+            })
+        })
+        .collect();
+    let publish = |tick: u64| -> Result<u64> {
+        let input = VehicleInput {
+            tick,
+            t_s: tick as f64 * s.time.dt_s(),
+            own: OwnState::Uav(QuadState::default()),
+            inbox: Vec::new(),
+        };
+        let mut header = swarm_wire::encode_input_header(&input, 0);
+        header.n_inbox = inbox.len() as u32;
+        let mut sample = publisher.loan_slice_uninit(inbox.len()).map_err(ix("loan input"))?;
+        let sent = mono_ns();
+        header.sent_mono_ns = sent;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(&inbox);
+        sample.send().map_err(ix("send input"))?;
+        notifier
+            .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+            .map_err(ix("notify input"))?;
+        Ok(sent)
+    };
+
+    let mut rt = Hist::new()?;
+    let mut to_v = Hist::new()?;
+    let mut to_w = Hist::new()?;
+    let total = warmup + samples;
+    let mut late = None;
+    if !realtime {
+        for tick in 0..total {
+            let sent = publish(tick)?;
+            let deadline = Instant::now() + Duration::from_secs(10);
+            'wait: loop {
+                while let Some(r) = sub.receive().map_err(ix("receive reply"))? {
+                    let now = mono_ns();
+                    let h = *r.user_header();
+                    if h.tick == tick {
+                        if tick >= warmup {
+                            rt.record_ns(since(now, sent));
+                            to_v.record_ns(since(h.sent_mono_ns, sent));
+                            to_w.record_ns(since(now, h.sent_mono_ns));
+                        }
+                        break 'wait;
+                    }
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    procs.check_alive()?;
+                    return Err(anyhow!("no reply to tick {tick}"));
+                }
+                swarm_ipc::wait_at_most(&listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
+            }
+        }
+    } else {
+        let period = Duration::from_secs_f64(s.time.dt_s());
+        let mut sent_at: Vec<u64> = Vec::new();
+        let mut late_h = Hist::new()?;
+        let start = Instant::now();
+        let mut tick = 0u64;
+        let deadline = start + period * (2 * total as u32 + 100) + Duration::from_secs(5);
+        while rt.len() < samples {
+            if Instant::now() >= deadline {
+                return Err(anyhow!("realtime: only {} replies", rt.len()));
+            }
+            if tick >= warmup {
+                late_h.record(Instant::now().saturating_duration_since(start + period * tick as u32));
+            }
+            sent_at.push(publish(tick)?);
+            let due = start + period * (tick as u32 + 1);
+            tick += 1;
+            loop {
+                while let Some(r) = sub.receive().map_err(ix("receive reply"))? {
+                    let now = mono_ns();
+                    let h = *r.user_header();
+                    if h.tick < warmup {
+                        continue;
+                    }
+                    if let Some(&sent) = sent_at.get(h.tick as usize) {
+                        rt.record_ns(since(now, sent));
+                        to_v.record_ns(since(h.sent_mono_ns, sent));
+                        to_w.record_ns(since(now, h.sent_mono_ns));
+                    }
+                }
+                let now = Instant::now();
+                if now >= due {
+                    break;
+                }
+                swarm_ipc::wait_at_most(&listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
+            }
+        }
+        late = Some(late_h.pcts());
+    }
+    let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
+    procs.finish(Duration::from_secs(5));
+    Ok(SwarmLatency {
+        mode: if realtime { "realtime" } else { "lockstep" }.into(),
+        samples: rt.len(),
+        round_trip: rt.pcts(),
+        to_vehicle: to_v.pcts(),
+        to_world: to_w.pcts(),
+        input_bytes: std::mem::size_of::<InHeader>() + INBOX * std::mem::size_of::<WireRadio>(),
+        publish_late: late,
+    })
+}

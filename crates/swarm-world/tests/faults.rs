@@ -1,0 +1,121 @@
+//! Scheduled faults in the in-process runner (the same world code as the processes):
+//! re-formation after a kill, freeze, crash with restart, the restart limit, losing the
+//! UAV, sensor and actuator faults.
+
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use swarm_model::radio::Phase;
+use swarm_world::runner::Collect;
+use swarm_world::{run_in_process, EndReason, Metrics};
+
+fn run(name: &str) -> (Metrics, Collect) {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs/faults")
+        .join(format!("{name}.toml"));
+    let s = swarm_scenario::load(&p).expect("scenario loads");
+    let mut c = Collect::default();
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut c).expect("run");
+    println!("{name}: {}", serde_json::to_string(&m).expect("json"));
+    (m, c)
+}
+
+#[test]
+fn a_ugv_killed_at_30_s_leaves_four_evenly_spaced_around_its_body() {
+    let (m, c) = run("kinematic-5-kill-ugv2");
+    assert!(m.success, "{m:?}");
+    assert_eq!(m.n_ugvs_alive, 4);
+    // SPEC figures with n = 4 (the metrics use 360°/n of the live UGVs)
+    assert!(m.spacing_error_max_deg <= 5.0 && m.radius_error_max_m <= 0.05 * 1.7 && m.heading_error_max_deg <= 5.0);
+    // never overlapping anything, the dead body included
+    assert_eq!(m.overlaps, 0);
+    assert!(m.min_separation_m > 0.0);
+    assert!(m
+        .events
+        .iter()
+        .any(|e| e.vehicle == "ugv-2" && e.event == "kill" && (e.t_s - 30.0).abs() < 1e-9));
+    // the dead body did not move after 30 s
+    let after: Vec<_> = c.0.iter().filter(|r| r.id.name() == "ugv-2" && r.t_s >= 30.1).collect();
+    assert!(after.len() > 10 && after.iter().all(|r| !r.alive));
+    assert!(after.windows(2).all(|w| w[0].pos == w[1].pos), "the dead body moved");
+}
+
+#[test]
+fn a_ugv_frozen_for_5_s_rejoins_and_the_formation_succeeds() {
+    let (m, c) = run("kinematic-5-freeze-ugv1");
+    assert!(m.success, "{m:?}");
+    assert_eq!(m.n_ugvs_alive, 5);
+    let ev: Vec<_> = m
+        .events
+        .iter()
+        .map(|e| (e.t_s, e.vehicle.as_str(), e.event.as_str()))
+        .collect();
+    assert_eq!(ev, [(20.0, "ugv-1", "freeze"), (25.0, "ugv-1", "resume")]);
+    // frozen: the motor watchdog stopped its wheels within command_timeout_s
+    let frozen: Vec<_> =
+        c.0.iter()
+            .filter(|r| r.id.name() == "ugv-1" && r.t_s > 20.3 && r.t_s < 25.0)
+            .collect();
+    assert!(!frozen.is_empty() && frozen.iter().all(|r| r.speed_mps == 0.0));
+}
+
+#[test]
+fn a_crashed_ugv_restarts_and_rejoins() {
+    let (m, _) = run("kinematic-5-crash-restart");
+    assert!(m.success, "{m:?}");
+    assert!(m.events.iter().any(|e| e.event == "restart" && e.vehicle == "ugv-0"));
+}
+
+#[test]
+fn the_restart_limit_is_honoured_then_the_run_fails_clearly() {
+    let (m, _) = run("kinematic-5-crash-limit");
+    assert!(!m.success);
+    assert_eq!(m.end_reason, EndReason::Failed);
+    let why = m.failure.as_deref().unwrap_or("");
+    assert!(why.contains("ugv-0") && why.contains("restart limit is 3"), "{why}");
+    assert_eq!(m.events.iter().filter(|e| e.event == "restart").count(), 3);
+    assert_eq!(m.events.iter().filter(|e| e.event == "crash").count(), 4);
+}
+
+#[test]
+fn losing_the_uav_before_t_halts_the_ugvs_safely() {
+    let (m, c) = run("kinematic-5-uav-dies");
+    assert!(!m.success);
+    assert_eq!(m.overlaps, 0);
+    let last_t = c.0.last().map(|r| r.t_s).unwrap_or(0.0);
+    let last: Vec<_> =
+        c.0.iter()
+            .filter(|r| r.t_s == last_t && r.id.name().starts_with("ugv"))
+            .collect();
+    assert_eq!(last.len(), 5);
+    for r in last {
+        assert_eq!(r.phase, Some(Phase::Halted), "{r:?}");
+        assert_eq!(r.speed_mps, 0.0);
+    }
+}
+
+#[test]
+fn sensor_and_actuator_faults_apply_and_the_swarm_copes() {
+    let (m, c) = run("kinematic-5-sensor-actuator");
+    assert!(m.success, "{m:?}");
+    let names: Vec<_> = m.events.iter().map(|e| e.event.as_str()).collect();
+    assert_eq!(names, ["motor", "sensor_noise", "stuck_wheel"]);
+    // the stuck left wheel at 0 m/s: u1 = u_R/2 and u2 = u_R/(2 L_G) while it lasts, so
+    // the body can only pivot about that wheel: u1 = L_G·u2 (L_G = 0.1 m)
+    let stuck: Vec<_> =
+        c.0.iter()
+            .filter(|r| r.id.name() == "ugv-1" && r.t_s > 10.05 && r.t_s < 12.95)
+            .collect();
+    assert!(stuck.len() > 10);
+    assert!(stuck.iter().any(|r| r.speed_mps.abs() > 0.01), "it tried to move");
+    for r in &stuck {
+        assert!((r.speed_mps - 0.1 * r.turn_radps).abs() < 1e-9, "{r:?}");
+    }
+    let free: Vec<_> =
+        c.0.iter()
+            .filter(|r| r.id.name() == "ugv-1" && r.t_s > 5.0 && r.t_s < 9.9)
+            .collect();
+    assert!(
+        free.iter().any(|r| (r.speed_mps - 0.1 * r.turn_radps).abs() > 1e-3),
+        "not stuck before"
+    );
+}

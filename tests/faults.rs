@@ -1,0 +1,161 @@
+//! Fault injection across real OS processes: the world schedules the faults in sim
+//! time, the supervisor sends the signals (SIGKILL, SIGSTOP/SIGCONT) and restarts crashed
+//! vehicles; a lockstep run with faults is still the in-process run byte for byte.
+
+mod common;
+
+use common::*;
+use std::process::Stdio;
+use std::time::Duration;
+
+fn faults(name: &str) -> String {
+    repo()
+        .join("configs/faults")
+        .join(format!("{name}.toml"))
+        .display()
+        .to_string()
+}
+
+fn run_both(name: &str) -> (std::path::PathBuf, serde_json::Value) {
+    let dir = out_dir(&format!("faults-{name}"));
+    let dir_in = out_dir(&format!("faults-{name}-inproc"));
+    let _ = swarm()
+        .args(["run", &faults(name), "-q", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let _ = swarm()
+        .args([
+            "run",
+            &faults(name),
+            "-q",
+            "--in-process",
+            "--out",
+            dir_in.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(a == b, "{name}: processes and in-process runs differ");
+    let m = metrics(&dir);
+    println!("{name}: {m}");
+    (dir, m)
+}
+
+fn record<'a>(procs: &'a [serde_json::Value], name: &str) -> Vec<&'a serde_json::Value> {
+    procs.iter().filter(|p| p["name"] == name).collect()
+}
+
+#[test]
+fn kill_ugv2_at_30_s_the_four_others_reform() {
+    let (dir, m) = run_both("kinematic-5-kill-ugv2");
+    assert_eq!(m["success"], true);
+    assert_eq!(m["n_ugvs_alive"], 4);
+    assert_eq!(m["overlaps"], 0);
+    assert!(m["spacing_error_max_deg"].as_f64().unwrap() <= 5.0);
+    let procs = processes(&dir);
+    let ugv2 = record(&procs, "ugv-2");
+    assert_eq!(ugv2.len(), 1);
+    assert_eq!(ugv2[0]["signal"], 9);
+    assert_eq!(ugv2[0]["by_fault"], true);
+}
+
+#[test]
+fn a_frozen_ugv_is_stopped_and_continued_and_rejoins() {
+    let (dir, m) = run_both("kinematic-5-freeze-ugv1");
+    assert_eq!(m["success"], true);
+    let procs = processes(&dir);
+    assert!(procs.iter().all(|p| p["exit_code"] == 0), "{procs:?}");
+}
+
+#[test]
+fn a_crashed_ugv_is_restarted_and_rejoins() {
+    let (dir, m) = run_both("kinematic-5-crash-restart");
+    assert_eq!(m["success"], true);
+    let procs = processes(&dir);
+    let ugv0 = record(&procs, "ugv-0");
+    assert_eq!(ugv0.len(), 2, "{ugv0:?}");
+    assert_eq!(ugv0[0]["by_fault"], true);
+    assert_eq!(ugv0[1]["exit_code"], 0);
+    assert_ne!(ugv0[0]["pid"], ugv0[1]["pid"]);
+}
+
+#[test]
+fn past_the_restart_limit_the_run_fails_with_a_clear_message() {
+    let dir = out_dir("faults-limit");
+    let out = swarm()
+        .args([
+            "run",
+            &faults("kinematic-5-crash-limit"),
+            "-q",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("ugv-0 crashed 4 times") && err.contains("restart limit is 3"),
+        "{err}"
+    );
+    let m = metrics(&dir);
+    assert_eq!(m["end_reason"], "failed");
+    assert_eq!(record(&processes(&dir), "ugv-0").len(), 4, "three restarts");
+}
+
+#[test]
+fn a_vehicle_stopped_by_hand_is_noticed_within_two_periods_and_recovers() {
+    // realtime: the world notices silence on the wall clock
+    let dir = out_dir("silent");
+    let mut child = swarm()
+        .args([
+            "run",
+            "tests/data/short.toml",
+            "--mode",
+            "realtime",
+            "-q",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let sup = child.id() as i32;
+    let mut ugv = None;
+    assert!(wait_for(Duration::from_secs(10), || {
+        ugv = children_of(sup).into_iter().find(|p| comm(*p) == "ugv-1");
+        ugv.is_some() && trajectory_rows(&dir) > 0
+    }));
+    let pid = ugv.unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    unsafe {
+        libc::kill(pid, libc::SIGSTOP);
+    }
+    std::thread::sleep(Duration::from_millis(600));
+    unsafe {
+        libc::kill(pid, libc::SIGCONT);
+    }
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    let m = metrics(&dir);
+    let ev: Vec<(f64, String)> = m["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["vehicle"] == "ugv-1")
+        .map(|e| (e["t_s"].as_f64().unwrap(), e["event"].as_str().unwrap().to_string()))
+        .collect();
+    println!("{ev:?}");
+    // Pairs of silent → recovered (a loaded machine may add short ones of its own). The
+    // SIGSTOP of 0.6 s wall ≈ 0.6 s sim in realtime, noticed after 2 periods (40 ms):
+    // one episode lasts about 0.56 s.
+    let gaps: Vec<f64> = ev
+        .windows(2)
+        .filter(|w| w[0].1 == "silent" && w[1].1 == "recovered")
+        .map(|w| w[1].0 - w[0].0)
+        .collect();
+    assert!(gaps.iter().any(|g| *g > 0.3 && *g < 0.8), "episodes {gaps:?}");
+    assert_eq!(m["success"], true, "{m}");
+}

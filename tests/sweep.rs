@@ -1,0 +1,309 @@
+//! End-to-end tests of `swarm sweep`: the real binary runs the smoke sweep
+//! (configs/sweeps/smoke.toml, 8 short lockstep runs, each a world and three vehicle
+//! processes) and the files it writes are checked.
+
+mod common;
+
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+
+fn smoke() -> String {
+    repo().join("configs/sweeps/smoke.toml").display().to_string()
+}
+
+fn sweep(args: &[&str]) -> Output {
+    swarm()
+        .arg("sweep")
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run swarm sweep")
+}
+
+fn sweep_ok(args: &[&str]) -> String {
+    let out = sweep(args);
+    assert!(
+        out.status.success(),
+        "swarm sweep {args:?} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// A minimal well-formedness check of an SVG file: an `<svg>` root and balanced tags.
+fn check_svg(text: &str) {
+    let mut stack: Vec<String> = Vec::new();
+    let mut rest = text.trim();
+    let mut roots = 0;
+    let mut elements = 0;
+    while let Some(open) = rest.find('<') {
+        let close = rest[open..].find('>').expect("unclosed tag") + open;
+        let tag = &rest[open + 1..close];
+        rest = &rest[close + 1..];
+        if tag.starts_with('?') || tag.starts_with('!') {
+            continue;
+        }
+        elements += 1;
+        if let Some(name) = tag.strip_prefix('/') {
+            let top = stack.pop().expect("closing tag without an opening one");
+            assert_eq!(top, name.trim(), "mismatched tags");
+            continue;
+        }
+        let name = tag
+            .split_whitespace()
+            .next()
+            .unwrap_or("")
+            .trim_end_matches('/')
+            .to_string();
+        if stack.is_empty() {
+            assert_eq!(name, "svg", "the root element must be <svg>");
+            roots += 1;
+        }
+        if !tag.ends_with('/') {
+            stack.push(name);
+        }
+    }
+    assert!(stack.is_empty(), "unclosed elements: {stack:?}");
+    assert_eq!(roots, 1);
+    assert!(rest.trim().is_empty(), "text after the root element");
+    assert!(elements > 50, "only {elements} elements");
+}
+
+fn run_dir(out: &Path, name: &str) -> PathBuf {
+    out.join("runs").join(name)
+}
+
+#[test]
+fn smoke_sweep_writes_its_results_reproducibly_and_resumes() {
+    let a = out_dir("sweep-a");
+    let b = out_dir("sweep-b");
+    let (a_s, b_s) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let stdout = sweep_ok(&[&smoke(), "--out", a_s, "--jobs", "2", "-q"]);
+    assert!(stdout.contains("resumed 0 of 8 runs"), "{stdout}");
+
+    // results.csv: a header and 8 rows in grid order then seed, all of one width.
+    let csv = read(&a.join("results.csv"));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 9, "{csv}");
+    let head: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(
+        head[..14],
+        [
+            "cell",
+            "radio.uav_to_ugv.loss",
+            "radio.uav_to_ugv.delay_s",
+            "seed",
+            "status",
+            "success",
+            "time_to_formation_s",
+            "radius_error_max_m",
+            "spacing_error_max_deg",
+            "heading_error_max_deg",
+            "min_separation_m",
+            "sent",
+            "delivered",
+            "dropped",
+        ]
+    );
+    for k in [
+        "uav_to_ugv.sent",
+        "uav_to_ugv.dropped",
+        "ugv_to_ugv.delivered",
+        "end_reason",
+    ] {
+        assert!(head.contains(&k), "no column {k}: {head:?}");
+    }
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines[1..].iter().map(|l| l.split(',').collect()).collect();
+    let expect = [
+        ("0", "0.2"),
+        ("0", "0.2"),
+        ("0", "0.6"),
+        ("0", "0.6"),
+        ("0.3", "0.2"),
+        ("0.3", "0.2"),
+        ("0.3", "0.6"),
+        ("0.3", "0.6"),
+    ];
+    for (i, (r, (loss, delay))) in rows.iter().zip(expect).enumerate() {
+        assert_eq!(r.len(), head.len(), "row {i}: {r:?}");
+        assert_eq!((r[1], r[2]), (loss, delay), "row {i}");
+        assert_eq!(r[3], if i % 2 == 0 { "1" } else { "2" }, "row {i}");
+        assert_eq!(r[col("status")], "ok");
+        let sent: u64 = r[col("sent")].parse().unwrap();
+        let delivered: u64 = r[col("delivered")].parse().unwrap();
+        let dropped: u64 = r[col("dropped")].parse().unwrap();
+        assert_eq!(sent, delivered + dropped, "row {i}");
+        let uav_dropped: u64 = r[col("uav_to_ugv.dropped")].parse().unwrap();
+        assert_eq!(
+            uav_dropped > 0,
+            loss != "0",
+            "row {i}: loss {loss}, dropped {uav_dropped}"
+        );
+        // each run is a normal run directory
+        let dir = run_dir(&a, &format!("{}-s{}", r[0], r[3]));
+        for f in ["scenario.toml", "metrics.json", "trajectory.csv", "processes.json"] {
+            assert!(dir.join(f).is_file(), "{}/{f}", dir.display());
+        }
+        assert_eq!(processes(&dir).len(), 4, "world + uav + 2 ugvs");
+        let m = metrics(&dir);
+        assert_eq!(m["seed"].as_u64().unwrap().to_string(), r[3]);
+        assert_eq!(m["success"].to_string(), r[col("success")]);
+    }
+    let summary = read(&a.join("summary.md"));
+    assert!(
+        summary.contains("| `radio.uav_to_ugv.loss` | `radio.uav_to_ugv.delay_s` | success |"),
+        "{summary}"
+    );
+    assert_eq!(
+        summary.lines().filter(|l| l.starts_with("| 0")).count(),
+        4 + 2,
+        "{summary}"
+    );
+    let svg = read(&a.join("plot.svg"));
+    check_svg(&svg);
+    assert!(svg.contains("success rate") && svg.contains("median time to formation"));
+
+    // Again on the same directory: nothing is rerun, the same files come out.
+    let probe = run_dir(&a, "00_loss=0_delay_s=0.2-s1").join("metrics.json");
+    let mtime = std::fs::metadata(&probe).unwrap().modified().unwrap();
+    let stdout = sweep_ok(&[&smoke(), "--out", a_s, "-q"]);
+    assert!(
+        stdout.contains("resumed 8 of 8 runs") && stdout.contains("ran 0"),
+        "{stdout}"
+    );
+    assert_eq!(std::fs::metadata(&probe).unwrap().modified().unwrap(), mtime);
+    assert_eq!(read(&a.join("results.csv")), csv);
+
+    // A run without metrics, and one whose resolved scenario changed, are run again.
+    std::fs::remove_file(run_dir(&a, "01_loss=0_delay_s=0.6-s2").join("metrics.json")).unwrap();
+    let changed = run_dir(&a, "03_loss=0.3_delay_s=0.6-s1").join("scenario.toml");
+    std::fs::write(&changed, read(&changed).replace("seed = 1", "seed = 99")).unwrap();
+    let stdout = sweep_ok(&[&smoke(), "--out", a_s, "-q"]);
+    assert!(
+        stdout.contains("resumed 6 of 8 runs") && stdout.contains("ran 2"),
+        "{stdout}"
+    );
+    assert_eq!(read(&a.join("results.csv")), csv);
+
+    // A fresh directory, one run at a time: byte-identical results.
+    let stdout = sweep_ok(&[&smoke(), "--out", b_s, "--jobs", "1", "-q"]);
+    assert!(stdout.contains("resumed 0 of 8 runs"), "{stdout}");
+    assert_eq!(
+        read(&b.join("results.csv")),
+        csv,
+        "results.csv differs between two sweeps"
+    );
+    assert_eq!(read(&b.join("summary.md")), summary);
+    assert_eq!(read(&b.join("plot.svg")), svg);
+}
+
+/// Writes a sweep file over tests/data/short.toml with `body` (parameters and the like).
+fn sweep_file(dir: &Path, name: &str, body: &str) -> String {
+    std::fs::create_dir_all(dir).unwrap();
+    let scenario = repo().join("tests/data/short.toml");
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &p,
+        format!("name = \"{name}\"\nscenario = \"{}\"\n{body}\n", scenario.display()),
+    )
+    .unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn invalid_sweeps_exit_2_naming_the_parameter_before_any_run() {
+    let dir = out_dir("sweep-invalid");
+    let cases = [
+        (
+            "seeds = 2\n[[parameters]]\npath = \"radio.uav_to_ugv.loss_typo\"\nvalues = [0.1]",
+            "radio.uav_to_ugv.loss_typo",
+        ),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"radio.uav_to_ugv.loss\"\nvalues = [0.1, 1.5]",
+            "radio.uav_to_ugv.loss",
+        ),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"ugvs.7.x_m\"\nvalues = [1.0]",
+            "ugvs.7.x_m",
+        ),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"faults.0.at_s\"\nvalues = [1.0]",
+            "faults.0.at_s",
+        ),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"n_ugvs\"\nvalues = [2, 2.5]",
+            "n_ugvs",
+        ),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"model\"\nvalues = [\"holonomic\"]",
+            "model",
+        ),
+        ("seeds = 0", "seeds"),
+        ("seeds = [1, 1]", "seeds"),
+        ("seeds = 2\nseedz = 3", "seedz"),
+        (
+            "seeds = 2\n[[parameters]]\npath = \"time.time_limit_s\"\nvalue = [1.0]",
+            "value",
+        ),
+    ];
+    for (i, (body, needle)) in cases.iter().enumerate() {
+        let f = sweep_file(&dir, &format!("bad-{i}"), body);
+        let out_dir = dir.join(format!("out-{i}"));
+        let out = sweep(&[&f, "--out", out_dir.to_str().unwrap(), "-q"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "case {i}: {err}");
+        assert!(
+            err.contains(needle),
+            "case {i}: the message does not name `{needle}`: {err}"
+        );
+        assert!(!out_dir.exists(), "case {i}: something ran");
+    }
+}
+
+#[test]
+fn n_ugvs_and_model_are_swept() {
+    let dir = out_dir("sweep-n");
+    let f = sweep_file(
+        &dir,
+        "n-model",
+        "seeds = [4]\n[time]\n\n[[parameters]]\npath = \"model\"\nvalues = [\"kinematic\", \"dynamic\"]\n\
+         [[parameters]]\npath = \"n_ugvs\"\nvalues = [2, 3]",
+    );
+    // `[time]` is not a field of a sweep file
+    let out = sweep(&[&f, "--out", dir.join("x").to_str().unwrap(), "-q"]);
+    assert_eq!(out.status.code(), Some(2));
+    let f = sweep_file(
+        &dir,
+        "n-model",
+        "seeds = [4]\n[[parameters]]\npath = \"model\"\nvalues = [\"kinematic\", \"dynamic\"]\n\
+         [[parameters]]\npath = \"n_ugvs\"\nvalues = [2, 3]",
+    );
+    let out = dir.join("out");
+    sweep_ok(&[&f, "--out", out.to_str().unwrap(), "-q"]);
+    let csv = read(&out.join("results.csv"));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 5, "{csv}");
+    let head: Vec<&str> = lines[0].split(',').collect();
+    let alive = head.iter().position(|h| *h == "n_ugvs_alive").unwrap();
+    for (l, (model, n)) in lines[1..].iter().zip([
+        ("kinematic", "2"),
+        ("kinematic", "3"),
+        ("dynamic", "2"),
+        ("dynamic", "3"),
+    ]) {
+        let r: Vec<&str> = l.split(',').collect();
+        assert_eq!((r[1], r[2], r[alive]), (model, n, n), "{l}");
+        let dir = run_dir(&out, &format!("{}-s4", r[0]));
+        let m = metrics(&dir);
+        assert_eq!(m["model"], model);
+        assert_eq!(m["n_ugvs"].to_string(), n);
+        assert_eq!(processes(&dir).len(), 2 + n.parse::<usize>().unwrap());
+    }
+}
