@@ -52,6 +52,17 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     Ok(cfg)
 }
 
+/// Writes `dir/config/iceoryx2.toml`, the run's iceoryx2 configuration, so that
+/// iceoryx2's own command line (`iox2`, crate `iceoryx2-cli`, which reads
+/// `./config/iceoryx2.toml`) lists the run's services and nodes when started in `dir`.
+pub fn write_cli_config(prefix: &str, dir: &std::path::Path) -> Result<(), IpcError> {
+    let cfg = config(prefix)?;
+    let text = toml::to_string_pretty(&cfg).map_err(|e| IpcError::Iox(format!("config: {e}")))?;
+    std::fs::create_dir_all(dir.join("config"))?;
+    std::fs::write(dir.join("config/iceoryx2.toml"), text)?;
+    Ok(())
+}
+
 /// A fresh prefix for a run started by process `pid`: `swarm_<pid>_<nonce>_`. The pid
 /// lets a later run recognise the leftovers of a supervisor that was SIGKILLed.
 pub fn new_prefix(pid: u32, nonce: u64) -> String {

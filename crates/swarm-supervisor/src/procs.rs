@@ -150,6 +150,8 @@ pub fn run_processes(
         .unwrap_or(0)
         .wrapping_add(RUNS.fetch_add(1, Ordering::Relaxed) << 48);
     let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
+    // `cd <run dir> && iox2 service list` shows this run's services
+    swarm_ipc::write_cli_config(&prefix, dir).map_err(|e| SwarmError::Runtime(e.into()))?;
     let world_exe = sibling_exe("swarm-world")?;
     let vehicle_exe = sibling_exe("swarm-vehicle")?;
     let mut procs: Vec<Proc> = Vec::new();

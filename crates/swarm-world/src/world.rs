@@ -111,6 +111,9 @@ impl TrajectoryRow {
     }
 }
 
+/// From this many UGVs on, contacts are checked by sort-and-sweep instead of every pair.
+const SWEEP_MIN_UGVS: usize = 16;
+
 pub struct World {
     s: Scenario,
     dt_s: f64,
@@ -383,33 +386,90 @@ impl World {
         None
     }
 
+    /// Contacts and the smallest gap, after every physics substep. Below
+    /// [`SWEEP_MIN_UGVS`] UGVs every pair is checked; above, a sort-and-sweep on x checks
+    /// only the UGV pairs close enough to matter, with exactly the same results (figures,
+    /// overlap counts and contact flags bit for bit; see [`World::check_contacts_sweep`]).
     fn check_contacts(&mut self) {
+        let n = self.ugvs.len();
+        let nb = n + self.s.obstacles.len();
+        // The sweep needs a finite smallest gap and no UGV pair in contact now.
+        let ugv_contact = (0..n).any(|i| {
+            self.in_contact[i * nb + i + 1..i * nb + n]
+                .iter()
+                .fold(false, |a, &c| a | c)
+        });
+        if n < SWEEP_MIN_UGVS || !self.min_gap_m.is_finite() || ugv_contact {
+            for i in 0..n {
+                for j in (i + 1)..nb {
+                    self.check_pair(i, j);
+                }
+            }
+        } else {
+            self.check_contacts_sweep();
+        }
+    }
+
+    /// The sort-and-sweep check. A UGV pair changes something only when its gap falls below
+    /// max(min_gap_m, 0): a new smallest gap or a contact (no UGV pair is in contact on
+    /// entry, so a pair not checked keeps the `false` flag the full check would give it).
+    /// Such a pair's centres are at most `reach` apart in x and in y (with a margin far
+    /// above rounding), so sorting by x and stopping at `reach` finds every one of them;
+    /// each is evaluated by the same [`World::check_pair`] as the full check, and the
+    /// results do not depend on the order of the pairs. UGV–obstacle pairs are all checked.
+    fn check_contacts_sweep(&mut self) {
         let r = self.s.ugv.body.radius_m;
         let n = self.ugvs.len();
         let nb = n + self.s.obstacles.len();
-        for i in 0..n {
-            let pi = Vector2::new(self.ugvs[i].state.x_m, self.ugvs[i].state.y_m);
-            for j in (i + 1)..nb {
-                let (pj, rj) = if j < n {
-                    (Vector2::new(self.ugvs[j].state.x_m, self.ugvs[j].state.y_m), r)
-                } else {
-                    let o = &self.s.obstacles[j - n];
-                    (Vector2::new(o.x_m, o.y_m), o.radius_m)
-                };
-                let gap = (pi - pj).norm() - r - rj;
-                if gap < self.min_gap_m {
-                    self.min_gap_m = gap;
+        let reach = (self.min_gap_m.max(0.0) + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
+        let mut order: Vec<(f64, usize)> = self.ugvs.iter().enumerate().map(|(i, u)| (u.state.x_m, i)).collect();
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        for a in 0..n {
+            let (xa, ia) = order[a];
+            for b in (a + 1)..n {
+                let (xb, ib) = order[b];
+                // (NaN or infinite coordinates stop or skip here; their gap would be NaN
+                // or infinite, which changes nothing in the full check either.)
+                if !(xb - xa <= reach) {
+                    break;
                 }
-                let c = &mut self.in_contact[i * nb + j];
-                if gap < 0.0 {
-                    if !*c {
-                        *c = true;
-                        self.overlaps += 1;
-                    }
-                } else {
-                    *c = false;
+                if !((self.ugvs[ia].state.y_m - self.ugvs[ib].state.y_m).abs() <= reach) {
+                    continue;
                 }
+                self.check_pair(ia.min(ib), ia.max(ib));
             }
+        }
+        for i in 0..n {
+            for j in n..nb {
+                self.check_pair(i, j);
+            }
+        }
+    }
+
+    /// One pair of bodies, UGV `i` and body `j` > `i` (a UGV, or obstacle `j - n`).
+    fn check_pair(&mut self, i: usize, j: usize) {
+        let r = self.s.ugv.body.radius_m;
+        let n = self.ugvs.len();
+        let nb = n + self.s.obstacles.len();
+        let pi = Vector2::new(self.ugvs[i].state.x_m, self.ugvs[i].state.y_m);
+        let (pj, rj) = if j < n {
+            (Vector2::new(self.ugvs[j].state.x_m, self.ugvs[j].state.y_m), r)
+        } else {
+            let o = &self.s.obstacles[j - n];
+            (Vector2::new(o.x_m, o.y_m), o.radius_m)
+        };
+        let gap = (pi - pj).norm() - r - rj;
+        if gap < self.min_gap_m {
+            self.min_gap_m = gap;
+        }
+        let c = &mut self.in_contact[i * nb + j];
+        if gap < 0.0 {
+            if !*c {
+                *c = true;
+                self.overlaps += 1;
+            }
+        } else {
+            *c = false;
         }
     }
 
