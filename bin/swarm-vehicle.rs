@@ -38,18 +38,43 @@ struct Args {
     /// current state on the first input.
     #[arg(long)]
     rejoin: bool,
+    /// Where profile, trace and live files go (default: the current directory).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Measure this process; write profile-<name>-<pid>.json at exit.
+    #[arg(long)]
+    profile: bool,
+    /// Record a timeline; write trace-<name>-<pid>.json at exit.
+    #[arg(long)]
+    trace: bool,
+    /// Rewrite live-<name>.json every 0.5 s (`swarm top`).
+    #[arg(long)]
+    live: bool,
 }
 
 fn main() {
     let args = Args::parse();
     swarm_ipc::set_process_name(&args.name);
-    if let Err(e) = run(&args) {
+    let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
+        name: args.name.clone(),
+        role: "vehicle".into(),
+        mode: args.mode.clone(),
+        dir: args.run_dir.clone().unwrap_or_else(|| PathBuf::from(".")),
+        profile: args.profile,
+        trace: args.trace,
+        live: args.live,
+    });
+    let r = run(&args, &mut probe);
+    if let Err(e) = probe.finish() {
+        eprintln!("{}: writing the profile: {e}", args.name);
+    }
+    if let Err(e) = r {
         eprintln!("{}: {e:#}", args.name);
         std::process::exit(1);
     }
 }
 
-fn run(args: &Args) -> anyhow::Result<()> {
+fn run(args: &Args, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
     let id = VehicleId::parse(&args.name)
         .with_context(|| format!("`{}` is not a vehicle name (uav-0, ugv-0, ugv-1, …)", args.name))?;
     let shutdown = Arc::new(AtomicBool::new(false));
@@ -87,6 +112,6 @@ fn run(args: &Args) -> anyhow::Result<()> {
         world_pid: args.world_pid,
         rejoin: args.rejoin,
     };
-    vehicle_loop::run(&s, &args.prefix, id, vehicle, &opts, &shutdown)?;
+    vehicle_loop::run_profiled(&s, &args.prefix, id, vehicle, &opts, &shutdown, probe)?;
     Ok(())
 }

@@ -32,6 +32,15 @@ struct Args {
     /// Seconds the vehicles get to connect.
     #[arg(long, default_value_t = 20.0)]
     startup_timeout_s: f64,
+    /// Measure this process; write profile-world-<pid>.json into the run directory at exit.
+    #[arg(long)]
+    profile: bool,
+    /// Record a timeline; write trace-world-<pid>.json into the run directory at exit.
+    #[arg(long)]
+    trace: bool,
+    /// Rewrite live-world.json in the run directory every 0.5 s (`swarm top`).
+    #[arg(long)]
+    live: bool,
 }
 
 struct Reporter<'a> {
@@ -62,15 +71,27 @@ impl Observer for Reporter<'_> {
 fn main() {
     let args = Args::parse();
     swarm_ipc::set_process_name("world");
+    let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
+        name: "world".into(),
+        role: "world".into(),
+        mode: args.mode.clone(),
+        dir: args.run_dir.clone(),
+        profile: args.profile,
+        trace: args.trace,
+        live: args.live,
+    });
     // SAFETY: getppid has no preconditions.
     let parent = unsafe { libc::getppid() };
-    let code = match run(&args) {
+    let code = match run(&args, &mut probe) {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("world: {e:#}");
             1
         }
     };
+    if let Err(e) = probe.finish() {
+        eprintln!("world: writing the profile: {e}");
+    }
     // The supervisor normally cleans up. If it died (SIGKILL), the world is the last of
     // the run: its vehicles died with the supervisor, so remove what they left.
     // SAFETY: as above.
@@ -81,7 +102,7 @@ fn main() {
     std::process::exit(code);
 }
 
-fn run(args: &Args) -> anyhow::Result<()> {
+fn run(args: &Args, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
     let shutdown = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
@@ -109,7 +130,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
             dir: &mut dir,
             last: 0.0,
         };
-        world_loop::run(&s, &mut ports, &opts, &shutdown, &mut rep)
+        world_loop::run_profiled(&s, &mut ports, &opts, &shutdown, &mut rep, probe)
     };
     match result {
         Ok(m) => {

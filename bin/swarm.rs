@@ -47,6 +47,29 @@ enum Command {
         /// No progress bar or summary.
         #[arg(long, short)]
         quiet: bool,
+        /// Every process measures itself (loop timing, compute, waits, IPC latency, radio
+        /// message age, CPU, context switches, memory): writes profile.json and prints a
+        /// table at the end. Implies --live.
+        #[arg(long)]
+        profile: bool,
+        /// Write trace.json, a timeline of every process (Perfetto, chrome://tracing).
+        #[arg(long)]
+        trace: bool,
+        /// Every process writes its live status for `swarm top` every 0.5 s.
+        #[arg(long)]
+        live: bool,
+    },
+    /// Live view of a running run's processes (rate, lag, CPU, phase); the run must be
+    /// started with --live or --profile.
+    Top {
+        /// The run directory (default: the newest one under runs/ with live status).
+        run_dir: Option<PathBuf>,
+        /// Print the table once and exit.
+        #[arg(long)]
+        once: bool,
+        /// Seconds between redraws.
+        #[arg(long, default_value_t = 0.5)]
+        interval_s: f64,
     },
     /// Run a grid of scenario parameters × seeds, several runs at a time (see
     /// configs/sweeps/); finished runs in --out are not run again.
@@ -75,6 +98,9 @@ fn main() {
             out,
             in_process,
             quiet,
+            profile,
+            trace,
+            live,
         } => {
             let shutdown = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -94,13 +120,28 @@ fn main() {
                 in_process,
                 quiet,
             };
-            match swarm_supervisor::run(&req, &shutdown) {
-                Ok((m, dir)) => {
+            let instr = swarm_supervisor::Instrument { profile, trace, live };
+            match swarm_supervisor::run_with(&req, &instr, &shutdown) {
+                Ok((m, dir, prof)) => {
                     if !quiet {
                         print!("{}", swarm_supervisor::summary(&m, &dir));
+                        if let Some(p) = prof {
+                            print!("{}", swarm_profile::report::table(&p));
+                        }
                     }
                     swarm_supervisor::EXIT_OK
                 }
+                Err(e) => report(&e),
+            }
+        }
+        Command::Top {
+            run_dir,
+            once,
+            interval_s,
+        } => {
+            let every = std::time::Duration::from_secs_f64(interval_s.clamp(0.05, 60.0));
+            match swarm_supervisor::top(run_dir.as_deref(), once, every) {
+                Ok(()) => swarm_supervisor::EXIT_OK,
                 Err(e) => report(&e),
             }
         }

@@ -214,7 +214,11 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
 /// The child side: answer every sample at once, stop on the stop event or when the
 /// bench is gone.
 pub fn child(prefix: &str, index: usize) -> Result<()> {
-    let cfg = swarm_ipc::config(prefix)?;
+    let mut cfg = swarm_ipc::config(prefix)?;
+    if std::env::var("SWBENCH_NO_DEAD_NODE_CLEANUP").is_ok() {
+        cfg.global.node.cleanup_dead_nodes_on_creation = false;
+        cfg.global.service.cleanup_dead_nodes_on_open = false;
+    }
     let node = swarm_ipc::node(&cfg, &format!("bare-{index}"))?;
     let name = sn(&in_name(index))?;
     let out = sn(OUT_NAME)?;

@@ -40,7 +40,7 @@ struct Sample {
     vehicles: Vec<Mem>,
 }
 
-/// Runs `swarm run file` to its end; with `sample_mem`, samples memory every 200 ms.
+/// Runs `swarm run file` to its end; with `sample_mem`, samples memory every 50 ms.
 pub fn swarm_run(file: &Path, out: &Path, sample_mem: bool) -> Result<(RunFigures, Option<MemFigures>)> {
     let _ = std::fs::remove_dir_all(out);
     let s = swarm_scenario::load(file)?;
@@ -77,7 +77,7 @@ pub fn swarm_run(file: &Path, out: &Path, sample_mem: bool) -> Result<(RunFigure
                     samples.push(Sample { world, vehicles });
                 }
             }
-            std::thread::sleep(Duration::from_millis(200));
+            std::thread::sleep(Duration::from_millis(50));
         } else {
             std::thread::sleep(Duration::from_millis(2));
         }

@@ -38,7 +38,8 @@ struct Cli {
     /// Where results.json / results.md go (default: runs/bench-<unix time>/).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Sections to run, comma-separated: latency, scaling, thesis, memory.
+    /// Sections to run, comma-separated: latency, scaling, thesis, memory (and `bare`: the
+    /// bare iceoryx2 lockstep loop alone).
     #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,memory")]
     only: Vec<String>,
     /// Vehicle-process counts of the scaling section.
@@ -129,6 +130,15 @@ fn run(cli: &Cli) -> Result<()> {
         }
     }
 
+    // Diagnostic, not in the default list: the bare lockstep loop alone (its start-up time
+    // is the cost of N iceoryx2 processes connecting).
+    if want("bare") {
+        for &n in &cli.ns {
+            step(&format!("bare iceoryx2 lockstep N={n}"));
+            res.bare_scaling.push(bare::lockstep(n, q(1000), 50)?);
+        }
+    }
+
     if want("thesis") {
         let mut files: Vec<PathBuf> = std::fs::read_dir(&cli.configs)
             .with_context(|| format!("reading {}", cli.configs.display()))?
@@ -150,7 +160,7 @@ fn run(cli: &Cli) -> Result<()> {
 
     if want("memory") {
         for &n in &cli.mem_ns {
-            let ticks = q(if n > 64 { 500 } else { 1000 });
+            let ticks = q(if n > 64 { 500 } else { 5000 });
             let mut s = scaling::scenario(n, ticks, 1);
             s.name = format!("bench-mem-{n}");
             let file = scaling::write_scenario(&s, &tmp)?;

@@ -263,7 +263,8 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
         world_real_us: per(t_world, k),
         input_real_us: per(t_input, k),
         apply_real_us: per(t_apply, k),
-        radio_sends_per_tick: w.metrics("bench", swarm_world::EndReason::TimeLimit)
+        radio_sends_per_tick: w
+            .metrics("bench", swarm_world::EndReason::TimeLimit)
             .links
             .values()
             .map(|l| l.sent as f64)

@@ -7,7 +7,9 @@ use crate::{clock, iox, radio_capacity, service_name, IpcError};
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_model::radio::{Payload, Phase};
 use swarm_model::VehicleId;
+use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
 use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_STOP};
 use swarm_world::vehicle::{Vehicle, VehicleInput};
@@ -32,9 +34,32 @@ pub fn run(
     s: &Scenario,
     prefix: &str,
     id: VehicleId,
+    vehicle: Option<Vehicle>,
+    opts: &VehicleOptions,
+    shutdown: &AtomicBool,
+) -> Result<u64, IpcError> {
+    run_profiled(s, prefix, id, vehicle, opts, shutdown, &mut Probe::off())
+}
+
+/// [`run`], measured by `probe`: per control step its period, lag, compute (agent step +
+/// reply) and the wait before it; per input sample its IPC latency; per radio message its
+/// age at use split into injected delay, transport and wait for the step. The probe only
+/// reads the clock and the inputs: the vehicle computes the same with or without it.
+///
+/// Schedule: in realtime the vehicle's own timer (step k due at next_step); period and
+/// lag are corrected for coordinated omission against the control period. In lockstep the
+/// schedule is the world's issue of each tick (the input's `sent_mono_ns`): lag = step
+/// start − issue, recorded uncorrected (a late vehicle delays the world, nothing is
+/// omitted), so the lag and compute counts equal the control steps.
+#[allow(clippy::too_many_arguments)]
+pub fn run_profiled(
+    s: &Scenario,
+    prefix: &str,
+    id: VehicleId,
     mut vehicle: Option<Vehicle>,
     opts: &VehicleOptions,
     shutdown: &AtomicBool,
+    probe: &mut Probe,
 ) -> Result<u64, IpcError> {
     let cfg = crate::config(prefix)?;
     let node = crate::node(&cfg, &id.name())?;
@@ -106,6 +131,10 @@ pub fn run(
     let mut pending: Option<VehicleInput> = None;
     let period = Duration::from_secs_f64(dt_s);
     let mut next_step = Instant::now();
+    let period_ns = period.as_nanos() as u64;
+    let mut prev_step_ns = 0u64;
+    // realtime: the monotonic time at which `next_step` falls due
+    let mut next_step_ns = probe.now();
     loop {
         if shutdown.load(Ordering::Relaxed) {
             return Ok(steps);
@@ -118,11 +147,21 @@ pub fn run(
         } else {
             Duration::from_millis(200)
         };
+        let w0 = probe.now();
         crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        if probe.on() {
+            let w1 = probe.now();
+            probe.record(H::Wait, w1 - w0);
+            probe.span("wait", w0, w1);
+        }
         // Drain every sample: lockstep answers each; realtime merges them (latest state,
         // every inbox message).
         while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
             let input = swarm_wire::decode_input(sample.user_header(), sample.payload());
+            let issued_ns = sample.user_header().sent_mono_ns;
+            if probe.on() {
+                on_receive(probe, issued_ns, &sample.payload()[..input.inbox.len()]);
+            }
             if opts.realtime {
                 pending = Some(match pending.take() {
                     Some(mut p) => {
@@ -135,22 +174,42 @@ pub fn run(
                     None => input,
                 });
             } else {
+                let s0 = probe.now();
                 let v = ensure_built(&mut vehicle, s, id, &input)?;
                 let out = v.step(dt_s, &input);
                 send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
                 steps += 1;
+                if probe.on() {
+                    probe.record_lag(s0.saturating_sub(issued_ns), 0);
+                    if prev_step_ns != 0 {
+                        probe.record(H::Period, s0 - prev_step_ns);
+                    }
+                    prev_step_ns = s0;
+                    on_step(probe, s0, &input, &out);
+                }
             }
         }
         if opts.realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
+                let s0 = probe.now();
                 let v = ensure_built(&mut vehicle, s, id, &input)?;
                 let out = v.step(dt_s, &input);
                 send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
                 steps += 1;
+                if probe.on() {
+                    probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
+                    if prev_step_ns != 0 {
+                        probe.record_correct(H::Period, s0 - prev_step_ns, period_ns);
+                    }
+                    prev_step_ns = s0;
+                    on_step(probe, s0, &input, &out);
+                }
             }
             next_step += period;
+            next_step_ns += period_ns;
             if next_step < Instant::now() {
                 next_step = Instant::now() + period;
+                next_step_ns = probe.now() + period_ns;
             }
         }
         if stop {
@@ -161,6 +220,47 @@ pub fn run(
                 return Err(IpcError::WorldGone { pid });
             }
         }
+    }
+}
+
+/// Probe: an input sample arrived (IPC latency; transport and injected delay of each
+/// radio message it carries).
+fn on_receive(probe: &mut Probe, issued_ns: u64, inbox: &[WireRadio]) {
+    let transport = probe.now().saturating_sub(issued_ns);
+    probe.record(H::IpcInput, transport);
+    for m in inbox {
+        probe.record(H::RadioTransport, transport);
+        probe.record_sim_s(H::RadioDelay, m.delivered_s - m.sent_s);
+    }
+}
+
+/// Probe: a control step that began at `s0` is done (compute time, each radio message's
+/// wait for this step, the mission phase for the live view).
+fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_world::vehicle::VehicleOutput) {
+    let s1 = probe.now();
+    probe.record(H::Compute, s1 - s0);
+    for d in &input.inbox {
+        probe.record_sim_s(H::RadioWaitStep, input.t_s - d.delivered_s);
+    }
+    probe.span("step", s0, s1);
+    if let Some(p) = out.outbox.first() {
+        probe.set_phase(match *p {
+            Payload::UavBeacon { on_target: true, .. } => "on target",
+            Payload::UavBeacon { .. } => "flying",
+            Payload::UgvStatus { phase, .. } => phase_name(phase),
+        });
+    }
+    probe.step_done(s0, s1, input.t_s);
+}
+
+fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::Waiting => "waiting",
+        Phase::Approach => "approach",
+        Phase::Surround => "surround",
+        Phase::ToSlot => "to slot",
+        Phase::Parked => "parked",
+        Phase::Halted => "halted",
     }
 }
 

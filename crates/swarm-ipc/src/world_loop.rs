@@ -16,6 +16,7 @@ use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarm_model::VehicleId;
+use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
 use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
 use swarm_world::faults::Action;
@@ -228,9 +229,17 @@ impl WorldPorts {
 
     /// Drains the reply subscriber into `replies` (the latest reply per vehicle for `tick`,
     /// or the latest of any tick when `tick` is None).
-    fn drain(&mut self, tick: Option<u64>, replies: &mut [Option<VehicleOutput>]) -> Result<(), IpcError> {
+    fn drain(
+        &mut self,
+        tick: Option<u64>,
+        replies: &mut [Option<VehicleOutput>],
+        probe: &mut Probe,
+    ) -> Result<(), IpcError> {
         while let Some(sample) = self.out_sub.receive().map_err(iox("receive reply"))? {
             let h = *sample.user_header();
+            if probe.on() && h.tick != swarm_wire::TICK_HELLO {
+                probe.record(H::IpcReply, probe.now().saturating_sub(h.sent_mono_ns));
+            }
             let v = h.vehicle as usize;
             if h.tick == swarm_wire::TICK_HELLO {
                 if let Some(x) = self.hello.get_mut(v) {
@@ -256,7 +265,7 @@ fn wait_hello(ports: &mut WorldPorts, i: usize, timeout: Duration, shutdown: &At
     let deadline = Instant::now() + timeout;
     let mut scratch: Vec<Option<VehicleOutput>> = vec![None; ports.ports.len()];
     while !ports.hello[i] {
-        ports.drain(Some(u64::MAX - 1), &mut scratch)?;
+        ports.drain(Some(u64::MAX - 1), &mut scratch, &mut Probe::off())?;
         if ports.hello[i] || shutdown.load(Ordering::Relaxed) {
             break;
         }
@@ -284,6 +293,25 @@ pub fn run(
     shutdown: &AtomicBool,
     obs: &mut dyn Observer,
 ) -> Result<Metrics, IpcError> {
+    run_profiled(s, ports, opts, shutdown, obs, &mut Probe::off())
+}
+
+/// [`run`], measured by `probe` (per tick: period, lag, compute = the tick minus the wait
+/// for vehicles, physics, radio, wait; per reply: IPC latency). The probe only reads the
+/// clock: the run is the same with or without it.
+///
+/// Schedule: in realtime tick k is due at start + k·dt; its lag is how late it began and
+/// period and lag are corrected for coordinated omission against dt. In lockstep the world
+/// is the schedule (tick k+1 is issued as soon as tick k is complete), so nothing is
+/// omitted: the period is recorded as is and there is no lag.
+pub fn run_profiled(
+    s: &Scenario,
+    ports: &mut WorldPorts,
+    opts: &WorldOptions,
+    shutdown: &AtomicBool,
+    obs: &mut dyn Observer,
+    probe: &mut Probe,
+) -> Result<Metrics, IpcError> {
     let mut world = World::new(s);
     let n = world.n_vehicles();
     let mut rows = Vec::new();
@@ -299,11 +327,29 @@ pub fn run(
     let mut silent = vec![false; n];
     let mut rejoining = vec![false; n];
     let mut last_heard = vec![0u64; n];
+    let dt_ns = dt.as_nanos() as u64;
+    let start_ns = probe.now();
+    let mut prev_tick_ns = 0u64;
+    probe.set_phase("running");
     let end = loop {
         if shutdown.load(Ordering::Relaxed) {
             break EndReason::Interrupted;
         }
         let tick = world.tick();
+        // Probe: t0 tick start, t1 inputs published, t2 replies in, t3 replies applied.
+        let t0 = probe.now();
+        let (t1, t2, t3);
+        if probe.on() {
+            if tick > 0 {
+                let expected = if opts.pacing == Pacing::Realtime { dt_ns } else { 0 };
+                probe.record_correct(H::Period, t0.saturating_sub(prev_tick_ns), expected);
+            }
+            if opts.pacing == Pacing::Realtime {
+                let due = start_ns + dt_ns * tick;
+                probe.record_lag(t0.saturating_sub(due), dt_ns);
+            }
+            prev_tick_ns = t0;
+        }
         match opts.pacing {
             Pacing::Lockstep => {
                 // A restarted vehicle must be connected again before it gets its input.
@@ -319,9 +365,10 @@ pub fn run(
                         ports.publish(&mut world, i)?;
                     }
                 }
+                t1 = probe.now();
                 let deadline = Instant::now() + opts.reply_timeout;
                 loop {
-                    ports.drain(Some(tick), &mut replies)?;
+                    ports.drain(Some(tick), &mut replies, probe)?;
                     for (i, (quiet, heard)) in silent.iter_mut().zip(ports.heard.iter_mut()).enumerate() {
                         if *quiet && *heard {
                             *quiet = false;
@@ -356,11 +403,13 @@ pub fn run(
                 if shutdown.load(Ordering::Relaxed) {
                     break EndReason::Interrupted;
                 }
+                t2 = probe.now();
                 for (i, r) in replies.iter().enumerate() {
                     if let Some(out) = r {
                         world.apply(VehicleId::from_index(i as u16), out);
                     }
                 }
+                t3 = probe.now();
             }
             Pacing::Realtime => {
                 // Publish the state of this tick, then collect replies until the next
@@ -370,18 +419,20 @@ pub fn run(
                         ports.publish(&mut world, i)?;
                     }
                 }
+                t1 = probe.now();
                 let due = start + dt * (tick as u32 + 1);
                 for r in replies.iter_mut() {
                     *r = None;
                 }
                 loop {
-                    ports.drain(None, &mut replies)?;
+                    ports.drain(None, &mut replies, probe)?;
                     let now = Instant::now();
                     if now >= due || shutdown.load(Ordering::Relaxed) {
                         break;
                     }
                     crate::wait_at_most(&ports.out_listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
                 }
+                t2 = probe.now();
                 for (i, r) in replies.iter().enumerate() {
                     let id = VehicleId::from_index(i as u16);
                     if let Some(out) = r {
@@ -397,9 +448,11 @@ pub fn run(
                         world.record_event(id, "silent");
                     }
                 }
+                t3 = probe.now();
             }
         }
         let end = world.advance();
+        let t4 = probe.now();
         let actions = world.take_actions();
         for (id, a) in &actions {
             if *a == Action::Restart {
@@ -417,6 +470,19 @@ pub fn run(
             obs.rows(&rows)?;
         }
         obs.tick(&world);
+        if probe.on() {
+            let t5 = probe.now();
+            probe.record(H::Radio, (t1 - t0) + (t3 - t2));
+            probe.record(H::WaitVehicles, t2 - t1);
+            probe.record(H::Physics, t4 - t3);
+            probe.record(H::Compute, (t5 - t0) - (t2 - t1));
+            probe.span("tick", t0, t5);
+            probe.span("radio", t0, t1);
+            probe.span("wait", t1, t2);
+            probe.span("radio", t2, t3);
+            probe.span("physics", t3, t4);
+            probe.step_done(t0, t5, world.t_s());
+        }
         if let Some(e) = end {
             break e;
         }

@@ -303,6 +303,10 @@ impl UgvAgent {
             self.mass_vel = Vector2::zeros();
             return UgvCommand::STOP;
         }
+        if self.phase == Phase::Halted {
+            // the UAV is heard again: carry on from where we stand
+            self.phase = Phase::Approach;
+        }
         let n_alive = alive.len() + 1;
         let d_near = coordination::d_near(self.d_t_m, n_alive);
         let vl = leader.vl;

@@ -72,6 +72,38 @@ pub struct RunRequest {
     pub quiet: bool,
 }
 
+/// What a run measures about itself (`swarm run --profile --trace --live`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Instrument {
+    /// Every process measures itself; the supervisor writes profile.json and prints a table.
+    pub profile: bool,
+    /// Every process records a timeline; the supervisor merges them into trace.json.
+    pub trace: bool,
+    /// Every process rewrites live-<name>.json every 0.5 s for `swarm top`.
+    pub live: bool,
+}
+
+impl Instrument {
+    pub fn any(&self) -> bool {
+        self.profile || self.trace || self.live
+    }
+    /// The flags that tell a world or vehicle process the same. `--profile` implies live
+    /// status, so `swarm top` can follow every profiled run.
+    pub fn flags(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if self.profile {
+            v.push("--profile".to_string());
+        }
+        if self.trace {
+            v.push("--trace".to_string());
+        }
+        if self.live || self.profile {
+            v.push("--live".to_string());
+        }
+        v
+    }
+}
+
 /// Loads the scenario (or the embedded default) and applies the seed override.
 pub fn resolve_scenario(path: Option<&Path>, seed: Option<u64>) -> Result<Scenario, SwarmError> {
     let mut s = match path {
@@ -87,6 +119,23 @@ pub fn resolve_scenario(path: Option<&Path>, seed: Option<u64>) -> Result<Scenar
 /// `swarm run`: runs one scenario and writes its run directory. Returns the metrics
 /// and the directory.
 pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf), SwarmError> {
+    run_with(req, &Instrument::default(), shutdown).map(|(m, d, _)| (m, d))
+}
+
+/// [`run`], measured as `instr` asks; returns the merged profile too when there is one.
+pub fn run_with(
+    req: &RunRequest,
+    instr: &Instrument,
+    shutdown: &AtomicBool,
+) -> Result<(Metrics, PathBuf, Option<swarm_profile::report::Profile>), SwarmError> {
+    if req.in_process && instr.any() {
+        return Err(SwarmError::Invalid(anyhow::anyhow!(
+            "--profile, --trace and --live measure processes; they do not go with --in-process"
+        )));
+    }
+    let mut instr = *instr;
+    // a profiled run also writes live status (see Instrument::flags)
+    instr.live |= instr.profile;
     let s = resolve_scenario(req.scenario.as_deref(), req.seed)?;
     let dir = rundir::choose(req.out.as_deref(), &s.name);
     let mut out = swarm_world::output::RunDir::create(&dir, &s)
@@ -104,13 +153,13 @@ pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf)
         out.write_metrics(&m)
             .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
             .map_err(SwarmError::Runtime)?;
-        return check_failed(m, dir);
+        return check_failed(m, dir).map(|(m, d)| (m, d, None));
     }
     // Processes: the world writes trajectory.csv and metrics.json itself.
     drop(out);
     let mut sink = swarm_world::runner::NullObserver;
     let mut bar = progress::Progress::new(&s, req.quiet, &mut sink);
-    let outcome = procs::run_processes(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""));
+    let outcome = procs::run_processes_with(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""), &instr);
     bar.finish();
     let outcome = outcome?;
     let text = std::fs::read_to_string(dir.join("metrics.json"))
@@ -122,7 +171,75 @@ pub fn run(req: &RunRequest, shutdown: &AtomicBool) -> Result<(Metrics, PathBuf)
     if outcome.interrupted {
         return Err(SwarmError::Interrupted(dir));
     }
-    check_failed(m, dir)
+    check_failed(m, dir).map(|(m, d)| (m, d, outcome.profile))
+}
+
+/// `swarm top`: redraws the live status of the run in `dir` (default: the newest run
+/// directory under `runs/` with live files) every `interval` until the run ends (its live
+/// files are gone or every process has exited), or once.
+pub fn top(dir: Option<&Path>, once: bool, interval: std::time::Duration) -> Result<(), SwarmError> {
+    use std::io::{IsTerminal, Write};
+    let dir = match dir {
+        Some(d) => d.to_path_buf(),
+        None => newest_live_run(Path::new("runs")).ok_or_else(|| {
+            SwarmError::Invalid(anyhow::anyhow!(
+                "no run directory under runs/ has live status (start the run with --live or --profile, or name its directory)"
+            ))
+        })?,
+    };
+    let tty = std::io::stdout().is_terminal();
+    let started = std::time::Instant::now();
+    let mut seen = false;
+    loop {
+        let st = swarm_profile::live::read_all(&dir);
+        if st.is_empty() {
+            if seen {
+                println!("the run has ended; its results are in {}", dir.display());
+                return Ok(());
+            }
+            if once || started.elapsed() > std::time::Duration::from_secs(10) {
+                return Err(SwarmError::Invalid(anyhow::anyhow!(
+                    "no live status in {} (is the run going, started with --live or --profile?)",
+                    dir.display()
+                )));
+            }
+        } else {
+            seen = true;
+            let table = swarm_profile::live::render(&dir, &st);
+            if tty && !once {
+                print!("\x1b[2J\x1b[H");
+            }
+            print!("{table}");
+            let _ = std::io::stdout().flush();
+            if once || st.iter().all(|x| x.state == "exited") {
+                return Ok(());
+            }
+        }
+        std::thread::sleep(interval);
+    }
+}
+
+/// The most recently modified directory directly under `runs` that holds a live status file.
+fn newest_live_run(runs: &Path) -> Option<PathBuf> {
+    let has_live = |d: &Path| {
+        std::fs::read_dir(d)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| e.file_name().to_string_lossy().starts_with("live-"))
+    };
+    let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
+    for e in std::fs::read_dir(runs).into_iter().flatten().flatten() {
+        let p = e.path();
+        if !p.is_dir() || !has_live(&p) {
+            continue;
+        }
+        let t = e.metadata().and_then(|m| m.modified()).unwrap_or(std::time::UNIX_EPOCH);
+        if best.as_ref().is_none_or(|(bt, _)| t > *bt) {
+            best = Some((t, p));
+        }
+    }
+    best.map(|(_, p)| p)
 }
 
 /// A run that ended because of a fault it cannot go on from is a runtime failure (its

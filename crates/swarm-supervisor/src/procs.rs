@@ -5,7 +5,7 @@
 //! that never outlive the supervisor (PR_SET_PDEATHSIG), and clean-up of the run's shared
 //! memory afterwards.
 
-use crate::{Mode, SwarmError};
+use crate::{Instrument, Mode, SwarmError};
 use anyhow::{anyhow, Context};
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
@@ -16,6 +16,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_model::VehicleId;
+use swarm_profile::report::{self, ProcInfo, Profile};
+use swarm_profile::{Probe, ProbeConfig};
 use swarm_scenario::Scenario;
 use swarm_world::faults::Action;
 
@@ -131,6 +133,8 @@ pub struct ProcsOutcome {
     pub processes: Vec<ProcessRecord>,
     pub interrupted: bool,
     pub leftovers: Vec<PathBuf>,
+    /// The merged profile.json, when the run was profiled.
+    pub profile: Option<Profile>,
 }
 
 /// Runs `s` (whose resolved scenario.toml is already in `dir`) as processes.
@@ -141,6 +145,30 @@ pub fn run_processes(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<ProcsOutcome, SwarmError> {
+    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default())
+}
+
+/// [`run_processes`] with profiling, tracing and live status as `instr` asks: every child
+/// gets the flags, and afterwards their fragments are merged into `profile.json` and
+/// `trace.json` (with the supervisor's own entry) and the live files are removed.
+pub fn run_processes_with(
+    s: &Scenario,
+    dir: &Path,
+    mode: Mode,
+    shutdown: &AtomicBool,
+    progress: &mut dyn FnMut(f64),
+    instr: &Instrument,
+) -> Result<ProcsOutcome, SwarmError> {
+    let mut probe = Probe::new(ProbeConfig {
+        name: "supervisor".into(),
+        role: "supervisor".into(),
+        mode: mode.name().into(),
+        dir: dir.to_path_buf(),
+        profile: instr.profile,
+        trace: instr.trace,
+        live: instr.live,
+    });
+    let t_start = probe.now();
     swarm_ipc::cleanup::remove_orphaned_runs();
     // Unique per run, also for runs started from threads of one process (sweeps).
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
@@ -165,6 +193,8 @@ pub fn run_processes(
         &world_exe,
         &vehicle_exe,
         &mut procs,
+        instr,
+        &mut probe,
     );
     // Whatever happened: nothing of the run survives.
     for p in &procs {
@@ -181,12 +211,63 @@ pub fn run_processes(
         &dir.join("processes.json"),
         serde_json::to_string_pretty(&processes).unwrap_or_default().as_bytes(),
     );
+    let profile = finish_instruments(s, dir, mode, instr, &mut probe, t_start, &processes);
     let interrupted = result?;
     Ok(ProcsOutcome {
         processes,
         interrupted,
         leftovers,
+        profile,
     })
+}
+
+/// Merges the children's profile and trace fragments with the supervisor's own figures
+/// and removes the live files. A profile that cannot be written is reported, not fatal.
+fn finish_instruments(
+    s: &Scenario,
+    dir: &Path,
+    mode: Mode,
+    instr: &Instrument,
+    probe: &mut Probe,
+    t_start: u64,
+    processes: &[ProcessRecord],
+) -> Option<Profile> {
+    if !probe.on() {
+        return None;
+    }
+    let infos: Vec<ProcInfo> = processes
+        .iter()
+        .map(|p| ProcInfo {
+            name: p.name.clone(),
+            pid: p.pid,
+            exit_status: p.exit_status.clone(),
+        })
+        .collect();
+    probe.span_always("run", t_start, probe.now());
+    let mut profile = None;
+    if instr.trace {
+        if let Err(e) = report::merge_traces(dir, &infos, std::process::id(), probe.trace_events()) {
+            eprintln!("swarm: cannot write trace.json: {e}");
+        }
+    }
+    if instr.profile {
+        if let Some(me) = probe.entry() {
+            match report::merge_profiles(dir, &s.name, mode.name(), &infos, me) {
+                Ok(p) => profile = Some(p),
+                Err(e) => eprintln!("swarm: cannot write profile.json: {e}"),
+            }
+        }
+    }
+    if instr.live {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let n = e.file_name();
+            let n = n.to_string_lossy();
+            if n.starts_with("live-") && (n.ends_with(".json") || n.ends_with(".tmp")) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    profile
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -200,6 +281,8 @@ fn supervise(
     world_exe: &Path,
     vehicle_exe: &Path,
     procs: &mut Vec<Proc>,
+    instr: &Instrument,
+    probe: &mut Probe,
 ) -> Result<bool, SwarmError> {
     let rt = |e: anyhow::Error| {
         if shutdown.load(Ordering::Relaxed) {
@@ -208,7 +291,7 @@ fn supervise(
             SwarmError::Runtime(e)
         }
     };
-    let world_args = vec![
+    let mut world_args = vec![
         "--prefix".into(),
         prefix.to_string(),
         "--run-dir".into(),
@@ -216,6 +299,7 @@ fn supervise(
         "--mode".into(),
         mode.name().into(),
     ];
+    world_args.extend(instr.flags());
     let mut world = spawn(world_exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
     let stdout = world.child.stdout.take();
     procs.push(world);
@@ -251,6 +335,11 @@ fn supervise(
         if rejoin {
             args.push("--rejoin".into());
         }
+        if instr.any() {
+            args.push("--run-dir".into());
+            args.push(dir.display().to_string());
+            args.extend(instr.flags());
+        }
         args
     };
     for i in 0..=s.ugvs.len() as u16 {
@@ -271,10 +360,16 @@ fn supervise(
     let mut stop_sent: Option<Instant> = None;
     let mut world_done = false;
     let mut clean_exit_seen: Option<Instant> = None;
+    let mut sim_t_s = 0.0;
+    probe.set_phase("watching");
     loop {
+        // supervisor "steps": rounds of this watch loop (every 10 ms), for the live view
+        let now = probe.now();
+        probe.step_done(now, now, sim_t_s);
         while let Ok(line) = rx.try_recv() {
             if let Some(t) = line.strip_prefix("progress ").and_then(|t| t.parse::<f64>().ok()) {
                 progress(t);
+                sim_t_s = t;
             } else if line == "done" {
                 world_done = true;
             } else if let Some(rest) = line.strip_prefix("fault ") {

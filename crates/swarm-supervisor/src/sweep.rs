@@ -716,15 +716,11 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     let mut first_error: Option<SweepError> = None;
     let mut ran = 0;
     std::thread::scope(|scope| {
-        for w in 0..jobs.min(pending.len()) {
+        for _ in 0..jobs.min(pending.len()) {
             let tx = tx.clone();
             let (next, stop, pending, plan, runs_dir) = (&next, &stop, &pending, &plan, &runs_dir);
-            scope.spawn(move || {
-                // Workers start a little apart: a run's iceoryx2 prefix is made of the pid and
-                // the clock's nanoseconds.
-                std::thread::sleep(Duration::from_millis(3 * w as u64));
-                worker(next, pending, plan, runs_dir, shutdown, stop, &tx);
-            });
+            // (each run gets its own iceoryx2 prefix from procs.rs: pid, clock and a counter)
+            scope.spawn(move || worker(next, pending, plan, runs_dir, shutdown, stop, &tx));
         }
         drop(tx);
         for (i, r) in rx {
@@ -955,11 +951,14 @@ pub fn summary_md(plan: &Plan, stats: &[CellStats]) -> String {
     } else {
         format!("{} seeds", plan.seeds.len())
     };
+    let cells = match plan.cells.len() {
+        1 => "1 cell".to_string(),
+        n => format!("{n} cells"),
+    };
     s += &format!(
-        "Scenario `{}`, {} cells × {seeds} = {} runs, {} mode. Success: runs that succeeded \
+        "Scenario `{}`, {cells} × {seeds} = {} runs, {} mode. Success: runs that succeeded \
          out of those that completed; time to formation: the median over the successful runs.\n\n",
         plan.file.scenario,
-        plan.cells.len(),
         plan.runs.len(),
         plan.mode.name()
     );
@@ -1231,6 +1230,25 @@ mod tests {
         assert_eq!(show(&Value::Float(1.0)), "1");
         assert_eq!(show(&Value::Float(0.2)), "0.2");
         assert_eq!(csv_field("a,b"), "\"a,b\"");
+    }
+
+    #[test]
+    fn every_sweep_file_in_configs_plans() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/sweeps");
+        let mut seen = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let plan = plan(&p).unwrap_or_else(|e| panic!("{e}"));
+                assert!(!plan.runs.is_empty());
+                seen += 1;
+            }
+        }
+        assert!(seen >= 2);
+        let k5 = plan(&dir.join("kinematic-5-loss-delay.toml")).unwrap();
+        assert_eq!((k5.cells.len(), k5.runs.len()), (12, 60));
+        assert_eq!(k5.runs[5].dir_name, "01_loss=0_delay_s=1-s1");
+        assert_eq!(k5.runs[5].scenario.radio.uav_to_ugv.delay_s, 1.0);
     }
 
     #[test]

@@ -58,7 +58,9 @@ pub struct Metrics {
     pub uav_hover_error_m: f64,
     pub uav_speed_mps: f64,
     pub all_parked: bool,
-    /// Smallest surface-to-surface gap seen between two bodies (or a body and an obstacle).
+    /// Smallest surface-to-surface gap seen between two bodies (or a body and an obstacle);
+    /// `null` in JSON (infinite) when there is no pair (one UGV, no obstacle).
+    #[serde(deserialize_with = "null_is_infinite")]
     pub min_separation_m: f64,
     /// Number of contacts that began (a pair of bodies starting to overlap).
     pub overlaps: u64,
@@ -72,6 +74,11 @@ pub struct Metrics {
     /// Why the run failed, when it did (end_reason `failed`).
     #[serde(default)]
     pub failure: Option<String>,
+}
+
+fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
+    Ok(v.unwrap_or(f64::INFINITY))
 }
 
 /// What one vehicle looks like in trajectory.csv.
@@ -394,12 +401,14 @@ impl World {
         let n = self.ugvs.len();
         let nb = n + self.s.obstacles.len();
         // The sweep needs a finite smallest gap and no UGV pair in contact now.
-        let ugv_contact = (0..n).any(|i| {
-            self.in_contact[i * nb + i + 1..i * nb + n]
-                .iter()
-                .fold(false, |a, &c| a | c)
-        });
-        if n < SWEEP_MIN_UGVS || !self.min_gap_m.is_finite() || ugv_contact {
+        let sweep = n >= SWEEP_MIN_UGVS
+            && self.min_gap_m.is_finite()
+            && !(0..n).any(|i| {
+                self.in_contact[i * nb + i + 1..i * nb + n]
+                    .iter()
+                    .fold(false, |a, &c| a | c)
+            });
+        if !sweep {
             for i in 0..n {
                 for j in (i + 1)..nb {
                     self.check_pair(i, j);
@@ -424,19 +433,17 @@ impl World {
         let reach = (self.min_gap_m.max(0.0) + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
         let mut order: Vec<(f64, usize)> = self.ugvs.iter().enumerate().map(|(i, u)| (u.state.x_m, i)).collect();
         order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        for a in 0..n {
-            let (xa, ia) = order[a];
-            for b in (a + 1)..n {
-                let (xb, ib) = order[b];
-                // (NaN or infinite coordinates stop or skip here; their gap would be NaN
-                // or infinite, which changes nothing in the full check either.)
-                if !(xb - xa <= reach) {
+        // False for NaN too: NaN or infinite coordinates stop or skip here; their gap would
+        // be NaN or infinite, which changes nothing in the full check either.
+        let within = |d: f64| d <= reach;
+        for (a, &(xa, ia)) in order.iter().enumerate() {
+            for &(xb, ib) in &order[a + 1..] {
+                if !within(xb - xa) {
                     break;
                 }
-                if !((self.ugvs[ia].state.y_m - self.ugvs[ib].state.y_m).abs() <= reach) {
-                    continue;
+                if within((self.ugvs[ia].state.y_m - self.ugvs[ib].state.y_m).abs()) {
+                    self.check_pair(ia.min(ib), ia.max(ib));
                 }
-                self.check_pair(ia.min(ib), ia.max(ib));
             }
         }
         for i in 0..n {

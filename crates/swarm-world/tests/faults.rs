@@ -119,3 +119,50 @@ fn sensor_and_actuator_faults_apply_and_the_swarm_copes() {
         "not stuck before"
     );
 }
+
+/// Regression: with one UGV and no obstacle there is no pair, min_separation_m is
+/// infinite, JSON writes null, and reading metrics.json back failed.
+#[test]
+fn regression_one_ugv_metrics_round_trip_through_json() {
+    let mut s = swarm_scenario::random_starts(swarm_model::agent::ModelKind::Kinematic, 1, 1);
+    s.time.time_limit_s = 5.0;
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut swarm_world::runner::NullObserver).expect("run");
+    let json = serde_json::to_string(&m).expect("json");
+    let back: Metrics = serde_json::from_str(&json).expect("metrics.json reads back");
+    assert!(back.min_separation_m.is_infinite());
+    assert_eq!(back.ticks, m.ticks);
+}
+
+/// Regression: a UGV that halted because the UAV's beacons were lost for
+/// `uav_timeout_s` stayed halted for good even when the beacons came back.
+#[test]
+fn regression_a_halted_ugv_resumes_when_the_uav_is_heard_again() {
+    use swarm_model::agent::UgvAgent;
+    use swarm_model::radio::{Delivery, Payload};
+    use swarm_model::unicycle::{UgvParams, UgvState};
+    use swarm_model::Vector2;
+    let s = swarm_scenario::default_scenario();
+    let mut a = UgvAgent::new(1, s.model, 1.7, s.ugv.agent, UgvParams::default(), vec![]);
+    let own = UgvState {
+        x_m: -10.0,
+        y_m: 0.0,
+        heading_rad: 0.0,
+    };
+    let beacon = |t: f64| Delivery {
+        sender: 0,
+        sent_s: t,
+        delivered_s: t + 0.5,
+        payload: Payload::UavBeacon {
+            vl: Vector2::new(0.0, 0.0),
+            on_target: false,
+        },
+    };
+    let mut out = Vec::new();
+    let d = a.step(0.5, 0.02, &own, &[beacon(0.0)], &mut out);
+    assert_eq!(d.phase, Phase::Approach);
+    let d = a.step(6.0, 0.02, &own, &[], &mut out);
+    assert_eq!(d.phase, Phase::Halted);
+    assert_eq!(d.cmd.u1_mps, 0.0);
+    let d = a.step(6.5, 0.02, &own, &[beacon(6.0)], &mut out);
+    assert_eq!(d.phase, Phase::Approach, "heard the UAV again");
+}
