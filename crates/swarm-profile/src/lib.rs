@@ -221,7 +221,7 @@ impl Probe {
                 last_step_ns: 0,
                 spans,
                 trace_step: true,
-                next_live_ns: t0_ns,
+                next_live_ns: t0_ns + LIVE_EVERY_NS,
                 live_prev: (t0_ns, 0, os::cpu_s()),
                 peak_pss_kib: 0,
                 sim_t_s: 0.0,
@@ -490,7 +490,11 @@ impl Inner {
                 0.0
             },
             lag_ms: self.last_lag_ns as f64 * 1e-6,
-            cpu_pct: if dt_s > 0.0 { 100.0 * (cpu - cpu_prev) / dt_s } else { 0.0 },
+            cpu_pct: if dt_s > 0.0 {
+                100.0 * (cpu - cpu_prev) / dt_s
+            } else {
+                0.0
+            },
             rss_kib: rss,
             pss_kib: pss,
         };

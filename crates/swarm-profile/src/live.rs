@@ -45,7 +45,7 @@ pub fn read_all(dir: &Path) -> Vec<LiveStatus> {
         .filter_map(|e| std::fs::read(e.path()).ok())
         .filter_map(|b| serde_json::from_slice(&b).ok())
         .collect();
-    out.sort_by(|a, b| crate::report::order_key(&a.name).cmp(&crate::report::order_key(&b.name)));
+    out.sort_by_key(|a| crate::report::order_key(&a.name));
     out
 }
 

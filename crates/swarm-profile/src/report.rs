@@ -320,7 +320,11 @@ pub fn table(p: &Profile) -> String {
             pair("wait_vehicles")
         );
     }
-    let radio: Vec<&ProcessEntry> = p.processes.iter().filter(|e| e.hist.contains_key("radio_delay")).collect();
+    let radio: Vec<&ProcessEntry> = p
+        .processes
+        .iter()
+        .filter(|e| e.hist.contains_key("radio_delay"))
+        .collect();
     if !radio.is_empty() {
         s += &format!(
             "radio message age at use, p50 / p99: {:<8} {:>7} {:>17} {:>19} {:>19}\n",

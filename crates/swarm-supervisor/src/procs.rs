@@ -98,8 +98,25 @@ pub fn sibling_exe(name: &str) -> Result<PathBuf, SwarmError> {
     }
 }
 
+/// `SWARM_VEHICLE_WRAPPER="<vehicle>:<command…>"` (scripts/profile-vehicle.sh): that
+/// vehicle's process is started as `<command…> swarm-vehicle <args>`, e.g. under
+/// `perf record -g -o perf.data --`.
+fn wrapper_for(name: &str) -> Option<Vec<String>> {
+    let w = std::env::var("SWARM_VEHICLE_WRAPPER").ok()?;
+    let (who, cmd) = w.split_once(':')?;
+    let words: Vec<String> = cmd.split_whitespace().map(str::to_string).collect();
+    (who == name && !words.is_empty()).then_some(words)
+}
+
 fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, piped: bool) -> anyhow::Result<Proc> {
-    let mut cmd = Command::new(exe);
+    let mut cmd = match wrapper_for(name) {
+        Some(words) if name != "world" => {
+            let mut c = Command::new(&words[0]);
+            c.args(&words[1..]).arg(exe);
+            c
+        }
+        _ => Command::new(exe),
+    };
     cmd.args(args).stdin(Stdio::null());
     if piped {
         cmd.stdout(Stdio::piped());
