@@ -117,10 +117,11 @@ fn profiled_lockstep_run_has_every_process_a_trace_and_the_same_trajectory() {
             assert!(n > 100, "{name}: {n} radio messages");
             assert_eq!(e["hist"]["radio_transport"]["count"].as_u64(), Some(n));
             assert_eq!(e["hist"]["radio_wait_step"]["count"].as_u64(), Some(n));
-            // kinematic-5: 100 ms UGV-UGV, 500 ms UAV-UGV injected delay
+            // kinematic-5: 100 ms UGV-UGV, 500 ms UAV-UGV injected delay (histograms
+            // keep 2 significant digits: within 1 %)
             let d = &e["hist"]["radio_delay"];
-            assert!((d["p50_us"].as_f64().unwrap() - 100_000.0).abs() < 1_000.0, "{d}");
-            assert!((d["max_us"].as_f64().unwrap() - 500_000.0).abs() < 1_000.0, "{d}");
+            assert!((d["p50_us"].as_f64().unwrap() / 100_000.0 - 1.0).abs() < 0.015, "{d}");
+            assert!((d["max_us"].as_f64().unwrap() / 500_000.0 - 1.0).abs() < 0.015, "{d}");
         }
     }
     // the fragments were merged and removed

@@ -5,7 +5,7 @@
 //! service; the world blocks on the reply event until all N answered. The services have
 //! exactly the limits swarm's world gives its own. N = 1 is the ping-pong.
 
-use crate::common::{ix, since, spawn, Hist, Pcts, Procs};
+use crate::common::{ix, since, spawn_on, Hist, Pcts, Procs};
 use anyhow::{anyhow, Result};
 use iceoryx2::prelude::*;
 use serde::Serialize;
@@ -58,10 +58,47 @@ pub struct BareResult {
     /// One-way child → world.
     pub to_world: Pcts,
     pub startup_s: f64,
+    /// The histograms behind `tick`, `to_child`, `to_world` (for [`merge`]).
+    #[serde(skip)]
+    pub raw: Vec<Hist>,
 }
 
-/// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children.
-pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
+/// Several runs of the same kind as one: histograms added, rates averaged.
+pub fn merge(runs: Vec<BareResult>) -> BareResult {
+    let mut it = runs.into_iter();
+    let Some(mut m) = it.next() else {
+        return BareResult {
+            n: 0,
+            ticks: 0,
+            ticks_per_s: f64::NAN,
+            tick: Pcts::default(),
+            to_child: Pcts::default(),
+            to_world: Pcts::default(),
+            startup_s: f64::NAN,
+            raw: Vec::new(),
+        };
+    };
+    let mut k = 1.0;
+    for r in it {
+        m.ticks += r.ticks;
+        m.ticks_per_s += r.ticks_per_s;
+        m.startup_s += r.startup_s;
+        for (a, b) in m.raw.iter_mut().zip(&r.raw) {
+            a.add(b);
+        }
+        k += 1.0;
+    }
+    m.ticks_per_s /= k;
+    m.startup_s /= k;
+    if let [t, c, w] = &m.raw[..] {
+        (m.tick, m.to_child, m.to_world) = (t.pcts(), c.pcts(), w.pcts());
+    }
+    m
+}
+
+/// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children (all
+/// pinned to `child_cpu` when given).
+pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> Result<BareResult> {
     let mut procs = Procs::new();
     let cfg = swarm_ipc::config(&procs.prefix)?;
     let node = swarm_ipc::node(&cfg, "bare-world")?;
@@ -122,7 +159,7 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
     let t0 = Instant::now();
     for i in 0..n {
         let args = vec!["bare-child".into(), procs.prefix.clone(), i.to_string()];
-        procs.kids.push(spawn(&exe, &args, &[])?);
+        procs.kids.push(spawn_on(&exe, &args, &[], child_cpu)?);
     }
     loop {
         let subs = ins
@@ -208,6 +245,7 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
         to_child: to_child.pcts(),
         to_world: to_world.pcts(),
         startup_s,
+        raw: vec![tick_h, to_child, to_world],
     })
 }
 
@@ -215,6 +253,9 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64) -> Result<BareResult> {
 /// bench is gone.
 pub fn child(prefix: &str, index: usize) -> Result<()> {
     let mut cfg = swarm_ipc::config(prefix)?;
+    // Diagnostic (`SWBENCH_NO_DEAD_NODE_CLEANUP=1 swarm-bench --only bare`): without
+    // iceoryx2's dead-node scans at node creation and service open, which make N
+    // processes connecting cost O(N²), start-up at N = 256 drops from ~5-7 s to ~1 s.
     if std::env::var("SWBENCH_NO_DEAD_NODE_CLEANUP").is_ok() {
         cfg.global.node.cleanup_dead_nodes_on_creation = false;
         cfg.global.service.cleanup_dead_nodes_on_open = false;

@@ -23,7 +23,14 @@ pub struct Pcts {
 }
 
 /// A histogram of nanoseconds, 1 ns to 100 s, 3 significant figures.
+#[derive(Clone)]
 pub struct Hist(Histogram<u64>);
+
+impl std::fmt::Debug for Hist {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Hist({} values)", self.0.len())
+    }
+}
 
 impl Hist {
     pub fn new() -> Result<Self> {
@@ -36,6 +43,10 @@ impl Hist {
     }
     pub fn record(&mut self, d: Duration) {
         self.record_ns(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    }
+    /// Adds every value of `other` (same bounds, so it cannot fail).
+    pub fn add(&mut self, other: &Hist) {
+        let _ = self.0.add(&other.0);
     }
     pub fn len(&self) -> u64 {
         self.0.len()
@@ -80,6 +91,38 @@ pub fn sibling_exe(name: &str) -> Result<PathBuf> {
 
 /// Starts a child that gets SIGKILL when the bench dies (so nothing outlives it).
 pub fn spawn(exe: &Path, args: &[String], env: &[(&str, &str)]) -> Result<Child> {
+    spawn_on(exe, args, env, None)
+}
+
+/// The CPUs this process may run on.
+pub fn n_cpus() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+fn cpu_set(cpu: Option<usize>) -> libc::cpu_set_t {
+    // SAFETY: cpu_set_t is plain bits; CPU_ZERO/CPU_SET only write into it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_ZERO(&mut set);
+        match cpu {
+            Some(c) => libc::CPU_SET(c, &mut set),
+            None => (0..n_cpus()).for_each(|c| libc::CPU_SET(c, &mut set)),
+        }
+        set
+    }
+}
+
+/// Pins the calling thread to `cpu`, or lets it run anywhere again (`None`).
+pub fn pin_self(cpu: Option<usize>) {
+    let set = cpu_set(cpu);
+    // SAFETY: sched_setaffinity reads the set we own.
+    unsafe {
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// As [`spawn`], the child pinned to `cpu` when given.
+pub fn spawn_on(exe: &Path, args: &[String], env: &[(&str, &str)], cpu: Option<usize>) -> Result<Child> {
     let mut cmd = Command::new(exe);
     cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null());
     for (k, v) in env {
@@ -88,8 +131,12 @@ pub fn spawn(exe: &Path, args: &[String], env: &[(&str, &str)]) -> Result<Child>
     // SAFETY: getpid has no preconditions.
     let parent = unsafe { libc::getpid() };
     // SAFETY: only async-signal-safe calls between fork and exec.
+    let set = cpu.map(|c| cpu_set(Some(c)));
     unsafe {
         cmd.pre_exec(move || {
+            if let Some(set) = &set {
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set);
+            }
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0);
             if libc::getppid() != parent {
                 libc::_exit(1);

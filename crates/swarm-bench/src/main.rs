@@ -48,6 +48,9 @@ struct Cli {
     /// Vehicle-process counts of the memory section.
     #[arg(long, value_delimiter = ',', default_value = "16,256")]
     mem_ns: Vec<usize>,
+    /// Latency: run the world and its child on the same CPU (default: two CPUs).
+    #[arg(long)]
+    same_core: bool,
     /// The thesis scenarios.
     #[arg(long, default_value = "configs/thesis")]
     configs: PathBuf,
@@ -98,14 +101,36 @@ fn run(cli: &Cli) -> Result<()> {
         let mut s = swarm_scenario::default_scenario();
         s.name = "bench-latency".into();
         let file = scaling::write_scenario(&s, &tmp)?;
-        step("latency: swarm lockstep");
-        res.latency.push(swarm_lat::run(&file, false, q(20_000), 500)?);
+        // Where the two processes run decides the figures (a wake-up on the other core
+        // costs tens of µs more than on the same one), so every ping-pong pins the world
+        // (this thread) to CPU 0 and its child to CPU 1 (or both to CPU 0 with
+        // `--same-core`), and runs in rounds alternating the three kinds.
+        let (me, child) = match (common::n_cpus() >= 2, cli.same_core) {
+            (true, false) => (Some(0), Some(1)),
+            _ => (Some(0), Some(0)),
+        };
+        common::pin_self(me);
+        let rounds = 4;
+        let mut lock = Vec::new();
+        let mut bare_pp = Vec::new();
+        let mut uds_pp = Vec::new();
+        for k in 0..rounds {
+            step(&format!(
+                "latency round {}/{rounds}: swarm lockstep, bare iceoryx2, Unix socket",
+                k + 1
+            ));
+            lock.push(swarm_lat::run(&file, false, q(20_000) / rounds, 200, child)?);
+            bare_pp.push(bare::lockstep(1, q(20_000) / rounds, 200, child)?);
+            uds_pp.push(uds::pingpong(q(20_000) / rounds, 200, child)?);
+        }
         step("latency: swarm realtime (50 Hz)");
-        res.latency.push(swarm_lat::run(&file, true, q(1_000), 25)?);
-        step("latency: bare iceoryx2 ping-pong");
-        res.bare_pingpong = Some(bare::lockstep(1, q(20_000), 500)?);
-        step("latency: Unix socket ping-pong");
-        res.uds_pingpong = Some(uds::pingpong(q(20_000), 500)?);
+        let rt = swarm_lat::run(&file, true, q(1_000), 25, child)?;
+        common::pin_self(None);
+        res.latency_placement = format!("world on CPU {}, child on CPU {}", me.unwrap_or(0), child.unwrap_or(0));
+        res.latency.push(swarm_lat::merge(lock));
+        res.latency.push(rt);
+        res.bare_pingpong = Some(bare::merge(bare_pp));
+        res.uds_pingpong = Some(bare::merge(uds_pp));
     }
 
     if want("scaling") {
@@ -120,7 +145,7 @@ fn run(cli: &Cli) -> Result<()> {
             let s = scaling::scenario(n, ticks + warmup + 1, 1);
             let file = scaling::write_scenario(&s, &tmp)?;
             step(&format!("scaling N={n}: bare iceoryx2"));
-            res.bare_scaling.push(bare::lockstep(n, ticks, warmup)?);
+            res.bare_scaling.push(bare::lockstep(n, ticks, warmup, None)?);
             step(&format!("scaling N={n}: swarm, trivial controllers"));
             res.swarm_scaling.push(scaling::swarm(&s, &file, true, warmup)?);
             step(&format!("scaling N={n}: swarm, real controllers"));
@@ -135,7 +160,7 @@ fn run(cli: &Cli) -> Result<()> {
     if want("bare") {
         for &n in &cli.ns {
             step(&format!("bare iceoryx2 lockstep N={n}"));
-            res.bare_scaling.push(bare::lockstep(n, q(1000), 50)?);
+            res.bare_scaling.push(bare::lockstep(n, q(1000), 50, None)?);
         }
     }
 
@@ -174,6 +199,7 @@ fn run(cli: &Cli) -> Result<()> {
     }
 
     res.total_s = started.elapsed().as_secs_f64();
+    res.machine.load_end = report::loadavg();
     let md = report::markdown(&res);
     print!("\n{md}");
     std::fs::write(out.join("results.md"), &md)?;

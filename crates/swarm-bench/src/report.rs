@@ -14,6 +14,16 @@ pub struct Machine {
     pub cpu: String,
     pub cores: usize,
     pub kernel: String,
+    /// /proc/loadavg (1, 5, 15 min) when the bench started and when it ended: other work
+    /// on the machine shows up in every figure.
+    pub load_start: String,
+    pub load_end: String,
+}
+
+pub fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
 }
 
 impl Machine {
@@ -34,6 +44,8 @@ impl Machine {
             cpu,
             cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
             kernel,
+            load_start: loadavg(),
+            load_end: String::new(),
         }
     }
 }
@@ -44,6 +56,8 @@ pub struct Results {
     pub unix_time: u64,
     pub quick: bool,
     pub total_s: f64,
+    /// Where the latency tests' two processes ran.
+    pub latency_placement: String,
     pub latency: Vec<SwarmLatency>,
     pub bare_pingpong: Option<BareResult>,
     pub uds_pingpong: Option<BareResult>,
@@ -62,6 +76,7 @@ impl Results {
             unix_time,
             quick,
             total_s: 0.0,
+            latency_placement: String::new(),
             latency: Vec::new(),
             bare_pingpong: None,
             uds_pingpong: None,
@@ -115,15 +130,21 @@ pub fn markdown(r: &Results) -> String {
     let m = &r.machine;
     let _ = writeln!(
         md,
-        "Machine: {}, {} cores (`nproc`), Linux {}.{}\n",
+        "Machine: {}, {} cores (`nproc`), Linux {}; load average {} at the start, {} at the end.{}\n",
         m.cpu,
         m.cores,
         m.kernel,
+        m.load_start,
+        m.load_end,
         if r.quick { " Quick run (`--quick`)." } else { "" }
     );
 
     if !r.latency.is_empty() || r.bare_pingpong.is_some() {
-        md += "#### Latency (µs)\n\n";
+        let _ = writeln!(
+            md,
+            "#### Latency (µs; {}; lockstep and ping-pongs in 4 alternating rounds)\n",
+            r.latency_placement
+        );
         md += "| path | mode | p50 | p99 | p99.9 | samples |\n|---|---|---|---|---|---|\n";
         for l in &r.latency {
             row(&mut md, "swarm world → vehicle → world", &l.mode, &l.round_trip);

@@ -7,7 +7,7 @@
 //! `OutHeader::sent_mono_ns`, which `WorldPorts` keeps to itself. Each input carries a
 //! 4-message inbox (what a UGV of kinematic-5 receives on a status tick): 384 bytes.
 
-use crate::common::{ix, sibling_exe, since, spawn, Hist, Pcts, Procs};
+use crate::common::{ix, sibling_exe, since, spawn_on, Hist, Pcts, Procs};
 use anyhow::{anyhow, Result};
 use iceoryx2::prelude::*;
 use serde::Serialize;
@@ -35,13 +35,50 @@ pub struct SwarmLatency {
     /// Realtime: how late the world published each tick against its wall-clock due time
     /// (the world waits with the listener's timed wait, a socket timeout in jiffies).
     pub publish_late: Option<Pcts>,
+    /// The histograms behind `round_trip`, `to_vehicle`, `to_world` (for [`merge`]).
+    #[serde(skip)]
+    pub raw: Vec<Hist>,
+}
+
+/// Several runs of the same mode as one (histograms added).
+pub fn merge(runs: Vec<SwarmLatency>) -> SwarmLatency {
+    let mut it = runs.into_iter();
+    let Some(mut m) = it.next() else {
+        return SwarmLatency {
+            mode: String::new(),
+            samples: 0,
+            round_trip: Pcts::default(),
+            to_vehicle: Pcts::default(),
+            to_world: Pcts::default(),
+            input_bytes: 0,
+            publish_late: None,
+            raw: Vec::new(),
+        };
+    };
+    for r in it {
+        m.samples += r.samples;
+        for (a, b) in m.raw.iter_mut().zip(&r.raw) {
+            a.add(b);
+        }
+    }
+    if let [r, v, w] = &m.raw[..] {
+        (m.round_trip, m.to_vehicle, m.to_world) = (r.pcts(), v.pcts(), w.pcts());
+    }
+    m
 }
 
 const INBOX: usize = 4;
 
 /// `realtime`: the vehicle runs its own control timer at the scenario's rate and the
 /// world publishes on the wall clock at the same rate; `samples` replies are recorded.
-pub fn run(scenario_file: &Path, realtime: bool, samples: u64, warmup: u64) -> Result<SwarmLatency> {
+/// `child_cpu`: where the vehicle process runs (the caller pins itself).
+pub fn run(
+    scenario_file: &Path,
+    realtime: bool,
+    samples: u64,
+    warmup: u64,
+    child_cpu: Option<usize>,
+) -> Result<SwarmLatency> {
     let s = swarm_scenario::load(scenario_file)?;
     let n_vehicles = s.ugvs.len() + 1;
     let mut procs = Procs::new();
@@ -118,10 +155,11 @@ pub fn run(scenario_file: &Path, realtime: bool, samples: u64, warmup: u64) -> R
         "--connect-timeout-s".into(),
         "30".into(),
     ];
-    procs.kids.push(spawn(
+    procs.kids.push(spawn_on(
         &sibling_exe("swarm-vehicle")?,
         &args,
         &[("SWARM_TRIVIAL_CONTROLLER", "1")],
+        child_cpu,
     )?);
     let t0 = Instant::now();
     while service.dynamic_config().number_of_subscribers() < 1
@@ -249,5 +287,6 @@ pub fn run(scenario_file: &Path, realtime: bool, samples: u64, warmup: u64) -> R
         to_world: to_w.pcts(),
         input_bytes: std::mem::size_of::<InHeader>() + INBOX * std::mem::size_of::<WireRadio>(),
         publish_late: late,
+        raw: vec![rt, to_v, to_w],
     })
 }

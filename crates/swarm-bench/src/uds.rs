@@ -3,7 +3,7 @@
 //! blocking reads on both sides.
 
 use crate::bare::BareResult;
-use crate::common::{since, spawn, Hist, Procs};
+use crate::common::{since, spawn_on, Hist, Procs};
 use anyhow::{Context, Result};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -13,16 +13,19 @@ use swarm_ipc::clock::mono_ns;
 const PING: usize = 384;
 const PONG: usize = 64;
 
-pub fn pingpong(iters: u64, warmup: u64) -> Result<BareResult> {
+pub fn pingpong(iters: u64, warmup: u64, child_cpu: Option<usize>) -> Result<BareResult> {
     let mut procs = Procs::new();
     let path = std::env::temp_dir().join(format!("{}uds.sock", procs.prefix));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).with_context(|| format!("bind {}", path.display()))?;
     let exe = std::env::current_exe()?;
     let t0 = Instant::now();
-    procs
-        .kids
-        .push(spawn(&exe, &["uds-child".into(), path.display().to_string()], &[])?);
+    procs.kids.push(spawn_on(
+        &exe,
+        &["uds-child".into(), path.display().to_string()],
+        &[],
+        child_cpu,
+    )?);
     let (mut s, _) = listener.accept().context("accept")?;
     let startup_s = t0.elapsed().as_secs_f64();
     let _ = std::fs::remove_file(&path);
@@ -61,6 +64,7 @@ pub fn pingpong(iters: u64, warmup: u64) -> Result<BareResult> {
         to_child: to_child.pcts(),
         to_world: to_world.pcts(),
         startup_s,
+        raw: vec![rt, to_child, to_world],
     })
 }
 

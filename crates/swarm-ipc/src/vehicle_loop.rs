@@ -141,9 +141,13 @@ pub fn run_profiled(
         }
         let mut stop = false;
         let wait = if opts.realtime {
-            next_step
-                .saturating_duration_since(Instant::now())
-                .min(Duration::from_millis(100))
+            let until = next_step.saturating_duration_since(Instant::now());
+            if until.is_zero() && pending.is_none() {
+                // due, but this period's state has not arrived: block until it does
+                Duration::from_millis(100)
+            } else {
+                until.min(Duration::from_millis(100))
+            }
         } else {
             Duration::from_millis(200)
         };
@@ -204,13 +208,16 @@ pub fn run_profiled(
                     prev_step_ns = s0;
                     on_step(probe, s0, &input, &out);
                 }
+                next_step += period;
+                next_step_ns += period_ns;
+                if next_step < Instant::now() {
+                    next_step = Instant::now() + period;
+                    next_step_ns = probe.now() + period_ns;
+                }
             }
-            next_step += period;
-            next_step_ns += period_ns;
-            if next_step < Instant::now() {
-                next_step = Instant::now() + period;
-                next_step_ns = probe.now() + period_ns;
-            }
+            // Without a fresh state the step stays due: the vehicle steps as soon as the
+            // world's next sample arrives (its timer locks onto the world's phase) rather
+            // than skipping a period.
         }
         if stop {
             return Ok(steps);

@@ -1,8 +1,8 @@
 //! Per-process profiling of swarm. Every process of a run (the world, each vehicle, the
 //! supervisor) owns one [`Probe`]. Switched off (the default) it is a `None`: every call
 //! is one branch and no clock is read. Switched on it costs a few clock reads per control
-//! step and never allocates per step: the histograms (HdrHistogram, ns, 3 significant
-//! digits) and the trace buffer are allocated up front.
+//! step and never allocates per step: the histograms (HdrHistogram, ns, 2 significant
+//! digits, i.e. values within 1 %) and the trace buffer are allocated up front.
 //!
 //! At exit each process writes its fragment into the run directory
 //! (`profile-<name>-<pid>.json`, `trace-<name>-<pid>.json`); the supervisor merges them
@@ -130,8 +130,8 @@ impl H {
     }
 }
 
-/// Largest value a histogram holds: one hour in ns (larger values are clamped).
-const HIGH_NS: u64 = 3_600_000_000_000;
+/// Largest value a histogram holds: 100 s in ns (larger values are clamped).
+const HIGH_NS: u64 = 100_000_000_000;
 
 /// Trace: every span of the first `TRACE_FULL_STEPS` control steps of a process, then
 /// those of every `TRACE_EVERY`-th step, at most `TRACE_MAX_SPANS` spans per process.
@@ -169,7 +169,8 @@ struct Inner {
     cfg: ProbeConfig,
     pid: u32,
     t0_ns: u64,
-    hists: Vec<Histogram<u64>>,
+    // 2 significant digits and u32 counts: ~16 KiB a histogram, so recording stays in cache
+    hists: Vec<Histogram<u32>>,
     steps: u64,
     first_step_ns: u64,
     last_step_ns: u64,
@@ -201,7 +202,7 @@ impl Probe {
         }
         let hists = H::ALL
             .iter()
-            .map(|_| Histogram::new_with_bounds(1, HIGH_NS, 3))
+            .map(|_| Histogram::new_with_bounds(1, HIGH_NS, 2))
             .collect::<Result<Vec<_>, _>>()
             .unwrap_or_default();
         let spans = if cfg.trace {
@@ -408,7 +409,7 @@ pub struct HistSummary {
 }
 
 impl HistSummary {
-    pub fn of(h: &Histogram<u64>) -> Self {
+    pub fn of(h: &Histogram<u32>) -> Self {
         let us = |ns: u64| ns as f64 / 1000.0;
         Self {
             count: h.len(),
