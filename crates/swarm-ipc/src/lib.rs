@@ -49,6 +49,12 @@ pub(crate) fn iox<E: std::fmt::Debug>(context: &str) -> impl FnOnce(E) -> IpcErr
 pub fn config(prefix: &str) -> Result<Config, IpcError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(iox("prefix"))?;
+    // A run's prefix is fresh, so there is nothing dead to clean when a node is created
+    // or a service opened; these scans made start-up O(N²) (5 s at N = 256). A restarted
+    // vehicle cleans up its dead predecessor explicitly, and the supervisor removes
+    // everything of the prefix at the end.
+    cfg.global.node.cleanup_dead_nodes_on_creation = false;
+    cfg.global.service.cleanup_dead_nodes_on_open = false;
     Ok(cfg)
 }
 
