@@ -17,7 +17,7 @@ use swarm_ipc::clock::mono_ns;
 use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::Vector2;
-use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
+use swarm_wire::{InHeader, WireRadio, EVENT_DATA, EVENT_STOP};
 use swarm_world::vehicle::{OwnState, VehicleInput};
 
 #[derive(Debug, Clone, Serialize)]
@@ -85,62 +85,9 @@ pub fn run(
     let cfg = swarm_ipc::config(&procs.prefix)?;
     let node = swarm_ipc::node(&cfg, "world")?;
     let capacity = swarm_ipc::radio_capacity(n_vehicles);
-    let name = ServiceName::new(&swarm_wire::input_service(0)).map_err(ix("name"))?;
-    let service = node
-        .service_builder(&name)
-        .publish_subscribe::<[WireRadio]>()
-        .user_header::<InHeader>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(3)
-        .subscriber_max_buffer_size(4)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .create()
-        .map_err(ix("create input service"))?;
-    let event = node
-        .service_builder(&name)
-        .event()
-        .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(3)
-        .create()
-        .map_err(ix("create input event"))?;
-    let publisher = service
-        .publisher_builder()
-        .initial_max_slice_len(capacity)
-        .max_loaned_samples(2)
-        .create()
-        .map_err(ix("input publisher"))?;
-    let notifier = event.notifier_builder().create().map_err(ix("input notifier"))?;
-    // The output service sized as for the whole scenario, as the world sizes it.
-    let out_name = ServiceName::new(swarm_wire::OUTPUT_SERVICE).map_err(ix("name"))?;
-    let out_service = node
-        .service_builder(&out_name)
-        .publish_subscribe::<[WireRadio]>()
-        .user_header::<OutHeader>()
-        .max_publishers(n_vehicles)
-        .max_subscribers(1)
-        .max_nodes(n_vehicles + 2)
-        .subscriber_max_buffer_size(4 * n_vehicles + 4)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .create()
-        .map_err(ix("create output service"))?;
-    let out_event = node
-        .service_builder(&out_name)
-        .event()
-        .max_notifiers(n_vehicles)
-        .max_listeners(1)
-        .max_nodes(n_vehicles + 2)
-        .create()
-        .map_err(ix("create output event"))?;
-    let sub = out_service
-        .subscriber_builder()
-        .buffer_size(4 * n_vehicles + 4)
-        .create()
-        .map_err(ix("output subscriber"))?;
-    let listener = out_event.listener_builder().create().map_err(ix("output listener"))?;
+    // The very services the world creates (same names, wire types and limits).
+    let (service, publisher, notifier) = swarm_ipc::world_loop::create_input(&node, 0, capacity)?;
+    let (out_service, sub, listener) = swarm_ipc::world_loop::create_output(&node, n_vehicles)?;
 
     let args = vec![
         "uav-0".to_string(),

@@ -50,20 +50,26 @@ impl Default for WorldOptions {
         Self {
             pacing: Pacing::Lockstep,
             startup_timeout: Duration::from_secs(20),
-            reply_timeout: Duration::from_secs(1),
+            reply_timeout: Duration::from_secs(2),
             rejoin_timeout: Duration::from_secs(15),
         }
     }
 }
 
-type InPub = Publisher<ipc::Service, [WireRadio], InHeader>;
-type OutSub = Subscriber<ipc::Service, [WireRadio], OutHeader>;
+/// The world's publisher of one vehicle's inputs.
+pub type InPub = Publisher<ipc::Service, [WireRadio], InHeader>;
+/// The world's subscriber of every vehicle's replies.
+pub type OutSub = Subscriber<ipc::Service, [WireRadio], OutHeader>;
+pub type InFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], InHeader>;
+pub type OutFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>;
 
 struct Port {
     id: VehicleId,
     publisher: InPub,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
-    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], InHeader>,
+    service: InFactory,
 }
 
 /// The world's side of a run's services.
@@ -72,13 +78,87 @@ pub struct WorldPorts {
     ports: Vec<Port>,
     out_sub: OutSub,
     out_listener: iceoryx2::port::listener::Listener<ipc::Service>,
-    out_service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>,
+    out_service: OutFactory,
     capacity: usize,
     wire: Vec<WireRadio>,
     /// Vehicles that sent their hello since the last look (restarts).
     hello: Vec<bool>,
     /// Vehicles that answered (any tick) since the last look.
     heard: Vec<bool>,
+}
+
+/// The input service of vehicle `index` (`swarm/in/<index>`, pub/sub + event), as the
+/// world creates it: one publisher, one subscriber, inbox slices of up to `capacity`.
+pub fn create_input(
+    node: &Node<ipc::Service>,
+    index: u16,
+    capacity: usize,
+) -> Result<(InFactory, InPub, iceoryx2::port::notifier::Notifier<ipc::Service>), IpcError> {
+    let name = service_name(&swarm_wire::input_service(index))?;
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireRadio]>()
+        .user_header::<InHeader>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(3)
+        .subscriber_max_buffer_size(4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(iox("create input service"))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .max_notifiers(1)
+        .max_listeners(1)
+        .max_nodes(3)
+        .create()
+        .map_err(iox("create input event"))?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(capacity)
+        .max_loaned_samples(2)
+        .create()
+        .map_err(iox("input publisher"))?;
+    let notifier = event.notifier_builder().create().map_err(iox("input notifier"))?;
+    Ok((service, publisher, notifier))
+}
+
+/// The shared output service (`swarm/out`, pub/sub + event) for `n_vehicles` publishers,
+/// with the world's subscriber and listener.
+pub fn create_output(
+    node: &Node<ipc::Service>,
+    n_vehicles: usize,
+) -> Result<(OutFactory, OutSub, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
+    let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+    let out_service = node
+        .service_builder(&out_name)
+        .publish_subscribe::<[WireRadio]>()
+        .user_header::<OutHeader>()
+        .max_publishers(n_vehicles)
+        .max_subscribers(1)
+        .max_nodes(n_vehicles + 2)
+        .subscriber_max_buffer_size(4 * n_vehicles + 4)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(iox("create output service"))?;
+    let out_event = node
+        .service_builder(&out_name)
+        .event()
+        .max_notifiers(n_vehicles)
+        .max_listeners(1)
+        .max_nodes(n_vehicles + 2)
+        .create()
+        .map_err(iox("create output event"))?;
+    let out_sub = out_service
+        .subscriber_builder()
+        .buffer_size(4 * n_vehicles + 4)
+        .create()
+        .map_err(iox("output subscriber"))?;
+    let out_listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
+    Ok((out_service, out_sub, out_listener))
 }
 
 impl WorldPorts {
@@ -89,34 +169,7 @@ impl WorldPorts {
         let capacity = radio_capacity(n_vehicles);
         let mut ports = Vec::with_capacity(n_vehicles);
         for i in 0..n_vehicles as u16 {
-            let name = service_name(&swarm_wire::input_service(i))?;
-            let service = node
-                .service_builder(&name)
-                .publish_subscribe::<[WireRadio]>()
-                .user_header::<InHeader>()
-                .max_publishers(1)
-                .max_subscribers(1)
-                .max_nodes(3)
-                .subscriber_max_buffer_size(4)
-                .history_size(0)
-                .enable_safe_overflow(true)
-                .create()
-                .map_err(iox("create input service"))?;
-            let event = node
-                .service_builder(&name)
-                .event()
-                .max_notifiers(1)
-                .max_listeners(1)
-                .max_nodes(3)
-                .create()
-                .map_err(iox("create input event"))?;
-            let publisher = service
-                .publisher_builder()
-                .initial_max_slice_len(capacity)
-                .max_loaned_samples(2)
-                .create()
-                .map_err(iox("input publisher"))?;
-            let notifier = event.notifier_builder().create().map_err(iox("input notifier"))?;
+            let (service, publisher, notifier) = create_input(&node, i, capacity)?;
             ports.push(Port {
                 id: VehicleId::from_index(i),
                 publisher,
@@ -124,33 +177,7 @@ impl WorldPorts {
                 service,
             });
         }
-        let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
-        let out_service = node
-            .service_builder(&out_name)
-            .publish_subscribe::<[WireRadio]>()
-            .user_header::<OutHeader>()
-            .max_publishers(n_vehicles)
-            .max_subscribers(1)
-            .max_nodes(n_vehicles + 2)
-            .subscriber_max_buffer_size(4 * n_vehicles + 4)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .create()
-            .map_err(iox("create output service"))?;
-        let out_event = node
-            .service_builder(&out_name)
-            .event()
-            .max_notifiers(n_vehicles)
-            .max_listeners(1)
-            .max_nodes(n_vehicles + 2)
-            .create()
-            .map_err(iox("create output event"))?;
-        let out_sub = out_service
-            .subscriber_builder()
-            .buffer_size(4 * n_vehicles + 4)
-            .create()
-            .map_err(iox("output subscriber"))?;
-        let out_listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
+        let (out_service, out_sub, out_listener) = create_output(&node, n_vehicles)?;
         Ok(Self {
             _node: node,
             ports,
