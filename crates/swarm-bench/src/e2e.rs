@@ -116,3 +116,98 @@ pub fn swarm_run(file: &Path, out: &Path, sample_mem: bool) -> Result<(RunFigure
     };
     Ok((figures, memf))
 }
+
+/// The cost of `swarm run --profile`: `pairs` runs of `file` without and with it,
+/// alternating, medians of wall time and of the CPU (user + sys) of every process of the
+/// run (getrusage of the reaped children).
+#[derive(Debug, Clone, Serialize)]
+pub struct ProfileCost {
+    pub scenario: String,
+    pub pairs: usize,
+    pub ticks: u64,
+    pub wall_plain_s: f64,
+    pub wall_profiled_s: f64,
+    pub cpu_plain_s: f64,
+    pub cpu_profiled_s: f64,
+}
+
+impl ProfileCost {
+    pub fn wall_overhead(&self) -> f64 {
+        self.wall_profiled_s / self.wall_plain_s - 1.0
+    }
+    pub fn cpu_overhead(&self) -> f64 {
+        self.cpu_profiled_s / self.cpu_plain_s - 1.0
+    }
+}
+
+fn children_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct we own.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe {
+        libc::getrusage(libc::RUSAGE_CHILDREN, &mut ru);
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
+}
+
+pub fn profile_cost(file: &Path, out: &Path, pairs: usize) -> Result<ProfileCost> {
+    let s = swarm_scenario::load(file)?;
+    let (mut wp, mut wq, mut cp, mut cq) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut ticks = 0;
+    for k in 0..pairs {
+        for profiled in [false, true] {
+            let dir = out.join(format!("profile-cost-{k}-{profiled}"));
+            let _ = std::fs::remove_dir_all(&dir);
+            let mut args = vec![
+                "run".to_string(),
+                file.display().to_string(),
+                "--out".into(),
+                dir.display().to_string(),
+                "-q".into(),
+            ];
+            if profiled {
+                args.push("--profile".into());
+            }
+            let c0 = children_cpu_s();
+            let t0 = Instant::now();
+            let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
+            let wall = t0.elapsed().as_secs_f64();
+            let cpu = children_cpu_s() - c0;
+            if !status.success() {
+                return Err(anyhow!("swarm run {} failed: {status}", file.display()));
+            }
+            let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json"))?)?;
+            ticks = m["ticks"].as_u64().unwrap_or(0);
+            let _ = std::fs::remove_dir_all(&dir);
+            if profiled {
+                wq.push(wall);
+                cq.push(cpu);
+            } else {
+                wp.push(wall);
+                cp.push(cpu);
+            }
+        }
+    }
+    Ok(ProfileCost {
+        scenario: s.name,
+        pairs,
+        ticks,
+        wall_plain_s: median(wp),
+        wall_profiled_s: median(wq),
+        cpu_plain_s: median(cp),
+        cpu_profiled_s: median(cq),
+    })
+}

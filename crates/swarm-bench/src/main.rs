@@ -38,9 +38,9 @@ struct Cli {
     /// Where results.json / results.md go (default: runs/bench-<unix time>/).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Sections to run, comma-separated: latency, scaling, thesis, memory (and `bare`: the
-    /// bare iceoryx2 lockstep loop alone).
-    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,memory")]
+    /// Sections to run, comma-separated: latency, scaling, thesis, profile (the cost of
+    /// `--profile`), memory (and `bare`: the bare iceoryx2 lockstep loop alone).
+    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,profile,memory")]
     only: Vec<String>,
     /// Vehicle-process counts of the scaling section.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64,256")]
@@ -181,6 +181,16 @@ fn run(cli: &Cli) -> Result<()> {
             let (fig, _) = e2e::swarm_run(&f, &tmp.join(format!("thesis-{name}")), false)?;
             res.thesis.push(fig);
         }
+    }
+
+    if want("profile") {
+        let pairs = if cli.quick { 3 } else { 15 };
+        let file = cli.configs.join("kinematic-5.toml");
+        step(&format!(
+            "cost of --profile: {pairs} alternating pairs of swarm run {}",
+            file.display()
+        ));
+        res.profile_cost.push(e2e::profile_cost(&file, &tmp, pairs)?);
     }
 
     if want("memory") {

@@ -67,6 +67,7 @@ pub struct Results {
     pub thesis: Vec<RunFigures>,
     pub e2e: Vec<RunFigures>,
     pub memory: Vec<MemFigures>,
+    pub profile_cost: Vec<crate::e2e::ProfileCost>,
 }
 
 impl Results {
@@ -84,6 +85,7 @@ impl Results {
             swarm_scaling: Vec::new(),
             compute: Vec::new(),
             thesis: Vec::new(),
+            profile_cost: Vec::new(),
             e2e: Vec::new(),
             memory: Vec::new(),
         }
@@ -347,6 +349,33 @@ pub fn markdown(r: &Results) -> String {
             mm.vehicles,
             verdict(max <= 8.0)
         );
+    }
+    if !r.profile_cost.is_empty() {
+        md += "#### Cost of `--profile` (lockstep, medians of alternating runs)\n\n| scenario | ticks | pairs | wall plain / profiled s | overhead | CPU plain / profiled s | overhead |\n|---|---|---|---|---|---|---|\n";
+        for c in &r.profile_cost {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.3} / {:.3} | {:+.1} % | {:.3} / {:.3} | {:+.1} % |",
+                c.scenario,
+                c.ticks,
+                c.pairs,
+                c.wall_plain_s,
+                c.wall_profiled_s,
+                100.0 * c.wall_overhead(),
+                c.cpu_plain_s,
+                c.cpu_profiled_s,
+                100.0 * c.cpu_overhead()
+            );
+            let _ = writeln!(
+                tg,
+                "| `--profile` costs ≤ 3 % ({}, wall / CPU) | {:+.1} % / {:+.1} % | {} |",
+                c.scenario,
+                100.0 * c.wall_overhead(),
+                100.0 * c.cpu_overhead(),
+                verdict(c.wall_overhead() <= 0.03 && c.cpu_overhead() <= 0.03)
+            );
+        }
+        md += "\n";
     }
     if !tg.is_empty() {
         md += "#### Targets\n\n| target | figure | |\n|---|---|---|\n";
