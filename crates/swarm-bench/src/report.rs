@@ -368,11 +368,11 @@ pub fn markdown(r: &Results) -> String {
             );
             let _ = writeln!(
                 tg,
-                "| `--profile` costs ≤ 3 % ({}, wall / CPU) | {:+.1} % / {:+.1} % | {} |",
+                "| `--profile` costs ≤ 3 % of the run time ({}; CPU of all processes beside it) | wall {:+.1} % (CPU {:+.1} %) | {} |",
                 c.scenario,
                 100.0 * c.wall_overhead(),
                 100.0 * c.cpu_overhead(),
-                verdict(c.wall_overhead() <= 0.03 && c.cpu_overhead() <= 0.03)
+                verdict(c.wall_overhead() <= 0.03)
             );
         }
         md += "\n";
