@@ -5,7 +5,6 @@
 mod common;
 
 use common::*;
-use std::process::Stdio;
 use std::time::Duration;
 
 fn faults(name: &str) -> String {
@@ -108,20 +107,7 @@ fn past_the_restart_limit_the_run_fails_with_a_clear_message() {
 fn a_vehicle_stopped_by_hand_is_noticed_within_two_periods_and_recovers() {
     // realtime: the world notices silence on the wall clock
     let dir = out_dir("silent");
-    let mut child = swarm()
-        .args([
-            "run",
-            "tests/data/short.toml",
-            "--mode",
-            "realtime",
-            "-q",
-            "--out",
-            dir.to_str().unwrap(),
-        ])
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime"], &dir);
     let sup = child.id() as i32;
     let mut ugv = None;
     assert!(wait_for(Duration::from_secs(10), || {

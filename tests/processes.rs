@@ -48,20 +48,7 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
 fn processes_show_up_named_by_vehicle() {
     // A realtime run lasts long enough to look at it with /proc.
     let dir = out_dir("names");
-    let mut child = swarm()
-        .args([
-            "run",
-            "tests/data/short.toml",
-            "--mode",
-            "realtime",
-            "-q",
-            "--out",
-            dir.to_str().unwrap(),
-        ])
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime"], &dir);
     let sup = child.id() as i32;
     let mut names = Vec::new();
     let seen = wait_for(Duration::from_secs(10), || {

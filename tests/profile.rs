@@ -168,21 +168,7 @@ fn profiled_lockstep_run_has_every_process_a_trace_and_the_same_trajectory() {
 #[test]
 fn swarm_top_shows_a_live_realtime_run_and_the_profile_is_written_on_interrupt() {
     let dir = out_dir("prof-top");
-    let mut child = swarm()
-        .args([
-            "run",
-            "tests/data/short.toml",
-            "--mode",
-            "realtime",
-            "--profile",
-            "-q",
-            "--out",
-            dir.to_str().unwrap(),
-        ])
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime", "--profile"], &dir);
     let live = wait_for(Duration::from_secs(15), || {
         let n = files_starting(&dir, "live-");
         ["live-world.json", "live-uav-0.json", "live-ugv-1.json"]

@@ -130,3 +130,15 @@ pub fn trajectory_rows(dir: &Path) -> usize {
         .map(|s| s.lines().count().saturating_sub(1))
         .unwrap_or(0)
 }
+
+/// Starts `swarm run <args> -q --out <dir>` in the background, from the repository root.
+pub fn spawn_run(args: &[&str], dir: &Path) -> Child {
+    swarm()
+        .arg("run")
+        .args(args)
+        .args(["-q", "--out", dir.to_str().expect("utf-8 path")])
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("start swarm")
+}
