@@ -139,3 +139,24 @@ pub fn wait_at_most<F: FnMut(EventActivation)>(
         Err(e) => Err(IpcError::Iox(format!("wait: {e:?}"))),
     }
 }
+
+/// Waits on `listener` for events, but returns at `left` from now with the precision of a
+/// high-resolution sleep rather than of the listener's socket timeout (counted in kernel
+/// ticks, 4 ms here: a realtime tick woke 3–7 ms late). The last stretch is slept; events
+/// that arrive meanwhile are picked up by the caller's next receive.
+pub fn wait_until(
+    listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+    left: std::time::Duration,
+) -> Result<(), IpcError> {
+    let margin = std::time::Duration::from_millis(5);
+    if left > margin {
+        wait_at_most(
+            listener,
+            (left - margin).min(std::time::Duration::from_millis(100)),
+            |_| {},
+        )?;
+    } else {
+        std::thread::sleep(left);
+    }
+    Ok(())
+}

@@ -140,19 +140,29 @@ pub fn run_profiled(
             return Ok(steps);
         }
         let mut stop = false;
-        let wait = if opts.realtime {
+        // The listener's timeout counts in kernel ticks (4 ms here); the last few ms before
+        // a realtime step are slept instead, with a high-resolution sleep.
+        let margin = Duration::from_millis(5);
+        let (wait, sleep) = if opts.realtime {
             let until = next_step.saturating_duration_since(Instant::now());
             if until.is_zero() && pending.is_none() {
                 // due, but this period's state has not arrived: block until it does
-                Duration::from_millis(100)
+                (Duration::from_millis(100), Duration::ZERO)
+            } else if until <= margin {
+                (Duration::ZERO, until)
             } else {
-                until.min(Duration::from_millis(100))
+                ((until - margin).min(Duration::from_millis(100)), Duration::ZERO)
             }
         } else {
-            Duration::from_millis(200)
+            (Duration::from_millis(200), Duration::ZERO)
         };
         let w0 = probe.now();
-        crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        if sleep.is_zero() {
+            crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        } else {
+            std::thread::sleep(sleep);
+            crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        }
         if probe.on() {
             let w1 = probe.now();
             probe.record(H::Wait, w1 - w0);

@@ -457,7 +457,7 @@ pub fn run_profiled(
                     if now >= due || shutdown.load(Ordering::Relaxed) {
                         break;
                     }
-                    crate::wait_at_most(&ports.out_listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
+                    crate::wait_until(&ports.out_listener, due - now)?;
                 }
                 t2 = probe.now();
                 for (i, r) in replies.iter().enumerate() {
