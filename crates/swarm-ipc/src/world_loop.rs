@@ -403,17 +403,16 @@ pub fn run_profiled(
                         }
                         *heard = false;
                     }
-                    let waiting: Vec<usize> = (0..n)
-                        .filter(|&i| {
-                            replies[i].is_none() && !silent[i] && world.expects_answer(VehicleId::from_index(i as u16))
-                        })
-                        .collect();
-                    if waiting.is_empty() || shutdown.load(Ordering::Relaxed) {
+                    let waits_for = |i: usize| {
+                        replies[i].is_none() && !silent[i] && world.expects_answer(VehicleId::from_index(i as u16))
+                    };
+                    if !(0..n).any(waits_for) || shutdown.load(Ordering::Relaxed) {
                         break;
                     }
                     let now = Instant::now();
                     if now >= deadline {
                         // Missed deadline: record it and go on without them.
+                        let waiting: Vec<usize> = (0..n).filter(|&i| waits_for(i)).collect();
                         for &i in &waiting {
                             silent[i] = true;
                             world.record_event(VehicleId::from_index(i as u16), "missed_deadline");
