@@ -102,13 +102,7 @@ fn main() {
             trace,
             live,
         } => {
-            let shutdown = Arc::new(AtomicBool::new(false));
-            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
-                    eprintln!("swarm: cannot install signal handler: {e}");
-                    std::process::exit(swarm_supervisor::EXIT_RUNTIME);
-                }
-            }
+            let shutdown = shutdown_flag();
             let req = RunRequest {
                 scenario,
                 mode: match mode {
@@ -151,13 +145,7 @@ fn main() {
             jobs,
             quiet,
         } => {
-            let shutdown = Arc::new(AtomicBool::new(false));
-            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
-                    eprintln!("swarm: cannot install signal handler: {e}");
-                    std::process::exit(swarm_supervisor::EXIT_RUNTIME);
-                }
-            }
+            let shutdown = shutdown_flag();
             let req = swarm_supervisor::sweep::SweepRequest {
                 sweep,
                 out,
@@ -188,6 +176,18 @@ fn main() {
         }
     };
     std::process::exit(code);
+}
+
+/// SIGINT/SIGTERM set the returned flag (the run stops cleanly and keeps its results).
+fn shutdown_flag() -> Arc<AtomicBool> {
+    let shutdown = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
+            eprintln!("swarm: cannot install signal handler: {e}");
+            std::process::exit(swarm_supervisor::EXIT_RUNTIME);
+        }
+    }
+    shutdown
 }
 
 fn report(e: &SwarmError) -> i32 {
