@@ -63,6 +63,11 @@ fn kill_ugv2_at_30_s_the_four_others_reform() {
 fn a_frozen_ugv_is_stopped_and_continued_and_rejoins() {
     let (dir, m) = run_both("kinematic-5-freeze-ugv1");
     assert_eq!(m["success"], true);
+    // The thawed UGV's backlog (up to its inbox capacity, 4·6 + 16) is due in one tick: a
+    // radio frame beyond the frame's initial slice of 2·6 messages, which the world's
+    // frame publisher grows for (and the run is still the in-process one).
+    let frames = &m["radio_frames"];
+    assert!(frames["max_messages"].as_u64().unwrap() > 12, "{frames}");
     let procs = processes(&dir);
     assert!(procs.iter().all(|p| p["exit_code"] == 0), "{procs:?}");
 }

@@ -33,12 +33,24 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
     assert!(a == b, "the lockstep trajectory differs from the in-process one");
     // the figures agree too (mode aside)
     let mi = metrics(&dir_in);
+    // Broadcasts are written once per tick and referenced by each recipient: kinematic-5's
+    // statuses go to 4 UGVs each, so there are far more copies than messages written.
+    let f = &m["radio_frames"];
+    let (written, copies) = (f["messages"].as_u64().unwrap(), f["copies"].as_u64().unwrap());
+    assert!(written > 1000 && copies > 3 * written, "{f}");
+    // every copy queued was handed out, but for the few still in flight at the end
+    let queued: u64 = ["uav_to_ugv", "ugv_to_ugv"]
+        .iter()
+        .map(|c| m["links"][c]["delivered"].as_u64().unwrap())
+        .sum();
+    assert!(copies <= queued && copies + queued / 100 >= queued, "{f} vs {queued}");
     for k in [
         "time_to_formation_s",
         "radius_error_max_m",
         "spacing_error_max_deg",
         "min_separation_m",
         "links",
+        "radio_frames",
     ] {
         assert_eq!(m[k], mi[k], "{k}");
     }

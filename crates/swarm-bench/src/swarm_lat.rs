@@ -4,8 +4,9 @@
 //! services `swarm_ipc::world_loop::WorldPorts` creates (same names, wire types and
 //! limits) and publishes the same way (loan a slice, write the `InHeader` with
 //! `sent_mono_ns`, the inbox, send, notify), but also reads the reply's
-//! `OutHeader::sent_mono_ns`, which `WorldPorts` keeps to itself. Each input carries a
-//! 4-message inbox (what a UGV of kinematic-5 receives on a status tick): 384 bytes.
+//! `OutHeader::sent_mono_ns`, which `WorldPorts` keeps to itself. Each tick carries a
+//! 4-message inbox (what a UGV of kinematic-5 receives on a status tick): a radio frame
+//! of 4 messages (24 + 256 bytes) and the input with 4 references into it (128 + 64).
 
 use crate::common::{ix, sibling_exe, since, spawn_on, Hist, Pcts, Procs};
 use anyhow::{anyhow, Result};
@@ -17,8 +18,8 @@ use swarm_ipc::clock::mono_ns;
 use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::Vector2;
-use swarm_wire::{InHeader, WireRadio, EVENT_DATA, EVENT_STOP};
-use swarm_world::vehicle::{OwnState, VehicleInput};
+use swarm_wire::{FrameHeader, InHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
+use swarm_world::vehicle::OwnState;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SwarmLatency {
@@ -88,6 +89,7 @@ pub fn run(
     // The very services the world creates (same names, wire types and limits).
     let (service, publisher, notifier) = swarm_ipc::world_loop::create_input(&node, 0, capacity)?;
     let (out_service, sub, listener) = swarm_ipc::world_loop::create_output(&node, n_vehicles)?;
+    let (frame_service, frame_pub) = swarm_ipc::world_loop::create_frame(&node, n_vehicles)?;
 
     let args = vec![
         "uav-0".to_string(),
@@ -111,6 +113,7 @@ pub fn run(
     let t0 = Instant::now();
     while service.dynamic_config().number_of_subscribers() < 1
         || out_service.dynamic_config().number_of_publishers() < 1
+        || frame_service.dynamic_config().number_of_subscribers() < 1
     {
         procs.check_alive()?;
         if t0.elapsed() > Duration::from_secs(30) {
@@ -120,7 +123,7 @@ pub fn run(
     }
 
     // A UAV state and a 4-message inbox, encoded the way the world encodes them.
-    let inbox: Vec<WireRadio> = (0..INBOX as u16)
+    let messages: Vec<WireRadio> = (0..INBOX as u16)
         .map(|k| {
             swarm_wire::encode_delivery(&Delivery {
                 sender: k + 1,
@@ -134,17 +137,26 @@ pub fn run(
             })
         })
         .collect();
+    let inbox: Vec<WireRef> = (0..INBOX as u32)
+        .map(|k| WireRef {
+            frame_index: k,
+            _pad: 0,
+            delivered_s: 0.2,
+        })
+        .collect();
     let publish = |tick: u64| -> Result<u64> {
-        let input = VehicleInput {
-            tick,
-            t_s: tick as f64 * s.time.dt_s(),
-            own: OwnState::Uav(QuadState::default()),
-            inbox: Vec::new(),
-        };
-        let mut header = swarm_wire::encode_input_header(&input, 0);
-        header.n_inbox = inbox.len() as u32;
-        let mut sample = publisher.loan_slice_uninit(inbox.len()).map_err(ix("loan input"))?;
+        let mut frame = frame_pub.loan_slice_uninit(messages.len()).map_err(ix("loan frame"))?;
         let sent = mono_ns();
+        *frame.user_header_mut() = FrameHeader {
+            tick,
+            sent_mono_ns: sent,
+            n_messages: messages.len() as u32,
+            _pad: 0,
+        };
+        frame.write_from_slice(&messages).send().map_err(ix("send frame"))?;
+        let own = OwnState::Uav(QuadState::default());
+        let mut header = swarm_wire::encode_input_header(tick, tick as f64 * s.time.dt_s(), &own, inbox.len(), 0);
+        let mut sample = publisher.loan_slice_uninit(inbox.len()).map_err(ix("loan input"))?;
         header.sent_mono_ns = sent;
         *sample.user_header_mut() = header;
         let sample = sample.write_from_slice(&inbox);
@@ -232,7 +244,10 @@ pub fn run(
         round_trip: rt.pcts(),
         to_vehicle: to_v.pcts(),
         to_world: to_w.pcts(),
-        input_bytes: std::mem::size_of::<InHeader>() + INBOX * std::mem::size_of::<WireRadio>(),
+        input_bytes: std::mem::size_of::<FrameHeader>()
+            + INBOX * std::mem::size_of::<WireRadio>()
+            + std::mem::size_of::<InHeader>()
+            + INBOX * std::mem::size_of::<WireRef>(),
         publish_late: late,
         raw: vec![rt, to_v, to_w],
     })

@@ -1,5 +1,5 @@
-//! The vehicle process's loop: opens its input and the shared output service (the world
-//! created them), then answers each input with its command and radio messages — in
+//! The vehicle process's loop: opens its input, the radio frame and the shared output
+//! service (the world created them), then answers each input with its command and radio messages — in
 //! lockstep as each input arrives, in realtime on its own control-rate timer using the
 //! latest state it has. Blocks on its input event; never busy-polls.
 
@@ -11,7 +11,7 @@ use swarm_model::radio::{Payload, Phase};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
-use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_STOP};
+use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP};
 use swarm_world::vehicle::{Vehicle, VehicleInput};
 
 pub struct VehicleOptions {
@@ -70,13 +70,14 @@ pub fn run_profiled(
     let in_name_s = swarm_wire::input_service(id.index());
     let in_name = service_name(&in_name_s)?;
     let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+    let frame_name = service_name(swarm_wire::FRAME_SERVICE)?;
     let start = Instant::now();
     // Open with retries: the world may still be creating its services.
-    let (in_service, in_event, out_service, out_event) = loop {
+    let (in_service, in_event, out_service, out_event, frame_service) = loop {
         let attempt = (|| {
             let a = node
                 .service_builder(&in_name)
-                .publish_subscribe::<[WireRadio]>()
+                .publish_subscribe::<[WireRef]>()
                 .user_header::<InHeader>()
                 .open()
                 .ok()?;
@@ -88,7 +89,13 @@ pub fn run_profiled(
                 .open()
                 .ok()?;
             let d = node.service_builder(&out_name).event().open().ok()?;
-            Some((a, b, c, d))
+            let e = node
+                .service_builder(&frame_name)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<FrameHeader>()
+                .open()
+                .ok()?;
+            Some((a, b, c, d, e))
         })();
         if let Some(x) = attempt {
             break x;
@@ -108,6 +115,14 @@ pub fn run_profiled(
         .create()
         .map_err(iox("input subscriber"))?;
     let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
+    let frames = frame_service
+        .subscriber_builder()
+        .buffer_size(crate::world_loop::FRAME_BUFFER)
+        .create()
+        .map_err(iox("frame subscriber"))?;
+    // The frame of the latest tick read (inputs refer to the frame of their own tick).
+    let mut frame: Option<FrameSample> = None;
+    let mut frames_missed = 0u64;
     let publisher = out_service
         .publisher_builder()
         .initial_max_slice_len(radio_capacity(n_vehicles))
@@ -171,10 +186,28 @@ pub fn run_profiled(
         // Drain every sample: lockstep answers each; realtime merges them (latest state,
         // every inbox message).
         while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
-            let input = swarm_wire::decode_input(sample.user_header(), sample.payload());
-            let issued_ns = sample.user_header().sent_mono_ns;
+            let h = sample.user_header();
+            let refs = sample.payload();
+            let messages: &[WireRadio] = if h.n_inbox > 0 && frame_for(&frames, &mut frame, h.tick)? {
+                frame.as_ref().map_or(&[], |f| f.payload())
+            } else {
+                &[]
+            };
+            if !swarm_wire::inbox_resolves(h, refs, messages) {
+                frames_missed += 1;
+                if frames_missed == 1 {
+                    eprintln!(
+                        "{}: the radio frame of tick {} is missing; {} messages of its inbox are lost",
+                        id.name(),
+                        h.tick,
+                        h.n_inbox
+                    );
+                }
+            }
+            let input = swarm_wire::decode_input(h, refs, messages);
+            let issued_ns = h.sent_mono_ns;
             if probe.on() {
-                on_receive(probe, issued_ns, &sample.payload()[..input.inbox.len()]);
+                on_receive(probe, issued_ns, &input);
             }
             if opts.realtime {
                 pending = Some(match pending.take() {
@@ -240,12 +273,40 @@ pub fn run_profiled(
     }
 }
 
+type FrameSample = iceoryx2::sample::Sample<ipc::Service, [WireRadio], FrameHeader>;
+
+/// Makes `current` the radio frame of `tick`, reading frames up to it (older ones are
+/// dropped, a newer one is kept for a later input). False when there is none for `tick`.
+fn frame_for(
+    frames: &iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRadio], FrameHeader>,
+    current: &mut Option<FrameSample>,
+    tick: u64,
+) -> Result<bool, IpcError> {
+    loop {
+        if let Some(f) = current {
+            let t = f.user_header().tick;
+            if t == tick {
+                return Ok(true);
+            }
+            if t > tick {
+                return Ok(false);
+            }
+        }
+        // one frame borrowed at a time
+        *current = None;
+        match frames.receive().map_err(iox("receive frame"))? {
+            Some(f) => *current = Some(f),
+            None => return Ok(false),
+        }
+    }
+}
+
 /// Probe: an input sample arrived (IPC latency; transport and injected delay of each
 /// radio message it carries).
-fn on_receive(probe: &mut Probe, issued_ns: u64, inbox: &[WireRadio]) {
+fn on_receive(probe: &mut Probe, issued_ns: u64, input: &VehicleInput) {
     let transport = probe.now().saturating_sub(issued_ns);
     probe.record(H::IpcInput, transport);
-    for m in inbox {
+    for m in &input.inbox {
         probe.record(H::RadioTransport, transport);
         probe.record_sim_s(H::RadioDelay, m.delivered_s - m.sent_s);
     }

@@ -2,8 +2,10 @@
 //! with limits sized from the scenario's vehicle count, waits until every vehicle has
 //! connected (naming the ones that did not), then steps [`swarm_world::World`]:
 //!
-//! * **lockstep**: each tick it writes every live vehicle's state and inbox in place into
-//!   a loaned sample, sends and notifies, then blocks on the reply event until every live
+//! * **lockstep**: each tick it writes the tick's radio frame (every message due to some
+//!   vehicle, once) into one sample that every vehicle reads (`swarm/radio`), then every
+//!   live vehicle's state and inbox (references into the frame) in place into a loaned
+//!   sample of its own, sends and notifies, then blocks on the reply event until every live
 //!   vehicle answered that tick; answers are applied in vehicle-index order, which makes
 //!   the run bit-for-bit the in-process run.
 //! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
@@ -18,7 +20,7 @@ use std::time::{Duration, Instant};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
-use swarm_wire::{InHeader, OutHeader, WireRadio, EVENT_DATA, EVENT_STOP};
+use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
 use swarm_world::faults::Action;
 use swarm_world::runner::Observer;
 use swarm_world::vehicle::VehicleOutput;
@@ -57,11 +59,14 @@ impl Default for WorldOptions {
 }
 
 /// The world's publisher of one vehicle's inputs.
-pub type InPub = Publisher<ipc::Service, [WireRadio], InHeader>;
+pub type InPub = Publisher<ipc::Service, [WireRef], InHeader>;
+/// The world's publisher of the radio frames.
+pub type FramePub = Publisher<ipc::Service, [WireRadio], FrameHeader>;
 /// The world's subscriber of every vehicle's replies.
 pub type OutSub = Subscriber<ipc::Service, [WireRadio], OutHeader>;
-pub type InFactory =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], InHeader>;
+pub type InFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRef], InHeader>;
+pub type FrameFactory =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], FrameHeader>;
 pub type OutFactory =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>;
 
@@ -79,8 +84,11 @@ pub struct WorldPorts {
     out_sub: OutSub,
     out_listener: iceoryx2::port::listener::Listener<ipc::Service>,
     out_service: OutFactory,
+    frame_service: FrameFactory,
+    frame_pub: FramePub,
     capacity: usize,
-    wire: Vec<WireRadio>,
+    wire: Vec<WireRef>,
+    frame_wire: Vec<WireRadio>,
     /// Vehicles that sent their hello since the last look (restarts).
     hello: Vec<bool>,
     /// Vehicles that answered (any tick) since the last look.
@@ -97,7 +105,7 @@ pub fn create_input(
     let name = service_name(&swarm_wire::input_service(index))?;
     let service = node
         .service_builder(&name)
-        .publish_subscribe::<[WireRadio]>()
+        .publish_subscribe::<[WireRef]>()
         .user_header::<InHeader>()
         .max_publishers(1)
         .max_subscribers(1)
@@ -161,12 +169,45 @@ pub fn create_output(
     Ok((out_service, out_sub, out_listener))
 }
 
+/// Subscriber buffer of the frame service: as deep as an input's, so a vehicle that
+/// lags finds the frame of every input it still holds.
+pub const FRAME_BUFFER: usize = 4;
+
+/// The radio frame service (`swarm/radio`, pub/sub) for `n_vehicles` subscribers, with
+/// the world's publisher. Its slices start at two messages per vehicle (one tick's
+/// broadcasts) and grow by powers of two when a tick has more due.
+pub fn create_frame(node: &Node<ipc::Service>, n_vehicles: usize) -> Result<(FrameFactory, FramePub), IpcError> {
+    let name = service_name(swarm_wire::FRAME_SERVICE)?;
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<[WireRadio]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(1)
+        .max_subscribers(n_vehicles)
+        .max_nodes(n_vehicles + 2)
+        .subscriber_max_buffer_size(FRAME_BUFFER)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .create()
+        .map_err(iox("create frame service"))?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(2 * n_vehicles)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .max_loaned_samples(1)
+        .create()
+        .map_err(iox("frame publisher"))?;
+    Ok((service, publisher))
+}
+
 impl WorldPorts {
     /// Creates every service of the run (the world is their only creator).
     pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
         let cfg = crate::config(prefix)?;
         let node = crate::node(&cfg, "world")?;
         let capacity = radio_capacity(n_vehicles);
+        let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;
         let mut ports = Vec::with_capacity(n_vehicles);
         for i in 0..n_vehicles as u16 {
             let (service, publisher, notifier) = create_input(&node, i, capacity)?;
@@ -184,8 +225,11 @@ impl WorldPorts {
             out_sub,
             out_listener,
             out_service,
+            frame_service,
+            frame_pub,
             capacity,
             wire: Vec::with_capacity(capacity),
+            frame_wire: Vec::with_capacity(2 * n_vehicles),
             hello: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
         })
@@ -203,7 +247,8 @@ impl WorldPorts {
                 .map(|p| p.id.name())
                 .collect();
             let publishers = self.out_service.dynamic_config().number_of_publishers();
-            if missing.is_empty() && publishers >= self.ports.len() {
+            let frames = self.frame_service.dynamic_config().number_of_subscribers();
+            if missing.is_empty() && publishers >= self.ports.len() && frames >= self.ports.len() {
                 return Ok(());
             }
             if shutdown.load(Ordering::Relaxed) || start.elapsed() >= timeout {
@@ -225,14 +270,38 @@ impl WorldPorts {
         }
     }
 
+    /// Gathers the tick's inputs and publishes its radio frame (when a message is due).
+    fn publish_frame(&mut self, world: &mut World) -> Result<(), IpcError> {
+        world.gather();
+        let frame = world.frame();
+        if frame.is_empty() {
+            return Ok(());
+        }
+        self.frame_wire.clear();
+        self.frame_wire.extend(frame.iter().map(swarm_wire::encode_message));
+        let mut sample = self
+            .frame_pub
+            .loan_slice_uninit(self.frame_wire.len())
+            .map_err(iox("loan frame"))?;
+        *sample.user_header_mut() = FrameHeader {
+            tick: world.tick(),
+            sent_mono_ns: clock::mono_ns(),
+            n_messages: self.frame_wire.len() as u32,
+            _pad: 0,
+        };
+        let sample = sample.write_from_slice(&self.frame_wire);
+        sample.send().map_err(iox("send frame"))?;
+        Ok(())
+    }
+
     fn publish(&mut self, world: &mut World, i: usize) -> Result<(), IpcError> {
         let port = &self.ports[i];
-        let input = world.input(port.id);
+        let (tick, t_s) = (world.tick(), world.t_s());
+        let (own, inbox) = world.input_refs(port.id);
         self.wire.clear();
         self.wire
-            .extend(input.inbox.iter().take(self.capacity).map(swarm_wire::encode_delivery));
-        let mut header = swarm_wire::encode_input_header(&input, 0);
-        header.n_inbox = self.wire.len() as u32;
+            .extend(inbox.iter().take(self.capacity).map(swarm_wire::encode_ref));
+        let mut header = swarm_wire::encode_input_header(tick, t_s, &own, self.wire.len(), 0);
         let mut sample = port
             .publisher
             .loan_slice_uninit(self.wire.len())
@@ -386,6 +455,7 @@ pub fn run_profiled(
                         *r = false;
                     }
                 }
+                ports.publish_frame(&mut world)?;
                 for (i, r) in replies.iter_mut().enumerate() {
                     *r = None;
                     if world.expects_answer(VehicleId::from_index(i as u16)) {
@@ -440,6 +510,7 @@ pub fn run_profiled(
             Pacing::Realtime => {
                 // Publish the state of this tick, then collect replies until the next
                 // tick is due on the wall clock.
+                ports.publish_frame(&mut world)?;
                 for i in 0..n {
                     if world.expects_answer(VehicleId::from_index(i as u16)) {
                         ports.publish(&mut world, i)?;

@@ -7,7 +7,8 @@
 //!
 //! | service | pattern | payload | who |
 //! |---|---|---|---|
-//! | `swarm/in/<i>` | publish-subscribe | [`InHeader`] + `[WireRadio]` inbox | world → vehicle i |
+//! | `swarm/radio` | publish-subscribe | [`FrameHeader`] + `[WireRadio]` frame | world → every vehicle |
+//! | `swarm/in/<i>` | publish-subscribe | [`InHeader`] + `[WireRef]` inbox | world → vehicle i |
 //! | `swarm/in/<i>` | event | tick ready / [`EVENT_STOP`] | world → vehicle i |
 //! | `swarm/out` | publish-subscribe | [`OutHeader`] + `[WireRadio]` outbox | every vehicle → world |
 //! | `swarm/out` | event | reply ready | every vehicle → world |
@@ -17,7 +18,9 @@ use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::unicycle::{UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3};
+use swarm_world::radio::Message;
 use swarm_world::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
+use swarm_world::world::InboxRef;
 
 /// Event id of "a new input is ready" / "a reply is ready".
 pub const EVENT_DATA: usize = 0;
@@ -28,6 +31,8 @@ pub fn input_service(index: u16) -> String {
     format!("swarm/in/{index}")
 }
 pub const OUTPUT_SERVICE: &str = "swarm/out";
+/// The radio frame: every message due to some vehicle at a tick, written once for all.
+pub const FRAME_SERVICE: &str = "swarm/radio";
 
 /// `OutHeader::tick` of a restarted vehicle's first sample: "I am connected again".
 pub const TICK_HELLO: u64 = u64::MAX;
@@ -57,10 +62,35 @@ pub struct WireRadio {
     pub _pad: u32,
 }
 
-/// Header of the world's sample to one vehicle; the inbox follows as the slice payload.
+/// One message of a vehicle's inbox: a reference into the tick's radio frame (the
+/// content is written once per tick for all recipients) and this copy's arrival time.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("swarm.InHeader.v1")]
+#[type_name("swarm.WireRef.v1")]
+pub struct WireRef {
+    /// Index into the frame of the same tick.
+    pub frame_index: u32,
+    pub _pad: u32,
+    pub delivered_s: f64,
+}
+
+/// Header of a radio frame; its messages (each once, `delivered_s` unused) follow as
+/// the slice payload. Published once per tick that has a message due, before the inputs.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm.FrameHeader.v1")]
+pub struct FrameHeader {
+    pub tick: u64,
+    pub sent_mono_ns: u64,
+    pub n_messages: u32,
+    pub _pad: u32,
+}
+
+/// Header of the world's sample to one vehicle; the inbox ([`WireRef`]s into the radio
+/// frame of the same tick) follows as the slice payload.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("swarm.InHeader.v2")]
 pub struct InHeader {
     pub tick: u64,
     pub t_s: f64,
@@ -68,7 +98,7 @@ pub struct InHeader {
     pub sent_mono_ns: u64,
     /// [`KIND_UAV`] or [`KIND_UGV`].
     pub kind: u32,
-    /// Number of valid inbox entries in the slice.
+    /// Number of valid inbox references in the slice.
     pub n_inbox: u32,
     /// UAV: pos (m), vel (m/s), att φ θ ψ (rad), att rates (rad/s). UGV: x, y (m), heading (rad).
     pub state: [f64; 12],
@@ -141,10 +171,24 @@ pub fn decode_delivery(w: &WireRadio) -> Option<Delivery> {
     })
 }
 
-/// Fills an input header (the inbox is written separately into the slice).
-pub fn encode_input_header(input: &VehicleInput, sent_mono_ns: u64) -> InHeader {
+/// A frame message on the wire.
+pub fn encode_message(m: &Message) -> WireRadio {
+    encode_payload(m.sender, m.sent_s, 0.0, &m.payload)
+}
+
+pub fn encode_ref(r: &InboxRef) -> WireRef {
+    WireRef {
+        frame_index: r.frame_index,
+        _pad: 0,
+        delivered_s: r.delivered_s,
+    }
+}
+
+/// Fills an input header for tick `tick` with `n_inbox` references (the inbox is written
+/// separately into the slice).
+pub fn encode_input_header(tick: u64, t_s: f64, own: &OwnState, n_inbox: usize, sent_mono_ns: u64) -> InHeader {
     let mut state = [0.0; 12];
-    let kind = match input.own {
+    let kind = match own {
         OwnState::Uav(s) => {
             state[0..3].copy_from_slice(s.pos.as_slice());
             state[3..6].copy_from_slice(s.vel.as_slice());
@@ -160,17 +204,18 @@ pub fn encode_input_header(input: &VehicleInput, sent_mono_ns: u64) -> InHeader 
         }
     };
     InHeader {
-        tick: input.tick,
-        t_s: input.t_s,
+        tick,
+        t_s,
         sent_mono_ns,
         kind,
-        n_inbox: input.inbox.len() as u32,
+        n_inbox: n_inbox as u32,
         state,
     }
 }
 
-/// Rebuilds the vehicle's input from a header and its inbox slice.
-pub fn decode_input(h: &InHeader, inbox: &[WireRadio]) -> VehicleInput {
+/// Rebuilds the vehicle's input from a header, its inbox references and the frame of the
+/// same tick (references outside the frame are skipped; see [`inbox_resolves`]).
+pub fn decode_input(h: &InHeader, inbox: &[WireRef], frame: &[WireRadio]) -> VehicleInput {
     let s = &h.state;
     let own = if h.kind == KIND_UAV {
         OwnState::Uav(QuadState {
@@ -191,8 +236,25 @@ pub fn decode_input(h: &InHeader, inbox: &[WireRadio]) -> VehicleInput {
         tick: h.tick,
         t_s: h.t_s,
         own,
-        inbox: inbox[..n].iter().filter_map(decode_delivery).collect(),
+        inbox: inbox[..n]
+            .iter()
+            .filter_map(|r| {
+                let w = frame.get(r.frame_index as usize)?;
+                Some(Delivery {
+                    sender: w.sender as u16,
+                    sent_s: w.sent_s,
+                    delivered_s: r.delivered_s,
+                    payload: decode_payload(w)?,
+                })
+            })
+            .collect(),
     }
+}
+
+/// Whether every inbox reference of `h` points into `frame`.
+pub fn inbox_resolves(h: &InHeader, inbox: &[WireRef], frame: &[WireRadio]) -> bool {
+    let n = (h.n_inbox as usize).min(inbox.len());
+    inbox[..n].iter().all(|r| (r.frame_index as usize) < frame.len())
 }
 
 pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_mono_ns: u64) -> OutHeader {
@@ -263,9 +325,22 @@ mod tests {
             }),
             inbox: vec![d, b],
         };
-        let h = encode_input_header(&input, 0);
-        let wires: Vec<WireRadio> = input.inbox.iter().map(encode_delivery).collect();
-        assert_eq!(decode_input(&h, &wires), input);
+        let h = encode_input_header(input.tick, input.t_s, &input.own, 2, 0);
+        // the frame holds each message once; the inbox refers to it (here in reverse)
+        let frame: Vec<WireRadio> = input.inbox.iter().rev().map(encode_delivery).collect();
+        let refs: Vec<WireRef> = input
+            .inbox
+            .iter()
+            .enumerate()
+            .map(|(k, d)| WireRef {
+                frame_index: (input.inbox.len() - 1 - k) as u32,
+                _pad: 0,
+                delivered_s: d.delivered_s,
+            })
+            .collect();
+        assert!(inbox_resolves(&h, &refs, &frame));
+        assert_eq!(decode_input(&h, &refs, &frame), input);
+        assert!(!inbox_resolves(&h, &refs, &frame[..1]));
         let out = VehicleOutput {
             command: Command::Ugv(UgvCommand {
                 u1_mps: 0.3,

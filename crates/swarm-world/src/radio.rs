@@ -3,7 +3,16 @@
 //!
 //! # What happens to one message
 //!
-//! [`Radio::send`] is called once per sender → recipient copy. The figures are the link
+//! A broadcast is posted once ([`Radio::post`]): its content is stored once, in a slot of
+//! the medium's message table, and every sender → recipient copy
+//! ([`Radio::send_copy`]) is only a reference to that slot (message index, arrival time)
+//! in the recipient's queue, so the content is never copied per recipient. At a control
+//! tick the world takes each recipient's due references ([`Radio::take_due_refs`]) and
+//! writes every message due to anyone once into that tick's frame
+//! ([`Radio::frame_index`]); a slot is freed when its last reference is taken.
+//! [`Radio::send`] / [`Radio::take_due`] are the one-copy forms of the same.
+//!
+//! Each copy is decided on its own. The figures are the link
 //! class's (`[radio.uav_to_ugv]`, `[radio.ugv_to_ugv]`) with the ordered pair's overrides
 //! (`[[radio.pairs]]`) applied. The message then goes through, in this order (the first
 //! that drops it is the one counted):
@@ -63,7 +72,7 @@ use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use swarm_model::radio::{Delivery, LinkClass, Payload};
 use swarm_scenario::{vehicle_index, DelayDistribution, LinkConfig, RadioConfig, PARETO_SHAPE};
 
@@ -190,8 +199,51 @@ pub struct Radio {
     windows: Vec<Window>,
     stats: [LinkStats; 2],
     seq: u64,
-    /// Per recipient (dense index): (delivery tick, arrival time bits, sequence) → message.
-    queues: Vec<BTreeMap<(u64, u64, u64), Delivery>>,
+    /// The message table: each posted message once, with the count of its copies in flight.
+    slots: Vec<Slot>,
+    free: Vec<u32>,
+    /// Per recipient (dense index): its copies in flight, sorted by (delivery tick, arrival
+    /// time bits, sequence).
+    queues: Vec<VecDeque<InFlight>>,
+}
+
+/// A posted message: its content, stored once for all its recipients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Message {
+    /// Dense vehicle index of the sender.
+    pub sender: u16,
+    pub sent_s: f64,
+    pub payload: Payload,
+}
+
+/// Index of a message in the medium's table (valid while a copy of it is in flight or
+/// between [`Radio::post`] and [`Radio::end_post`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MsgId(u32);
+
+/// One copy that is due: which message, and when it arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Due {
+    pub msg: MsgId,
+    pub delivered_s: f64,
+}
+
+struct Slot {
+    msg: Message,
+    sent_tick: u64,
+    /// Copies in flight, plus one while the message is being posted.
+    refs: u32,
+    /// The tick (+ 1; 0 = none) of the frame that holds it, and its index there.
+    frame_tick: u64,
+    frame_index: u32,
+}
+
+/// A copy in flight in a recipient's queue: 32 bytes whatever the message.
+#[derive(Debug, Clone, Copy)]
+struct InFlight {
+    key: (u64, u64, u64),
+    msg: u32,
+    delivered_s: f64,
 }
 
 fn class_index(c: LinkClass) -> usize {
@@ -281,7 +333,9 @@ impl Radio {
             windows,
             stats: [LinkStats::default(); 2],
             seq: 0,
-            queues: (0..n_vehicles).map(|_| BTreeMap::new()).collect(),
+            slots: Vec::new(),
+            free: Vec::new(),
+            queues: (0..n_vehicles).map(|_| VecDeque::new()).collect(),
         }
     }
 
@@ -294,7 +348,8 @@ impl Radio {
     }
 
     /// Sends `payload` from `sender` at tick `tick` to `recipient` over link class `class`;
-    /// `distance_m` is their ground distance at send time (for the range figures).
+    /// `distance_m` is their ground distance at send time (for the range figures). The
+    /// one-recipient form of [`Radio::post`] + [`Radio::send_copy`] + [`Radio::end_post`].
     pub fn send(
         &mut self,
         class: LinkClass,
@@ -304,12 +359,73 @@ impl Radio {
         payload: Payload,
         distance_m: f64,
     ) {
+        let id = self.post(sender, tick, payload);
+        self.send_copy(class, id, recipient, distance_m);
+        self.end_post(id);
+    }
+
+    /// Stores a message that `sender` broadcasts at tick `tick` once, for
+    /// [`Radio::send_copy`] to each recipient; [`Radio::end_post`] when all are done.
+    pub fn post(&mut self, sender: u16, tick: u64, payload: Payload) -> MsgId {
+        let slot = Slot {
+            msg: Message {
+                sender,
+                sent_s: tick as f64 * self.dt_s,
+                payload,
+            },
+            sent_tick: tick,
+            refs: 1,
+            frame_tick: 0,
+            frame_index: 0,
+        };
+        match self.free.pop() {
+            Some(i) => {
+                self.slots[i as usize] = slot;
+                MsgId(i)
+            }
+            None => {
+                self.slots.push(slot);
+                MsgId(self.slots.len() as u32 - 1)
+            }
+        }
+    }
+
+    /// The posting of `id` is over: its slot is freed once no copy is in flight.
+    pub fn end_post(&mut self, id: MsgId) {
+        self.release(id);
+    }
+
+    fn release(&mut self, id: MsgId) {
+        if let Some(s) = self.slots.get_mut(id.0 as usize) {
+            s.refs = s.refs.saturating_sub(1);
+            if s.refs == 0 {
+                self.free.push(id.0);
+            }
+        }
+    }
+
+    /// The content of message `id`.
+    pub fn message(&self, id: MsgId) -> Option<&Message> {
+        self.slots.get(id.0 as usize).map(|s| &s.msg)
+    }
+
+    /// Messages stored now (posted and not yet delivered or dropped everywhere).
+    pub fn messages_in_flight(&self) -> usize {
+        self.slots.len() - self.free.len()
+    }
+
+    /// Sends the copy of posted message `id` to `recipient` over link class `class`;
+    /// `distance_m` is their ground distance at send time (for the range figures).
+    pub fn send_copy(&mut self, class: LinkClass, id: MsgId, recipient: u16, distance_m: f64) {
+        let Some(slot) = self.slots.get(id.0 as usize) else {
+            return;
+        };
+        let (sender, tick, sent_s) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s);
         let ci = class_index(class);
         let cfg = self.figures(class, sender, recipient);
         let d = self.streams[ci].draw();
         self.stats[ci].sent += 1;
         self.seq += 1;
-        let sent_s = tick as f64 * self.dt_s;
         let mut state = if needs_pair_state(&cfg) {
             Some(self.pairs.entry((ci, sender, recipient)).or_insert(PairState {
                 bad: false,
@@ -395,29 +511,80 @@ impl Radio {
                     st.latest = key;
                 }
             }
+            let key = (key.0, key.1, self.seq);
+            // Sorted insertion from the back: with a fixed delay every copy goes last.
+            let mut at = q.len();
+            while at > 0 && q[at - 1].key > key {
+                at -= 1;
+            }
             q.insert(
-                (key.0, key.1, self.seq),
-                Delivery {
-                    sender,
-                    sent_s,
+                at,
+                InFlight {
+                    key,
+                    msg: id.0,
                     delivered_s,
-                    payload,
                 },
             );
             stats.delivered += 1;
+            if let Some(s) = self.slots.get_mut(id.0 as usize) {
+                s.refs += 1;
+            }
         }
     }
 
-    /// Removes and returns the messages due for `recipient` at `tick`, in arrival order.
-    pub fn take_due(&mut self, recipient: u16, tick: u64, out: &mut Vec<Delivery>) {
+    /// Removes the copies due for `recipient` at `tick` and appends them to `out`, in
+    /// arrival order. Each taken copy must be given back with [`Radio::release_due`].
+    pub fn take_due_refs(&mut self, recipient: u16, tick: u64, out: &mut Vec<Due>) {
         let Some(q) = self.queues.get_mut(recipient as usize) else {
             return;
         };
-        while let Some(entry) = q.first_entry() {
-            if entry.key().0 > tick {
+        while let Some(first) = q.front() {
+            if first.key.0 > tick {
                 break;
             }
-            out.push(entry.remove());
+            out.push(Due {
+                msg: MsgId(first.msg),
+                delivered_s: first.delivered_s,
+            });
+            q.pop_front();
+        }
+    }
+
+    /// A copy taken by [`Radio::take_due_refs`] is done with (delivered or lost).
+    pub fn release_due(&mut self, d: Due) {
+        self.release(d.msg);
+    }
+
+    /// The index of message `id` in the frame of tick `tick`: appended to `frame` the
+    /// first time it is asked for at that tick, the same index for every later recipient.
+    /// `frame` must be emptied at the start of each tick and hold only this tick's frame.
+    pub fn frame_index(&mut self, id: MsgId, tick: u64, frame: &mut Vec<Message>) -> u32 {
+        let Some(s) = self.slots.get_mut(id.0 as usize) else {
+            return u32::MAX;
+        };
+        if s.frame_tick != tick + 1 {
+            s.frame_tick = tick + 1;
+            s.frame_index = frame.len() as u32;
+            frame.push(s.msg);
+        }
+        s.frame_index
+    }
+
+    /// Removes and returns the messages due for `recipient` at `tick`, in arrival order
+    /// (each its own copy; the world hands them out through a shared frame instead).
+    pub fn take_due(&mut self, recipient: u16, tick: u64, out: &mut Vec<Delivery>) {
+        let mut due = Vec::new();
+        self.take_due_refs(recipient, tick, &mut due);
+        for d in due {
+            if let Some(m) = self.message(d.msg) {
+                out.push(Delivery {
+                    sender: m.sender,
+                    sent_s: m.sent_s,
+                    delivered_s: d.delivered_s,
+                    payload: m.payload,
+                });
+            }
+            self.release_due(d);
         }
     }
 

@@ -4,13 +4,13 @@
 //! [`World::advance`] integrates one control period.
 
 use crate::faults::{Action, EventRecord, Faults, Status};
-use crate::radio::{LinkStats, Radio};
+use crate::radio::{Due, LinkStats, Message, Radio};
 use crate::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use swarm_model::metrics::{self, Formation, UgvTruth};
 use swarm_model::quadrotor::{self, QuadState};
-use swarm_model::radio::{LinkClass, Payload, Phase};
+use swarm_model::radio::{Delivery, LinkClass, Payload, Phase};
 use swarm_model::unicycle::{self, UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3, VehicleId};
 use swarm_scenario::Scenario;
@@ -68,6 +68,10 @@ pub struct Metrics {
     /// Messages lost because a receive queue was full (after a long freeze).
     #[serde(default)]
     pub inbox_overflow: u64,
+    /// How the radio handed messages out: each due message written once per tick into
+    /// that tick's frame, each recipient's copy a reference to it.
+    #[serde(default)]
+    pub radio_frames: FrameStats,
     /// Faults applied and deadlines missed, in order.
     #[serde(default)]
     pub events: Vec<EventRecord>,
@@ -141,6 +145,48 @@ pub struct World {
     /// Tick of each vehicle's last command (the motor watchdog).
     last_cmd_tick: Vec<u64>,
     inbox_overflow: u64,
+    /// This tick's inputs, gathered once per tick ([`World::gather`]).
+    inputs: Inputs,
+}
+
+/// Counts of the radio frames of a run (see [`World::gather`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct FrameStats {
+    /// Ticks with at least one message due (one frame each).
+    pub frames: u64,
+    /// Messages written into frames (each once per frame).
+    pub messages: u64,
+    /// Copies handed to recipients (references into a frame).
+    pub copies: u64,
+    /// The largest frame (messages).
+    pub max_messages: u64,
+}
+
+/// A reference to one message of the tick's frame, as a vehicle's inbox holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InboxRef {
+    /// Index into [`World::frame`].
+    pub frame_index: u32,
+    /// When this copy arrived (the recipient's own delay).
+    pub delivered_s: f64,
+}
+
+/// The inputs of one tick: each due message once in `frame`, each vehicle's inbox as
+/// references into it.
+#[derive(Debug, Default)]
+struct Inputs {
+    /// Tick + 1 of the gathering (0: none yet).
+    tick: u64,
+    frame: Vec<Message>,
+    /// Per vehicle: gathered this tick, its sensed state and inbox.
+    gathered: Vec<bool>,
+    own: Vec<OwnState>,
+    inbox: Vec<Vec<InboxRef>>,
+    due: Vec<Due>,
+    stats: FrameStats,
+    /// Whether this tick's frame and copies are counted in `stats` already.
+    counted: bool,
 }
 
 /// How many messages a vehicle's receive queue holds per control step (the size of the
@@ -192,6 +238,12 @@ impl World {
             faults: Faults::new(s),
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
+            inputs: Inputs {
+                gathered: vec![false; n + 1],
+                own: vec![OwnState::Ugv(UgvState::default()); n + 1],
+                inbox: vec![Vec::new(); n + 1],
+                ..Inputs::default()
+            },
             s: s.clone(),
         };
         w.apply_schedule();
@@ -269,24 +321,115 @@ impl World {
         }
     }
 
-    /// The input of vehicle `id` for the current tick (its inbox is taken from the radio).
-    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
+    /// Gathers this tick's inputs of every vehicle that is up ([`World::expects_answer`]):
+    /// senses its state and takes its due messages from the radio, writing each message
+    /// due to anyone once into the tick's [`World::frame`] and each inbox as references
+    /// into it. Call once per tick before the inputs are read ([`World::input`] gathers
+    /// on its own when this was not called).
+    pub fn gather(&mut self) {
+        self.count_frame();
+        self.inputs.tick = self.tick + 1;
+        self.inputs.counted = false;
+        self.inputs.frame.clear();
+        self.inputs.gathered.iter_mut().for_each(|g| *g = false);
+        for i in 0..self.n_vehicles() as u16 {
+            let id = VehicleId::from_index(i);
+            if self.expects_answer(id) {
+                self.gather_one(id);
+            }
+        }
+    }
+
+    fn gather_one(&mut self, id: VehicleId) {
+        let i = id.index() as usize;
         let t = self.t_s();
         let own = self.faults.sense(id, t, self.own_state(id));
-        let mut inbox = Vec::new();
-        self.radio.take_due(id.index(), self.tick, &mut inbox);
+        let mut due = std::mem::take(&mut self.inputs.due);
+        due.clear();
+        self.radio.take_due_refs(id.index(), self.tick, &mut due);
         // A vehicle's receive queue holds `inbox_capacity` messages: beyond that the
         // oldest are lost (a vehicle frozen for long comes back to the newest ones).
         let cap = inbox_capacity(self.ugvs.len() + 1);
-        if inbox.len() > cap {
-            let excess = inbox.len() - cap;
-            self.inbox_overflow += excess as u64;
-            inbox.drain(..excess);
+        let excess = due.len().saturating_sub(cap);
+        self.inbox_overflow += excess as u64;
+        let inbox = &mut self.inputs.inbox[i];
+        inbox.clear();
+        self.inputs.stats.copies += (due.len() - excess) as u64;
+        for (k, d) in due.iter().enumerate() {
+            if k >= excess {
+                let frame_index = self.radio.frame_index(d.msg, self.tick, &mut self.inputs.frame);
+                inbox.push(InboxRef {
+                    frame_index,
+                    delivered_s: d.delivered_s,
+                });
+            }
+            self.radio.release_due(*d);
         }
+        self.inputs.due = due;
+        self.inputs.own[i] = own;
+        self.inputs.gathered[i] = true;
+    }
+
+    /// The frame counts, the gathered tick's frame included.
+    fn frame_stats(&self) -> FrameStats {
+        let x = &self.inputs;
+        let mut st = x.stats;
+        if x.tick != 0 && !x.counted && !x.frame.is_empty() {
+            st.frames += 1;
+            st.messages += x.frame.len() as u64;
+            st.max_messages = st.max_messages.max(x.frame.len() as u64);
+        }
+        st
+    }
+
+    /// Adds the gathered tick's frame to the counts (once).
+    fn count_frame(&mut self) {
+        self.inputs.stats = self.frame_stats();
+        self.inputs.counted = true;
+    }
+
+    fn ensure_gathered(&mut self, id: VehicleId) {
+        if self.inputs.tick != self.tick + 1 {
+            self.gather();
+        }
+        if !self.inputs.gathered.get(id.index() as usize).copied().unwrap_or(true) {
+            self.gather_one(id);
+        }
+    }
+
+    /// Every message due to some vehicle this tick, once each (after [`World::gather`]).
+    pub fn frame(&self) -> &[Message] {
+        &self.inputs.frame
+    }
+
+    /// Vehicle `id`'s input of this tick as its sensed state and its inbox of references
+    /// into [`World::frame`].
+    pub fn input_refs(&mut self, id: VehicleId) -> (OwnState, &[InboxRef]) {
+        self.ensure_gathered(id);
+        let i = id.index() as usize;
+        (self.inputs.own[i], &self.inputs.inbox[i])
+    }
+
+    /// The input of vehicle `id` for the current tick, its inbox resolved from the frame.
+    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
+        self.ensure_gathered(id);
+        let i = id.index() as usize;
+        let frame = &self.inputs.frame;
+        let inbox = self.inputs.inbox[i]
+            .iter()
+            .filter_map(|r| {
+                frame.get(r.frame_index as usize).map(|m| Delivery {
+                    sender: m.sender,
+                    sent_s: m.sent_s,
+                    delivered_s: r.delivered_s,
+                    payload: m.payload,
+                })
+            })
+            .collect();
         VehicleInput {
             tick: self.tick,
             t_s: self.t_s(),
-            own,
+            own: self.inputs.own[i],
             inbox,
         }
     }
@@ -330,14 +473,17 @@ impl World {
                 .get(k as usize)
                 .map_or((f64::NAN, f64::NAN), |u| (u.state.x_m, u.state.y_m)),
         };
+        // Stored once; each recipient's copy is a reference to it.
+        let msg = self.radio.post(from.index(), self.tick, p);
         for k in 0..self.ugvs.len() {
             let to = VehicleId::Ugv(k as u16);
             if to == from || !self.ugvs[k].alive {
                 continue;
             }
             let d = (self.ugvs[k].state.x_m - fx).hypot(self.ugvs[k].state.y_m - fy);
-            self.radio.send(class, from.index(), to.index(), self.tick, p, d);
+            self.radio.send_copy(class, msg, to.index(), d);
         }
+        self.radio.end_post(msg);
     }
 
     /// Integrates one control period, checks contacts and the formation. Returns the end
@@ -566,8 +712,66 @@ impl World {
             overlaps: self.overlaps,
             links: self.radio.stats(),
             inbox_overflow: self.inbox_overflow,
+            radio_frames: self.frame_stats(),
             events: self.faults.events().to_vec(),
             failure: self.faults.failure().map(str::to_string),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_model::Vector2;
+
+    #[test]
+    fn a_broadcast_is_written_once_into_the_frame_and_referenced_by_each_recipient() {
+        let mut s = swarm_scenario::default_scenario();
+        s.radio.ugv_to_ugv.delay_s = 0.0;
+        s.radio.ugv_to_ugv.loss = 0.0;
+        let mut w = World::new(&s);
+        let n = w.n_vehicles();
+        let status = Payload::UgvStatus {
+            pos: Vector2::new(1.0, 2.0),
+            vel: Vector2::zeros(),
+            phase: Phase::Approach,
+        };
+        w.gather();
+        let out = VehicleOutput {
+            command: Command::Ugv(UgvCommand::STOP),
+            outbox: vec![status],
+        };
+        w.apply(VehicleId::Ugv(0), &out);
+        assert_eq!(w.radio.messages_in_flight(), 1, "one stored message for all recipients");
+        w.advance();
+        w.gather();
+        assert_eq!(w.frame().len(), 1, "written once");
+        let mut refs = 0;
+        for i in 1..n as u16 {
+            let id = VehicleId::from_index(i);
+            let (_, inbox) = w.input_refs(id);
+            if id == VehicleId::Ugv(0) {
+                assert!(inbox.is_empty());
+                continue;
+            }
+            assert_eq!(inbox.len(), 1, "{id:?}");
+            assert_eq!(inbox[0].frame_index, 0);
+            refs += 1;
+            let input = w.input(id);
+            assert_eq!(input.inbox[0].payload, status);
+            assert_eq!(input.inbox[0].sender, VehicleId::Ugv(0).index());
+        }
+        assert_eq!(refs, n - 2);
+        assert_eq!(w.radio.messages_in_flight(), 0, "freed once every copy was taken");
+        let m = w.metrics("test", EndReason::Interrupted);
+        assert_eq!(
+            m.radio_frames,
+            FrameStats {
+                frames: 1,
+                messages: 1,
+                copies: (n - 2) as u64,
+                max_messages: 1
+            }
+        );
     }
 }
