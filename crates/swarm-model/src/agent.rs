@@ -31,7 +31,6 @@ use crate::tracking::{self, ParkingGains, Reference, TrackingGains};
 use crate::unicycle::{self, UgvCommand, UgvParams, UgvState};
 use crate::{wrap_pi, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 
 /// Which coordination model the UGVs run (chosen per scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -124,7 +123,12 @@ pub struct UgvAgent {
     mass_vel: Vector2<f64>,
     leader: Option<Leader>,
     on_target_since: Option<f64>,
-    neighbours: BTreeMap<u16, Heard>,
+    /// The latest status heard from each UGV, by sender index (dense, so iterating it goes
+    /// in sender order).
+    neighbours: Vec<Option<Heard>>,
+    /// Scratch of `step` (kept to spare an allocation per step).
+    alive: Vec<Neighbour>,
+    bodies: Vec<Body>,
     phase: Phase,
     parked_n: usize,
     last_cmd: UgvCommand,
@@ -161,7 +165,9 @@ impl UgvAgent {
             mass_vel: Vector2::zeros(),
             leader: None,
             on_target_since: None,
-            neighbours: BTreeMap::new(),
+            neighbours: Vec::new(),
+            alive: Vec::new(),
+            bodies: Vec::new(),
             phase: Phase::Waiting,
             parked_n: 0,
             last_cmd: UgvCommand::STOP,
@@ -188,17 +194,18 @@ impl UgvAgent {
                     if d.sender == self.index {
                         continue;
                     }
-                    let newer = self.neighbours.get(&d.sender).is_none_or(|h| d.sent_s >= h.sent_s);
-                    if newer {
-                        self.neighbours.insert(
-                            d.sender,
-                            Heard {
-                                pos,
-                                vel,
-                                sent_s: d.sent_s,
-                                phase,
-                            },
-                        );
+                    let k = d.sender as usize;
+                    if self.neighbours.len() <= k {
+                        self.neighbours.resize(k + 1, None);
+                    }
+                    let slot = &mut self.neighbours[k];
+                    if slot.is_none_or(|h| d.sent_s >= h.sent_s) {
+                        *slot = Some(Heard {
+                            pos,
+                            vel,
+                            sent_s: d.sent_s,
+                            phase,
+                        });
                     }
                 }
             }
@@ -224,17 +231,18 @@ impl UgvAgent {
             self.mass_vel = Vector2::zeros();
         }
         // Neighbours: alive ones extrapolated; silent ones become static bodies.
-        let mut alive = Vec::new();
-        let mut bodies: Vec<Body> = self
-            .obstacles
-            .iter()
-            .map(|o| Body {
-                pos: Vector2::new(o.x_m, o.y_m),
-                radius_m: o.radius_m,
-                moving: false,
-            })
-            .collect();
-        for (&id, h) in &self.neighbours {
+        let mut alive = std::mem::take(&mut self.alive);
+        let mut bodies = std::mem::take(&mut self.bodies);
+        alive.clear();
+        bodies.clear();
+        bodies.extend(self.obstacles.iter().map(|o| Body {
+            pos: Vector2::new(o.x_m, o.y_m),
+            radius_m: o.radius_m,
+            moving: false,
+        }));
+        for (id, h) in self.neighbours.iter().enumerate() {
+            let Some(h) = h else { continue };
+            let id = id as u16;
             let age = (t_s - h.sent_s).max(0.0);
             if age <= self.p.neighbour_timeout_s {
                 let pos = h.pos + h.vel * age.min(self.p.max_extrapolation_s);
@@ -261,6 +269,8 @@ impl UgvAgent {
             &bodies,
             &self.p.avoidance,
         );
+        self.alive = alive;
+        self.bodies = bodies;
         self.last_cmd = cmd;
         if t_s + 1e-9 >= self.next_status_s {
             let dir = Vector2::new(own.heading_rad.cos(), own.heading_rad.sin());

@@ -66,7 +66,10 @@
 //! stream whatever the figures and whatever happened to the message (loss 1, burst 2,
 //! range 1, duplicate 1, reorder 2, delay 4: two per copy), so changing one figure does not
 //! reshuffle the others. The loss stream is the one of earlier versions, so runs without
-//! impairments are bit-for-bit those of before.
+//! impairments are bit-for-bit those of before. A link class none of whose figures
+//! (pair overrides included) is random — no loss, burst, range curve, duplication,
+//! reorder or jitter — draws nothing: every outcome there is decided by the figures alone,
+//! so skipping its draws changes no result and keeps a clean radio cheap.
 
 use rand::Rng;
 use rand::SeedableRng;
@@ -192,6 +195,8 @@ pub struct Radio {
     dt_s: f64,
     links: [LinkConfig; 2],
     streams: [Streams; 2],
+    /// Whether a class has a random figure anywhere (else its copies draw nothing).
+    random: [bool; 2],
     /// Resolved figures (both classes) of the ordered pairs with overrides.
     overrides: BTreeMap<(u16, u16), [LinkConfig; 2]>,
     /// Only for pairs whose figures need a memory (burst, rate cap, variable delay).
@@ -285,6 +290,31 @@ pub fn range_loss(cfg: &LinkConfig, d_m: f64) -> f64 {
     }
 }
 
+/// Whether any outcome of a copy under `c` depends on a random draw.
+fn is_random(c: &LinkConfig) -> bool {
+    c.loss > 0.0
+        || c.burst_p > 0.0
+        || c.burst_loss_good > 0.0
+        || (c.range_start_m.is_some() && c.range_m.is_finite())
+        || c.duplicate > 0.0
+        || c.reorder > 0.0
+        || c.jitter_s > 0.0
+}
+
+impl Draws {
+    /// The draws of a class with no random figure: with them every comparison gives the
+    /// figures' own answer (a probability of 0 never, of 1 always).
+    const NONE: Draws = Draws {
+        loss: 0.0,
+        burst_loss: 0.0,
+        burst_step: 0.0,
+        range: 0.0,
+        duplicate: 0.0,
+        reorder: [0.0; 2],
+        delay: [[0.0; 2]; 2],
+    };
+}
+
 fn needs_pair_state(c: &LinkConfig) -> bool {
     c.burst_p > 0.0 || c.burst_loss_good > 0.0 || c.rate_msgs_per_s.is_finite() || c.jitter_s > 0.0 || c.reorder > 0.0
 }
@@ -321,8 +351,13 @@ impl Radio {
                 }
             })
             .collect();
+        let random = [0, 1].map(|ci| {
+            let base = [cfg.uav_to_ugv, cfg.ugv_to_ugv][ci];
+            is_random(&base) || overrides.values().any(|o: &[LinkConfig; 2]| is_random(&o[ci]))
+        });
         Self {
             dt_s,
+            random,
             links: [cfg.uav_to_ugv, cfg.ugv_to_ugv],
             streams: [
                 Streams::new(seed, LinkClass::UavToUgv.name()),
@@ -423,7 +458,11 @@ impl Radio {
         let (sender, tick, sent_s) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s);
         let ci = class_index(class);
         let cfg = self.figures(class, sender, recipient);
-        let d = self.streams[ci].draw();
+        let d = if self.random[ci] {
+            self.streams[ci].draw()
+        } else {
+            Draws::NONE
+        };
         self.stats[ci].sent += 1;
         self.seq += 1;
         let mut state = if needs_pair_state(&cfg) {
@@ -513,18 +552,20 @@ impl Radio {
             }
             let key = (key.0, key.1, self.seq);
             // Sorted insertion from the back: with a fixed delay every copy goes last.
+            let copy = InFlight {
+                key,
+                msg: id.0,
+                delivered_s,
+            };
             let mut at = q.len();
             while at > 0 && q[at - 1].key > key {
                 at -= 1;
             }
-            q.insert(
-                at,
-                InFlight {
-                    key,
-                    msg: id.0,
-                    delivered_s,
-                },
-            );
+            if at == q.len() {
+                q.push_back(copy);
+            } else {
+                q.insert(at, copy);
+            }
             stats.delivered += 1;
             if let Some(s) = self.slots.get_mut(id.0 as usize) {
                 s.refs += 1;
