@@ -260,13 +260,6 @@ pub fn child(prefix: &str, index: usize) -> Result<()> {
         cfg.global.node.cleanup_dead_nodes_on_creation = false;
         cfg.global.service.cleanup_dead_nodes_on_open = false;
     }
-    if std::env::var("XP_BATCH").is_ok() {
-        let p = libc::sched_param { sched_priority: 0 };
-        unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &p) };
-    }
-    if let Ok(v) = std::env::var("XP_NICE") {
-        unsafe { libc::nice(v.parse().unwrap()) };
-    }
     let node = swarm_ipc::node(&cfg, &format!("bare-{index}"))?;
     let name = sn(&in_name(index))?;
     let out = sn(OUT_NAME)?;
