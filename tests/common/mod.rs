@@ -103,6 +103,8 @@ pub fn comm(pid: i32) -> String {
 pub fn shm_of_supervisor(pid: u32) -> Vec<PathBuf> {
     let prefix = format!("swarm_{pid}_");
     let mut out = Vec::new();
+    // (swarm's iceoryx2 root, /dev/shm/iceoryx2, is under /dev/shm; /tmp/iceoryx2 is
+    // iceoryx2's default, which no run should use)
     let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
     while let Some(d) = stack.pop() {
         let Ok(rd) = std::fs::read_dir(&d) else { continue };

@@ -5,9 +5,13 @@
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// Where iceoryx2 keeps its non-shm files (the default root).
+/// Where swarm's runs keep iceoryx2's non-shm files (`global.root_path` of
+/// [`crate::config`]; iceoryx2's default is /tmp/iceoryx2/).
+pub const ROOT_PATH: &str = "/dev/shm/iceoryx2/";
+
+/// [`ROOT_PATH`] as a path.
 pub fn root_path() -> PathBuf {
-    PathBuf::from("/tmp/iceoryx2")
+    PathBuf::from(ROOT_PATH)
 }
 
 /// Removes the stale resources of every dead node of `prefix`. Returns how many.
@@ -53,6 +57,7 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     scan(Path::new("/dev/shm"), &mut out);
     scan(&root_path(), &mut out);
     out.sort();
+    out.dedup();
     out
 }
 

@@ -55,6 +55,11 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     // everything of the prefix at the end.
     cfg.global.node.cleanup_dead_nodes_on_creation = false;
     cfg.global.service.cleanup_dead_nodes_on_open = false;
+    // iceoryx2's own files (node and service descriptions) go to tmpfs next to the
+    // shared memory rather than to /tmp, which may be a disk: starting 256 vehicles took
+    // 4.7 s with the default root on this machine's ext4 /tmp and 3.5 s on tmpfs.
+    cfg.global
+        .set_root_path(&Path::new(cleanup::ROOT_PATH.as_bytes()).map_err(iox("iceoryx2 root"))?);
     Ok(cfg)
 }
 
