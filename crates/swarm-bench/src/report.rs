@@ -247,6 +247,28 @@ pub fn markdown(r: &Results) -> String {
                 );
             }
             md += "\n";
+            md += "The radio with the real agents (per tick, in-process; a copy is one sender → \
+                   recipient delivery, a message is written once into the tick's frame whatever \
+                   its number of recipients; radio cost per copy = (world, real − world, \
+                   trivial) / copies sent):\n\n";
+            md += "| N | copies sent | copies delivered | messages written | copies per message written | radio cost per copy (ns) |\n|---|---|---|---|---|---|\n";
+            for c in &r.compute {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {:.1} | {} |",
+                    c.n,
+                    f(c.radio_sends_per_tick),
+                    f(c.copies_per_tick),
+                    f(c.frame_messages_per_tick),
+                    c.copies_per_tick / c.frame_messages_per_tick,
+                    if c.radio_sends_per_tick > 0.0 {
+                        f((c.world_real_us - c.world_trivial_us) * 1e3 / c.radio_sends_per_tick)
+                    } else {
+                        "-".into()
+                    },
+                );
+            }
+            md += "\n";
         }
     }
 
@@ -314,6 +336,43 @@ pub fn markdown(r: &Results) -> String {
                 "| swarm lockstep tick ≤ 1.3× bare iceoryx2, N = {} | {ratio:.2}× (p50) | {} |",
                 b.n,
                 verdict(ratio <= 1.3)
+            );
+        }
+    }
+    // Broadcasts: a UGV's status goes to the N − 2 other UGVs, the UAV's beacon to N − 1;
+    // written once, the frames hold about one message per N − 2 copies.
+    if let Some(c) = r.compute.iter().filter(|c| c.n >= 4).max_by_key(|c| c.n) {
+        let per = c.copies_per_tick / c.frame_messages_per_tick;
+        let want = 0.9 * (c.n - 2) as f64;
+        let _ = writeln!(
+            tg,
+            "| broadcast content written once, not per recipient (N = {}: {} recipients per status) | {per:.1} copies per message written | {} |",
+            c.n,
+            c.n - 2,
+            verdict(per >= want)
+        );
+    }
+    let per_copy: Vec<(usize, f64)> = r
+        .compute
+        .iter()
+        .filter(|c| c.n >= 16 && c.radio_sends_per_tick > 0.0)
+        .map(|c| {
+            (
+                c.n,
+                (c.world_real_us - c.world_trivial_us) * 1e3 / c.radio_sends_per_tick,
+            )
+        })
+        .collect();
+    if let (Some(a), Some(b)) = (per_copy.first(), per_copy.last()) {
+        if a.0 != b.0 {
+            let _ = writeln!(
+                tg,
+                "| the world's radio work grows with the copies it delivers, no faster (cost per copy, N = {} → {}) | {} → {} ns | {} |",
+                a.0,
+                b.0,
+                f(a.1),
+                f(b.1),
+                verdict(b.1 <= 1.5 * a.1)
             );
         }
     }

@@ -185,6 +185,10 @@ pub struct Compute {
     pub apply_real_us: f64,
     /// Radio copies sent per tick (all recipients).
     pub radio_sends_per_tick: f64,
+    /// Copies handed to recipients per tick (references into a frame) …
+    pub copies_per_tick: f64,
+    /// … and messages written into the frames per tick (each once per frame).
+    pub frame_messages_per_tick: f64,
     /// Every agent's `step`, summed.
     pub agents_real_us: f64,
 }
@@ -255,21 +259,19 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
             break;
         }
     }
+    let m = w.metrics("bench", swarm_world::EndReason::TimeLimit);
+    let per_tick = |x: u64| x as f64 / k.max(1) as f64;
     Ok(Compute {
         n,
         ticks: k,
+        copies_per_tick: per_tick(m.radio_frames.copies),
+        frame_messages_per_tick: per_tick(m.radio_frames.messages),
         world_trivial_us,
         advance_trivial_us,
         world_real_us: per(t_world, k),
         input_real_us: per(t_input, k),
         apply_real_us: per(t_apply, k),
-        radio_sends_per_tick: w
-            .metrics("bench", swarm_world::EndReason::TimeLimit)
-            .links
-            .values()
-            .map(|l| l.sent as f64)
-            .sum::<f64>()
-            / k.max(1) as f64,
+        radio_sends_per_tick: per_tick(m.links.values().map(|l| l.sent).sum()),
         agents_real_us: per(t_agents, k),
     })
 }
