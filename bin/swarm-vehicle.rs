@@ -47,6 +47,10 @@ struct Args {
     /// Record a timeline; write trace-<name>-<pid>.json at exit.
     #[arg(long)]
     trace: bool,
+    /// Lockstep: µs to poll for the next sample before blocking on its event (the
+    /// supervisor gives 50 when every process of the run has a core of its own).
+    #[arg(long, default_value_t = 0)]
+    spin_us: u64,
     /// Rewrite live-<name>.json every 0.5 s (`swarm top`).
     #[arg(long)]
     live: bool,
@@ -111,6 +115,7 @@ fn run(args: &Args, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         world_pid: args.world_pid,
         rejoin: args.rejoin,
+        spin: Duration::from_micros(args.spin_us),
     };
     vehicle_loop::run_profiled(&s, &args.prefix, id, vehicle, &opts, &shutdown, probe)?;
     Ok(())

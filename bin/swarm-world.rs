@@ -38,9 +38,23 @@ struct Args {
     /// Record a timeline; write trace-world-<pid>.json into the run directory at exit.
     #[arg(long)]
     trace: bool,
+    /// Lockstep: µs to poll for the next sample before blocking on its event (the
+    /// supervisor gives 50 when every process of the run has a core of its own).
+    #[arg(long, default_value_t = 0)]
+    spin_us: u64,
     /// Rewrite live-world.json in the run directory every 0.5 s (`swarm top`).
     #[arg(long)]
     live: bool,
+}
+
+/// One line of the protocol to the supervisor (stdout, a pipe). A supervisor that is gone
+/// (SIGKILLed) is no error here: println! would panic on the broken pipe before the world
+/// noticed its SIGTERM, and a panicking world left the run's files behind (found by
+/// `sigkill_of_the_supervisor_takes_every_child_with_it`).
+fn say(line: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let _ = out.flush();
 }
 
 struct Reporter<'a> {
@@ -54,16 +68,14 @@ impl Observer for Reporter<'_> {
     }
     fn actions(&mut self, actions: &[(swarm_model::VehicleId, swarm_world::faults::Action)]) {
         for (id, a) in actions {
-            println!("fault {} {id}", a.name());
+            say(&format!("fault {} {id}", a.name()));
         }
-        let _ = std::io::stdout().flush();
     }
     fn tick(&mut self, world: &swarm_world::World) {
         let t = world.t_s();
         if t - self.last >= 0.5 {
             self.last = t;
-            println!("progress {t:.2}");
-            let _ = std::io::stdout().flush();
+            say(&format!("progress {t:.2}"));
         }
     }
 }
@@ -114,16 +126,15 @@ fn run(args: &Args, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
         m => anyhow::bail!("unknown mode `{m}`"),
     };
     let mut ports = WorldPorts::create(&args.prefix, s.ugvs.len() + 1).context("creating the run's services")?;
-    println!("ready");
-    std::io::stdout().flush()?;
+    say("ready");
     let opts = WorldOptions {
         pacing,
         startup_timeout: Duration::from_secs_f64(args.startup_timeout_s),
+        spin: Duration::from_micros(args.spin_us),
         ..WorldOptions::default()
     };
     ports.wait_for_vehicles(opts.startup_timeout, &shutdown)?;
-    println!("running");
-    std::io::stdout().flush()?;
+    say("running");
     let mut dir = RunDir::open_existing(&args.run_dir).context("run directory")?;
     let result = {
         let mut rep = Reporter {
@@ -135,8 +146,7 @@ fn run(args: &Args, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
     match result {
         Ok(m) => {
             dir.write_metrics(&m).context("writing metrics.json")?;
-            println!("done");
-            std::io::stdout().flush()?;
+            say("done");
             ports.stop_all();
             Ok(())
         }

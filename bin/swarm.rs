@@ -113,6 +113,7 @@ fn main() {
                 out,
                 in_process,
                 quiet,
+                parallel_runs: 1,
             };
             let instr = swarm_supervisor::Instrument { profile, trace, live };
             match swarm_supervisor::run_with(&req, &instr, &shutdown) {

@@ -57,6 +57,33 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
 }
 
 #[test]
+fn lockstep_with_polling_before_blocking_is_still_the_in_process_run() {
+    // Forced on (it is on by itself only when every process has a core of its own): the
+    // world and the vehicles poll 200 µs for their next sample before they block.
+    let dir = out_dir("spin-procs");
+    let dir_in = out_dir("spin-inproc");
+    let out = swarm()
+        .args(["run", "tests/data/short.toml", "-q", "--out", dir.to_str().unwrap()])
+        .current_dir(repo())
+        .env("SWARM_SPIN_US", "200")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run_ok(&[
+        "run",
+        repo().join("tests/data/short.toml").to_str().unwrap(),
+        "--in-process",
+        "-q",
+        "--out",
+        dir_in.to_str().unwrap(),
+    ]);
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(a.len() > 1000 && a == b, "polling changed the run");
+    assert!(processes(&dir).iter().all(|p| p["exit_code"] == 0));
+}
+
+#[test]
 fn processes_show_up_named_by_vehicle() {
     // A realtime run lasts long enough to look at it with /proc.
     let dir = out_dir("names");

@@ -112,22 +112,33 @@ fn run(cli: &Cli) -> Result<()> {
         common::pin_self(me);
         let rounds = 4;
         let mut lock = Vec::new();
+        let mut spin = Vec::new();
         let mut bare_pp = Vec::new();
         let mut uds_pp = Vec::new();
         for k in 0..rounds {
             step(&format!(
-                "latency round {}/{rounds}: swarm lockstep, bare iceoryx2, Unix socket",
+                "latency round {}/{rounds}: swarm lockstep (blocking, polling first), bare iceoryx2, Unix socket",
                 k + 1
             ));
-            lock.push(swarm_lat::run(&file, false, q(20_000) / rounds, 200, child)?);
+            lock.push(swarm_lat::run(&file, false, 0, q(20_000) / rounds, 200, child)?);
+            // two processes, each with a core: what the supervisor picks on 2 cores for 1 vehicle
+            spin.push(swarm_lat::run(
+                &file,
+                false,
+                swarm_ipc::SPIN_US,
+                q(20_000) / rounds,
+                200,
+                child,
+            )?);
             bare_pp.push(bare::lockstep(1, q(20_000) / rounds, 200, child)?);
             uds_pp.push(uds::pingpong(q(20_000) / rounds, 200, child)?);
         }
         step("latency: swarm realtime (50 Hz)");
-        let rt = swarm_lat::run(&file, true, q(1_000), 25, child)?;
+        let rt = swarm_lat::run(&file, true, 0, q(1_000), 25, child)?;
         common::pin_self(None);
         res.latency_placement = format!("world on CPU {}, child on CPU {}", me.unwrap_or(0), child.unwrap_or(0));
         res.latency.push(swarm_lat::merge(lock));
+        res.latency.push(swarm_lat::merge(spin));
         res.latency.push(rt);
         res.bare_pingpong = Some(bare::merge(bare_pp));
         res.uds_pingpong = Some(bare::merge(uds_pp));

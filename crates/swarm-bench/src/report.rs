@@ -181,6 +181,21 @@ pub fn markdown(r: &Results) -> String {
                 l.input_bytes
             );
         }
+        if let (Some(l), Some(b)) = (
+            r.latency.iter().find(|l| l.mode.starts_with("lockstep, polling")),
+            &r.bare_pingpong,
+        ) {
+            let _ = writeln!(
+                md,
+                "Round trip swarm lockstep polling first ({}) / bare iceoryx2 (blocking): p50 {:.2}×, p99 {:.2}×, \
+                 p99.9 {:.2}× (swarm polls only while each process has a core of its own; on these 2 cores \
+                 that is a run of one vehicle).\n",
+                l.mode,
+                l.round_trip.p50_us / b.tick.p50_us,
+                l.round_trip.p99_us / b.tick.p99_us,
+                l.round_trip.p999_us / b.tick.p999_us,
+            );
+        }
     }
 
     if !r.bare_scaling.is_empty() {

@@ -73,9 +73,12 @@ const INBOX: usize = 4;
 /// `realtime`: the vehicle runs its own control timer at the scenario's rate and the
 /// world publishes on the wall clock at the same rate; `samples` replies are recorded.
 /// `child_cpu`: where the vehicle process runs (the caller pins itself).
+/// `spin_us` > 0 (lockstep only): both sides poll that long for the next sample before
+/// blocking on the event, as swarm's processes do when each has a core of its own.
 pub fn run(
     scenario_file: &Path,
     realtime: bool,
+    spin_us: u64,
     samples: u64,
     warmup: u64,
     child_cpu: Option<usize>,
@@ -103,6 +106,8 @@ pub fn run(
         std::process::id().to_string(),
         "--connect-timeout-s".into(),
         "30".into(),
+        "--spin-us".into(),
+        spin_us.to_string(),
     ];
     procs.kids.push(spawn_on(
         &sibling_exe("swarm-vehicle")?,
@@ -194,6 +199,13 @@ pub fn run(
                     procs.check_alive()?;
                     return Err(anyhow!("no reply to tick {tick}"));
                 }
+                if spin_us > 0
+                    && swarm_ipc::spin_until(Duration::from_micros(spin_us), || sub.has_samples().unwrap_or(true))
+                {
+                    // take the notification without blocking
+                    swarm_ipc::wait_at_most(&listener, Duration::ZERO, |_| {})?;
+                    continue;
+                }
                 swarm_ipc::wait_at_most(&listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
             }
         }
@@ -239,7 +251,11 @@ pub fn run(
     let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
     procs.finish(Duration::from_secs(5));
     Ok(SwarmLatency {
-        mode: if realtime { "realtime" } else { "lockstep" }.into(),
+        mode: match (realtime, spin_us) {
+            (true, _) => "realtime".into(),
+            (false, 0) => "lockstep".into(),
+            (false, us) => format!("lockstep, polling {us} µs first"),
+        },
         samples: rt.len(),
         round_trip: rt.pcts(),
         to_vehicle: to_v.pcts(),

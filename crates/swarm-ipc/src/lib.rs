@@ -3,7 +3,11 @@
 //! processes, and the clean-up of a run's shared memory.
 //!
 //! The world creates every service (it owns them) and the vehicles open them. Wake-ups
-//! go through iceoryx2 events: nothing busy-polls, and an idle swarm blocks in the kernel.
+//! go through iceoryx2 events, and an idle swarm blocks in the kernel. The one exception:
+//! in lockstep, when every process of a run has a core of its own, the world and the
+//! vehicles poll up to [`SPIN_US`] for their next sample before they block (a round trip
+//! of ~8 µs instead of ~75 µs on a KVM guest, where waking a process on an idle core is
+//! dear); see [`auto_spin_us`].
 
 pub mod cleanup;
 pub mod clock;
@@ -123,6 +127,41 @@ pub fn die_with_parent(signal: i32, expected_parent: i32) -> bool {
     }
 }
 
+/// How long a lockstep process polls for its next sample before it blocks on its event
+/// (µs), when every process of the run has a core of its own.
+pub const SPIN_US: u64 = 50;
+
+/// The lockstep spin of a run of `n_processes` (world + vehicles) of which `parallel_runs`
+/// run side by side on this machine: [`SPIN_US`] when each process has a core of its
+/// own (waking a blocked process on an idle core costs 12–30 µs on a KVM guest, a
+/// round trip by polling ~1 µs), else 0 (a spinning process would take the core another
+/// needs: two spinners on one core take milliseconds).
+pub fn auto_spin_us(n_processes: usize, parallel_runs: usize) -> u64 {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if n_processes.saturating_mul(parallel_runs.max(1)) <= cores {
+        SPIN_US
+    } else {
+        0
+    }
+}
+
+/// Polls `ready` until it holds or `budget` is spent; whether it holds.
+pub fn spin_until(budget: std::time::Duration, mut ready: impl FnMut() -> bool) -> bool {
+    if budget.is_zero() {
+        return ready();
+    }
+    let until = std::time::Instant::now() + budget;
+    loop {
+        if ready() {
+            return true;
+        }
+        if std::time::Instant::now() >= until {
+            return false;
+        }
+        std::hint::spin_loop();
+    }
+}
+
 /// Waits on `listener` for at most `d`. Never hands the kernel a zero timeout: iceoryx2's
 /// socket-based listener turns a timeout that rounds to zero into SO_RCVTIMEO = 0, which
 /// blocks forever (found in a realtime run that deadlocked; regression test
@@ -164,4 +203,38 @@ pub fn wait_until(
         std::thread::sleep(left);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn spinning_only_when_every_process_has_a_core() {
+        assert_eq!(auto_spin_us(1, 1), SPIN_US, "one process always has a core");
+        assert_eq!(auto_spin_us(100_000, 1), 0);
+        assert_eq!(auto_spin_us(1, 100_000), 0, "side-by-side runs share the cores");
+        assert_eq!(auto_spin_us(usize::MAX, 2), 0);
+    }
+
+    #[test]
+    fn spin_until_polls_up_to_its_budget() {
+        assert!(spin_until(Duration::from_millis(50), || true));
+        let t = Instant::now();
+        assert!(!spin_until(Duration::from_millis(2), || false));
+        assert!(t.elapsed() >= Duration::from_millis(2));
+        let mut n = 0;
+        assert!(spin_until(Duration::from_secs(5), || {
+            n += 1;
+            n == 10
+        }));
+        // a zero budget looks once
+        let mut looks = 0;
+        assert!(!spin_until(Duration::ZERO, || {
+            looks += 1;
+            false
+        }));
+        assert_eq!(looks, 1);
+    }
 }

@@ -1,7 +1,8 @@
 //! The vehicle process's loop: opens its input, the radio frame and the shared output
 //! service (the world created them), then answers each input with its command and radio messages — in
 //! lockstep as each input arrives, in realtime on its own control-rate timer using the
-//! latest state it has. Blocks on its input event; never busy-polls.
+//! latest state it has. Blocks on its input event (in lockstep, with a core of its own, after
+//! polling briefly: [`VehicleOptions::spin`]).
 
 use crate::{clock, iox, radio_capacity, service_name, IpcError};
 use iceoryx2::prelude::*;
@@ -22,6 +23,9 @@ pub struct VehicleOptions {
     pub world_pid: Option<i32>,
     /// A restarted vehicle: clean up its dead predecessor, then say hello.
     pub rejoin: bool,
+    /// Lockstep: how long to poll for the next input after answering before blocking on
+    /// the input event (see [`crate::auto_spin_us`]; zero: block at once).
+    pub spin: Duration,
 }
 
 fn alive(pid: i32) -> bool {
@@ -169,7 +173,14 @@ pub fn run_profiled(
                 ((until - margin).min(Duration::from_millis(100)), Duration::ZERO)
             }
         } else {
-            (Duration::from_millis(200), Duration::ZERO)
+            // Lockstep: with a core of its own, poll for the next input a little first;
+            // when it came, only take the event's notification without blocking.
+            let sub = &subscriber;
+            if !opts.spin.is_zero() && crate::spin_until(opts.spin, || sub.has_samples().unwrap_or(true)) {
+                (Duration::ZERO, Duration::ZERO)
+            } else {
+                (Duration::from_millis(200), Duration::ZERO)
+            }
         };
         let w0 = probe.now();
         if sleep.is_zero() {

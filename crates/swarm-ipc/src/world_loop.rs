@@ -45,6 +45,9 @@ pub struct WorldOptions {
     pub reply_timeout: Duration,
     /// How long a restarted vehicle gets to connect again.
     pub rejoin_timeout: Duration,
+    /// Lockstep: how long to poll for the replies before blocking on the reply event
+    /// (see [`crate::auto_spin_us`]; zero: block at once).
+    pub spin: Duration,
 }
 
 impl Default for WorldOptions {
@@ -54,6 +57,7 @@ impl Default for WorldOptions {
             startup_timeout: Duration::from_secs(20),
             reply_timeout: Duration::from_secs(2),
             rejoin_timeout: Duration::from_secs(15),
+            spin: Duration::ZERO,
         }
     }
 }
@@ -464,6 +468,7 @@ pub fn run_profiled(
                 }
                 t1 = probe.now();
                 let deadline = Instant::now() + opts.reply_timeout;
+                let spin_until = Instant::now() + opts.spin;
                 loop {
                     ports.drain(Some(tick), &mut replies, probe)?;
                     for (i, (quiet, heard)) in silent.iter_mut().zip(ports.heard.iter_mut()).enumerate() {
@@ -488,6 +493,13 @@ pub fn run_profiled(
                             world.record_event(VehicleId::from_index(i as u16), "missed_deadline");
                         }
                         break;
+                    }
+                    if now < spin_until {
+                        // Poll for the replies a little first (each process has a core).
+                        let sub = &ports.out_sub;
+                        if crate::spin_until(spin_until - now, || sub.has_samples().unwrap_or(true)) {
+                            continue;
+                        }
                     }
                     // Wake on a reply, or every 100 ms to look at the shutdown flag.
                     crate::wait_at_most(

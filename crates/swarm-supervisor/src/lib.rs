@@ -70,6 +70,22 @@ pub struct RunRequest {
     pub out: Option<PathBuf>,
     pub in_process: bool,
     pub quiet: bool,
+    /// How many runs this process runs side by side (a sweep's jobs; 1 for `swarm run`):
+    /// lockstep processes poll briefly before blocking only when each has a core.
+    pub parallel_runs: usize,
+}
+
+/// The lockstep spin (µs) of a run of `n_processes` world + vehicle processes: the
+/// environment's `SWARM_SPIN_US` when set (0 turns polling off), else
+/// [`swarm_ipc::auto_spin_us`].
+pub fn spin_us(mode: Mode, n_processes: usize, parallel_runs: usize) -> u64 {
+    if mode != Mode::Lockstep {
+        return 0;
+    }
+    match std::env::var("SWARM_SPIN_US").ok().and_then(|v| v.trim().parse().ok()) {
+        Some(us) => us,
+        None => swarm_ipc::auto_spin_us(n_processes, parallel_runs),
+    }
 }
 
 /// What a run measures about itself (`swarm run --profile --trace --live`).
@@ -159,7 +175,8 @@ pub fn run_with(
     drop(out);
     let mut sink = swarm_world::runner::NullObserver;
     let mut bar = progress::Progress::new(&s, req.quiet, &mut sink);
-    let outcome = procs::run_processes_with(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""), &instr);
+    let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs);
+    let outcome = procs::run_processes_with(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""), &instr, spin);
     bar.finish();
     let outcome = outcome?;
     let text = std::fs::read_to_string(dir.join("metrics.json"))
@@ -285,4 +302,23 @@ pub fn summary(m: &Metrics, dir: &Path) -> String {
     }
     s += &format!("  results in {}\n", dir.display());
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_lockstep_runs_with_a_core_per_process_poll() {
+        assert_eq!(
+            spin_us(Mode::Realtime, 1, 1),
+            0,
+            "realtime vehicles wait for their timer"
+        );
+        // (SWARM_SPIN_US is not set in the test environment)
+        if std::env::var_os("SWARM_SPIN_US").is_none() {
+            assert_eq!(spin_us(Mode::Lockstep, 1_000_000, 1), 0);
+            assert_eq!(spin_us(Mode::Lockstep, 1, 1), swarm_ipc::SPIN_US);
+        }
+    }
 }

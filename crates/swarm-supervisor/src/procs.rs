@@ -162,12 +162,14 @@ pub fn run_processes(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<ProcsOutcome, SwarmError> {
-    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default())
+    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default(), 0)
 }
 
 /// [`run_processes`] with profiling, tracing and live status as `instr` asks: every child
 /// gets the flags, and afterwards their fragments are merged into `profile.json` and
-/// `trace.json` (with the supervisor's own entry) and the live files are removed.
+/// `trace.json` (with the supervisor's own entry) and the live files are removed. In
+/// lockstep the world and the vehicles poll `spin_us` µs for their next sample before
+/// they block (see [`swarm_ipc::auto_spin_us`]).
 pub fn run_processes_with(
     s: &Scenario,
     dir: &Path,
@@ -175,6 +177,7 @@ pub fn run_processes_with(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
     instr: &Instrument,
+    spin_us: u64,
 ) -> Result<ProcsOutcome, SwarmError> {
     let mut probe = Probe::new(ProbeConfig {
         name: "supervisor".into(),
@@ -211,6 +214,7 @@ pub fn run_processes_with(
         &vehicle_exe,
         &mut procs,
         instr,
+        spin_us,
         &mut probe,
     );
     // Whatever happened: nothing of the run survives.
@@ -299,6 +303,7 @@ fn supervise(
     vehicle_exe: &Path,
     procs: &mut Vec<Proc>,
     instr: &Instrument,
+    spin_us: u64,
     probe: &mut Probe,
 ) -> Result<bool, SwarmError> {
     let rt = |e: anyhow::Error| {
@@ -315,6 +320,8 @@ fn supervise(
         dir.display().to_string(),
         "--mode".into(),
         mode.name().into(),
+        "--spin-us".into(),
+        spin_us.to_string(),
     ];
     world_args.extend(instr.flags());
     let mut world = spawn(world_exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
@@ -348,6 +355,8 @@ fn supervise(
             world_pid.clone(),
             "--connect-timeout-s".into(),
             "10".into(),
+            "--spin-us".into(),
+            spin_us.to_string(),
         ];
         if rejoin {
             args.push("--rejoin".into());

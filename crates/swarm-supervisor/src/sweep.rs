@@ -606,7 +606,7 @@ fn remove_if_there(p: &Path) -> Result<(), SweepError> {
     }
 }
 
-fn execute(spec: &RunSpec, dir: &Path, mode: Mode, shutdown: &AtomicBool) -> Result<Ran, SweepError> {
+fn execute(spec: &RunSpec, dir: &Path, mode: Mode, jobs: usize, shutdown: &AtomicBool) -> Result<Ran, SweepError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     remove_if_there(&dir.join("metrics.json"))?;
     remove_if_there(&dir.join("error.txt"))?;
@@ -619,6 +619,7 @@ fn execute(spec: &RunSpec, dir: &Path, mode: Mode, shutdown: &AtomicBool) -> Res
         out: Some(dir.to_path_buf()),
         in_process: false,
         quiet: true,
+        parallel_runs: jobs,
     };
     match crate::run(&req, shutdown) {
         Ok((m, _)) => Ok(Ran::Done(Box::new(m))),
@@ -635,11 +636,13 @@ fn execute(spec: &RunSpec, dir: &Path, mode: Mode, shutdown: &AtomicBool) -> Res
 
 type Report = (usize, Result<Ran, SweepError>);
 
+#[allow(clippy::too_many_arguments)]
 fn worker(
     next: &AtomicUsize,
     pending: &[usize],
     plan: &Plan,
     runs_dir: &Path,
+    jobs: usize,
     shutdown: &AtomicBool,
     stop: &AtomicBool,
     tx: &mpsc::Sender<Report>,
@@ -648,7 +651,7 @@ fn worker(
         let k = next.fetch_add(1, Ordering::SeqCst);
         let Some(&i) = pending.get(k) else { break };
         let spec = &plan.runs[i];
-        let r = execute(spec, &runs_dir.join(&spec.dir_name), plan.mode, shutdown);
+        let r = execute(spec, &runs_dir.join(&spec.dir_name), plan.mode, jobs, shutdown);
         let stop = r.is_err();
         if tx.send((i, r)).is_err() || stop {
             break;
@@ -716,11 +719,12 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     let mut first_error: Option<SweepError> = None;
     let mut ran = 0;
     std::thread::scope(|scope| {
-        for _ in 0..jobs.min(pending.len()) {
+        let parallel = jobs.min(pending.len());
+        for _ in 0..parallel {
             let tx = tx.clone();
             let (next, stop, pending, plan, runs_dir) = (&next, &stop, &pending, &plan, &runs_dir);
             // (each run gets its own iceoryx2 prefix from procs.rs: pid, clock and a counter)
-            scope.spawn(move || worker(next, pending, plan, runs_dir, shutdown, stop, &tx));
+            scope.spawn(move || worker(next, pending, plan, runs_dir, parallel, shutdown, stop, &tx));
         }
         drop(tx);
         for (i, r) in rx {
