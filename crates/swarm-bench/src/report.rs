@@ -276,11 +276,7 @@ pub fn markdown(r: &Results) -> String {
                     f(c.copies_per_tick),
                     f(c.frame_messages_per_tick),
                     c.copies_per_tick / c.frame_messages_per_tick,
-                    if c.radio_sends_per_tick > 0.0 {
-                        f((c.world_real_us - c.world_trivial_us) * 1e3 / c.radio_sends_per_tick)
-                    } else {
-                        "-".into()
-                    },
+                    c.radio_ns_per_copy().map(f).unwrap_or_else(|| "-".into()),
                 );
             }
             md += "\n";

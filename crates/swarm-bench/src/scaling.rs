@@ -100,6 +100,15 @@ pub struct SwarmScaling {
     pub startup_s: f64,
 }
 
+impl Compute {
+    /// The radio's cost per copy sent (ns): the world's compute with the real agents'
+    /// traffic less that with trivial answers, over the copies sent.
+    pub fn radio_ns_per_copy(&self) -> Option<f64> {
+        (self.radio_sends_per_tick > 0.0)
+            .then(|| (self.world_real_us - self.world_trivial_us) * 1e3 / self.radio_sends_per_tick)
+    }
+}
+
 /// Runs the world loop for `s` against its vehicle processes.
 pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<SwarmScaling> {
     let n = s.ugvs.len() + 1;
