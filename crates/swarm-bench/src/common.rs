@@ -9,6 +9,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// Percentiles of a latency or tick-time distribution, in microseconds.
@@ -94,26 +95,49 @@ pub fn spawn(exe: &Path, args: &[String], env: &[(&str, &str)]) -> Result<Child>
     spawn_on(exe, args, env, None)
 }
 
-/// The CPUs this process may run on.
+/// The CPUs the bench may run on: its affinity when first asked, which [`pin_self`] does
+/// before it pins anything (so pinning never shrinks what "anywhere" means).
+fn allowed() -> &'static libc::cpu_set_t {
+    static SET: OnceLock<libc::cpu_set_t> = OnceLock::new();
+    SET.get_or_init(|| {
+        // SAFETY: cpu_set_t is plain bits; sched_getaffinity writes at most its size.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+                let n = libc::sysconf(libc::_SC_NPROCESSORS_ONLN).max(1) as usize;
+                (0..n).for_each(|c| libc::CPU_SET(c, &mut set));
+            }
+            set
+        }
+    })
+}
+
+/// How many CPUs the bench may run on.
 pub fn n_cpus() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    // SAFETY: CPU_COUNT only reads the set.
+    unsafe { libc::CPU_COUNT(allowed()) as usize }
 }
 
 fn cpu_set(cpu: Option<usize>) -> libc::cpu_set_t {
     // SAFETY: cpu_set_t is plain bits; CPU_ZERO/CPU_SET only write into it.
     unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_ZERO(&mut set);
         match cpu {
-            Some(c) => libc::CPU_SET(c, &mut set),
-            None => (0..n_cpus()).for_each(|c| libc::CPU_SET(c, &mut set)),
+            Some(c) => {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_ZERO(&mut set);
+                libc::CPU_SET(c, &mut set);
+                set
+            }
+            None => *allowed(),
         }
-        set
     }
 }
 
-/// Pins the calling thread to `cpu`, or lets it run anywhere again (`None`).
+/// Pins the calling thread to `cpu`, or lets it run anywhere again (`None`: every CPU it
+/// was allowed at the start; an earlier version asked the then pinned thread how many
+/// CPUs there are, got 1, and ran every section after the latency one on CPU 0).
 pub fn pin_self(cpu: Option<usize>) {
+    allowed();
     let set = cpu_set(cpu);
     // SAFETY: sched_setaffinity reads the set we own.
     unsafe {
@@ -276,4 +300,23 @@ pub fn comm(pid: u32) -> String {
 /// An iceoryx2 error as an anyhow error with context.
 pub fn ix<E: std::fmt::Debug>(context: &'static str) -> impl FnOnce(E) -> anyhow::Error {
     move |e| anyhow!("{context}: {e:?}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cpus_now() -> usize {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    }
+
+    #[test]
+    fn pinning_then_unpinning_gives_back_every_cpu() {
+        let before = cpus_now();
+        pin_self(Some(0));
+        assert_eq!(cpus_now(), 1);
+        pin_self(None);
+        assert_eq!(cpus_now(), before);
+        assert_eq!(n_cpus(), before);
+    }
 }
