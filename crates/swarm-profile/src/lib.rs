@@ -79,7 +79,7 @@ pub enum H {
     Wait,
     /// World: `World::advance` (integration, contacts, formation).
     Physics,
-    /// World: publishing the inputs (incl. `World::input`) and applying the replies.
+    /// World: gathering and publishing the radio frame and the inputs (`World::gather`) and applying the replies.
     Radio,
     /// World: waiting for the vehicles' replies (lockstep) or for the next tick (realtime).
     WaitVehicles,

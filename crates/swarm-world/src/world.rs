@@ -1,7 +1,10 @@
 //! The world: integrates every body, carries the radio, detects contacts and evaluates
-//! the success figures. It is stepped in lockstep: for each tick, every live vehicle
-//! gets [`World::input`], answers with [`World::apply`] (in vehicle-index order), then
-//! [`World::advance`] integrates one control period.
+//! the success figures. It is stepped in lockstep: for each tick, [`World::gather`] takes
+//! every live vehicle's due radio messages (each message once into the tick's
+//! [`World::frame`], each inbox as references into it), every live vehicle gets its input
+//! ([`World::input`] or, on the wire, [`World::input_refs`]), answers with
+//! [`World::apply`] (in vehicle-index order), then [`World::advance`] integrates one
+//! control period.
 
 use crate::faults::{Action, EventRecord, Faults, Status};
 use crate::radio::{Due, LinkStats, Message, Radio};
