@@ -79,26 +79,11 @@ pub fn run_profiled(
     // Open with retries: the world may still be creating its services.
     let (in_service, in_event, out_service, out_event, frame_service) = loop {
         let attempt = (|| {
-            let a = node
-                .service_builder(&in_name)
-                .publish_subscribe::<[WireRef]>()
-                .user_header::<InHeader>()
-                .open()
-                .ok()?;
+            let a = open_slices::<WireRef, InHeader>(&node, &in_name)?;
             let b = node.service_builder(&in_name).event().open().ok()?;
-            let c = node
-                .service_builder(&out_name)
-                .publish_subscribe::<[WireRadio]>()
-                .user_header::<OutHeader>()
-                .open()
-                .ok()?;
+            let c = open_slices::<WireRadio, OutHeader>(&node, &out_name)?;
             let d = node.service_builder(&out_name).event().open().ok()?;
-            let e = node
-                .service_builder(&frame_name)
-                .publish_subscribe::<[WireRadio]>()
-                .user_header::<FrameHeader>()
-                .open()
-                .ok()?;
+            let e = open_slices::<WireRadio, FrameHeader>(&node, &frame_name)?;
             Some((a, b, c, d, e))
         })();
         if let Some(x) = attempt {
@@ -285,6 +270,23 @@ pub fn run_profiled(
 }
 
 type FrameSample = iceoryx2::sample::Sample<ipc::Service, [WireRadio], FrameHeader>;
+
+/// Opens the world's publish-subscribe service `name` of `[T]` slices with header `H`
+/// (None while the world has not created it yet).
+fn open_slices<T, H>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+) -> Option<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [T], H>>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+    H: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    node.service_builder(name)
+        .publish_subscribe::<[T]>()
+        .user_header::<H>()
+        .open()
+        .ok()
+}
 
 /// Makes `current` the radio frame of `tick`, reading frames up to it (older ones are
 /// dropped, a newer one is kept for a later input). False when there is none for `tick`.
