@@ -130,7 +130,6 @@ pub fn run_profiled(
         notifier.notify().map_err(iox("notify hello"))?;
     }
     let dt_s = s.time.dt_s();
-    let mut wire = Vec::with_capacity(radio_capacity(n_vehicles));
     let mut steps = 0u64;
     let mut pending: Option<VehicleInput> = None;
     let period = Duration::from_secs_f64(dt_s);
@@ -220,7 +219,7 @@ pub fn run_profiled(
                 let s0 = probe.now();
                 let v = ensure_built(&mut vehicle, s, id, &input)?;
                 let out = v.step(dt_s, &input);
-                send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
+                send(&publisher, &notifier, id, input.tick, &out)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(issued_ns), 0);
@@ -237,7 +236,7 @@ pub fn run_profiled(
                 let s0 = probe.now();
                 let v = ensure_built(&mut vehicle, s, id, &input)?;
                 let out = v.step(dt_s, &input);
-                send(&publisher, &notifier, id, input.tick, &out, &mut wire)?;
+                send(&publisher, &notifier, id, input.tick, &out)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
@@ -381,17 +380,13 @@ fn send(
     id: VehicleId,
     tick: u64,
     out: &swarm_world::vehicle::VehicleOutput,
-    wire: &mut Vec<WireRadio>,
 ) -> Result<(), IpcError> {
-    wire.clear();
-    wire.extend(
-        out.outbox
-            .iter()
-            .map(|p| swarm_wire::encode_payload(id.index(), 0.0, 0.0, p)),
-    );
-    let mut sample = publisher.loan_slice_uninit(wire.len()).map_err(iox("loan reply"))?;
+    let mut sample = publisher
+        .loan_slice_uninit(out.outbox.len())
+        .map_err(iox("loan reply"))?;
     *sample.user_header_mut() = swarm_wire::encode_output_header(id.index(), tick, out, clock::mono_ns());
-    let sample = sample.write_from_slice(wire);
+    // written in place
+    let sample = sample.write_from_fn(|k| swarm_wire::encode_payload(id.index(), 0.0, 0.0, &out.outbox[k]));
     sample.send().map_err(iox("send reply"))?;
     notifier.notify().map_err(iox("notify reply"))?;
     Ok(())

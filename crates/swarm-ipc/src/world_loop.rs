@@ -91,8 +91,6 @@ pub struct WorldPorts {
     frame_service: FrameFactory,
     frame_pub: FramePub,
     capacity: usize,
-    wire: Vec<WireRef>,
-    frame_wire: Vec<WireRadio>,
     /// Vehicles that sent their hello since the last look (restarts).
     hello: Vec<bool>,
     /// Vehicles that answered (any tick) since the last look.
@@ -232,8 +230,6 @@ impl WorldPorts {
             frame_service,
             frame_pub,
             capacity,
-            wire: Vec::with_capacity(capacity),
-            frame_wire: Vec::with_capacity(2 * n_vehicles),
             hello: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
         })
@@ -281,19 +277,18 @@ impl WorldPorts {
         if frame.is_empty() {
             return Ok(());
         }
-        self.frame_wire.clear();
-        self.frame_wire.extend(frame.iter().map(swarm_wire::encode_message));
         let mut sample = self
             .frame_pub
-            .loan_slice_uninit(self.frame_wire.len())
+            .loan_slice_uninit(frame.len())
             .map_err(iox("loan frame"))?;
         *sample.user_header_mut() = FrameHeader {
             tick: world.tick(),
             sent_mono_ns: clock::mono_ns(),
-            n_messages: self.frame_wire.len() as u32,
+            n_messages: frame.len() as u32,
             _pad: 0,
         };
-        let sample = sample.write_from_slice(&self.frame_wire);
+        // written in place, each message once for every recipient
+        let sample = sample.write_from_fn(|k| swarm_wire::encode_message(&frame[k]));
         sample.send().map_err(iox("send frame"))?;
         Ok(())
     }
@@ -302,17 +297,15 @@ impl WorldPorts {
         let port = &self.ports[i];
         let (tick, t_s) = (world.tick(), world.t_s());
         let (own, inbox) = world.input_refs(port.id);
-        self.wire.clear();
-        self.wire
-            .extend(inbox.iter().take(self.capacity).map(swarm_wire::encode_ref));
-        let mut header = swarm_wire::encode_input_header(tick, t_s, &own, self.wire.len(), 0);
+        let inbox = &inbox[..inbox.len().min(self.capacity)];
+        let mut header = swarm_wire::encode_input_header(tick, t_s, &own, inbox.len(), 0);
         let mut sample = port
             .publisher
-            .loan_slice_uninit(self.wire.len())
+            .loan_slice_uninit(inbox.len())
             .map_err(iox("loan input"))?;
         header.sent_mono_ns = clock::mono_ns();
         *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(&self.wire);
+        let sample = sample.write_from_fn(|k| swarm_wire::encode_ref(&inbox[k]));
         sample.send().map_err(iox("send input"))?;
         port.notifier
             .notify_with_custom_event_id(EventId::new(EVENT_DATA))
