@@ -108,8 +108,13 @@ fn main() {
     // the run: its vehicles died with the supervisor, so remove what they left.
     // SAFETY: as above.
     if unsafe { libc::getppid() } != parent {
-        std::thread::sleep(Duration::from_millis(200));
-        swarm_ipc::cleanup::remove_prefix(&args.prefix);
+        // Again after a while: under load a file of the prefix (iceoryx2's global_mgmt
+        // counter) was seen to reappear after the first pass, about one full test run in
+        // ten (`sigkill_of_the_supervisor_takes_every_child_with_it`).
+        for wait_ms in [200, 300, 700] {
+            std::thread::sleep(Duration::from_millis(wait_ms));
+            swarm_ipc::cleanup::remove_prefix(&args.prefix);
+        }
     }
     std::process::exit(code);
 }

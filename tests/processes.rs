@@ -287,3 +287,17 @@ fn invalid_scenario_exits_2_naming_file_line_and_field() {
     );
     assert!(!out_path.exists(), "nothing half-written");
 }
+
+#[test]
+fn a_bad_swarm_spin_us_exits_2_and_writes_nothing() {
+    let out_path = out_dir("bad-spin");
+    let out = swarm()
+        .args(["run", "-q", "--out", out_path.to_str().unwrap()])
+        .env("SWARM_SPIN_US", "fast")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("SWARM_SPIN_US") && err.contains("fast"), "{err}");
+    assert!(!out_path.exists(), "nothing half-written");
+}

@@ -77,14 +77,25 @@ pub struct RunRequest {
 
 /// The lockstep spin (µs) of a run of `n_processes` world + vehicle processes: the
 /// environment's `SWARM_SPIN_US` when set (0 turns polling off), else
-/// [`swarm_ipc::auto_spin_us`].
-pub fn spin_us(mode: Mode, n_processes: usize, parallel_runs: usize) -> u64 {
+/// [`swarm_ipc::auto_spin_us`]. A `SWARM_SPIN_US` that is no number of µs (at most 1 s)
+/// is invalid input.
+pub fn spin_us(mode: Mode, n_processes: usize, parallel_runs: usize) -> Result<u64, SwarmError> {
+    let forced = match std::env::var("SWARM_SPIN_US") {
+        Ok(v) => Some(parse_spin_us(&v)?),
+        Err(_) => None,
+    };
     if mode != Mode::Lockstep {
-        return 0;
+        return Ok(0);
     }
-    match std::env::var("SWARM_SPIN_US").ok().and_then(|v| v.trim().parse().ok()) {
-        Some(us) => us,
-        None => swarm_ipc::auto_spin_us(n_processes, parallel_runs),
+    Ok(forced.unwrap_or_else(|| swarm_ipc::auto_spin_us(n_processes, parallel_runs)))
+}
+
+fn parse_spin_us(v: &str) -> Result<u64, SwarmError> {
+    match v.trim().parse::<u64>() {
+        Ok(us) if us <= 1_000_000 => Ok(us),
+        _ => Err(SwarmError::Invalid(anyhow::anyhow!(
+            "environment variable SWARM_SPIN_US = `{v}`: expected the µs to poll before blocking, 0 to 1000000"
+        ))),
     }
 }
 
@@ -153,6 +164,8 @@ pub fn run_with(
     // a profiled run also writes live status (see Instrument::flags)
     instr.live |= instr.profile;
     let s = resolve_scenario(req.scenario.as_deref(), req.seed)?;
+    // (checked before anything is written)
+    let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
     let dir = rundir::choose(req.out.as_deref(), &s.name);
     let mut out = swarm_world::output::RunDir::create(&dir, &s)
         .with_context(|| format!("cannot create run directory {}", dir.display()))
@@ -175,7 +188,6 @@ pub fn run_with(
     drop(out);
     let mut sink = swarm_world::runner::NullObserver;
     let mut bar = progress::Progress::new(&s, req.quiet, &mut sink);
-    let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs);
     let outcome = procs::run_processes_with(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""), &instr, spin);
     bar.finish();
     let outcome = outcome?;
@@ -310,15 +322,21 @@ mod tests {
 
     #[test]
     fn only_lockstep_runs_with_a_core_per_process_poll() {
-        assert_eq!(
-            spin_us(Mode::Realtime, 1, 1),
-            0,
-            "realtime vehicles wait for their timer"
-        );
         // (SWARM_SPIN_US is not set in the test environment)
         if std::env::var_os("SWARM_SPIN_US").is_none() {
-            assert_eq!(spin_us(Mode::Lockstep, 1_000_000, 1), 0);
-            assert_eq!(spin_us(Mode::Lockstep, 1, 1), swarm_ipc::SPIN_US);
+            assert_eq!(
+                spin_us(Mode::Realtime, 1, 1).unwrap(),
+                0,
+                "realtime vehicles wait for their timer"
+            );
+            assert_eq!(spin_us(Mode::Lockstep, 1_000_000, 1).unwrap(), 0);
+            assert_eq!(spin_us(Mode::Lockstep, 1, 1).unwrap(), swarm_ipc::SPIN_US);
+        }
+        assert_eq!(parse_spin_us(" 50 ").unwrap(), 50);
+        assert_eq!(parse_spin_us("0").unwrap(), 0);
+        for bad in ["fast", "-1", "2000000", ""] {
+            let e = parse_spin_us(bad).unwrap_err().to_string();
+            assert!(e.contains("SWARM_SPIN_US"), "{e}");
         }
     }
 }
