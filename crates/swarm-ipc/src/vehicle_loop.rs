@@ -216,10 +216,7 @@ pub fn run_profiled(
                     None => input,
                 });
             } else {
-                let s0 = probe.now();
-                let v = ensure_built(&mut vehicle, s, id, &input)?;
-                let out = v.step(dt_s, &input);
-                send(&publisher, &notifier, id, input.tick, &out)?;
+                let (s0, out) = answer(&mut vehicle, s, id, &input, &publisher, &notifier, probe)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(issued_ns), 0);
@@ -233,10 +230,7 @@ pub fn run_profiled(
         }
         if opts.realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
-                let s0 = probe.now();
-                let v = ensure_built(&mut vehicle, s, id, &input)?;
-                let out = v.step(dt_s, &input);
-                send(&publisher, &notifier, id, input.tick, &out)?;
+                let (s0, out) = answer(&mut vehicle, s, id, &input, &publisher, &notifier, probe)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
@@ -372,6 +366,24 @@ fn ensure_built<'a>(
         vehicle: id.name(),
         message: "no controller".into(),
     })
+}
+
+/// One control step on `input` and its answer to the world; returns when the step began
+/// (probe clock) and what was sent.
+fn answer(
+    vehicle: &mut Option<Vehicle>,
+    s: &Scenario,
+    id: VehicleId,
+    input: &VehicleInput,
+    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
+    notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    probe: &Probe,
+) -> Result<(u64, swarm_world::vehicle::VehicleOutput), IpcError> {
+    let s0 = probe.now();
+    let v = ensure_built(vehicle, s, id, input)?;
+    let out = v.step(s.time.dt_s(), input);
+    send(publisher, notifier, id, input.tick, &out)?;
+    Ok((s0, out))
 }
 
 fn send(
