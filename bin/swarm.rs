@@ -1,10 +1,13 @@
 //! `swarm`: spawn a UAV-guided UGV swarm from a scenario, one OS process per vehicle,
-//! and write its results. The logic lives in the `swarm-supervisor` crate.
+//! and write its results. The logic lives in the `swarm-supervisor` crate. The same
+//! executable is the world and every vehicle process (hidden subcommands `world` and
+//! `vehicle NAME`, started by the supervisor).
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
+use swarm_supervisor::child::{VehicleArgs, WorldArgs};
 use swarm_supervisor::{Mode, RunRequest, SwarmError};
 
 #[derive(Parser)]
@@ -18,14 +21,6 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum ModeArg {
-    /// The world is the clock; every vehicle answers each control period (reproducible).
-    Lockstep,
-    /// The world steps on the wall clock; each vehicle runs its own loop.
-    Realtime,
-}
-
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario (the embedded kinematic-5 when none is given).
@@ -33,8 +28,8 @@ enum Command {
         /// Scenario file (TOML); see configs/.
         scenario: Option<PathBuf>,
         /// Timing mode.
-        #[arg(long, value_enum, default_value = "lockstep")]
-        mode: ModeArg,
+        #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+        mode: Mode,
         /// Override the scenario's seed.
         #[arg(long)]
         seed: Option<u64>,
@@ -67,8 +62,8 @@ enum Command {
         /// Print the table once and exit.
         #[arg(long)]
         once: bool,
-        /// Seconds between redraws.
-        #[arg(long, default_value_t = 0.5)]
+        /// Seconds between redraws (0.05 to 60).
+        #[arg(long, default_value_t = 0.5, value_parser = redraw_interval)]
         interval_s: f64,
     },
     /// Run a grid of scenario parameters × seeds, several runs at a time (see
@@ -86,6 +81,19 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// The world process of a run (started by `swarm run`).
+    #[command(hide = true)]
+    World(WorldArgs),
+    /// One vehicle process of a run (started by `swarm run`).
+    #[command(hide = true)]
+    Vehicle(VehicleArgs),
+}
+
+fn redraw_interval(v: &str) -> Result<f64, String> {
+    match v.trim().parse::<f64>() {
+        Ok(s) if (0.05..=60.0).contains(&s) => Ok(s),
+        _ => Err(format!("`{v}`: expected seconds between redraws, 0.05 to 60")),
+    }
 }
 
 fn main() {
@@ -105,10 +113,7 @@ fn main() {
             let shutdown = shutdown_flag();
             let req = RunRequest {
                 scenario,
-                mode: match mode {
-                    ModeArg::Lockstep => Mode::Lockstep,
-                    ModeArg::Realtime => Mode::Realtime,
-                },
+                mode,
                 seed,
                 out,
                 in_process,
@@ -134,7 +139,7 @@ fn main() {
             once,
             interval_s,
         } => {
-            let every = std::time::Duration::from_secs_f64(interval_s.clamp(0.05, 60.0));
+            let every = std::time::Duration::from_secs_f64(interval_s);
             match swarm_supervisor::top(run_dir.as_deref(), once, every) {
                 Ok(()) => swarm_supervisor::EXIT_OK,
                 Err(e) => report(&e),
@@ -175,6 +180,8 @@ fn main() {
                 }
             }
         }
+        Command::World(args) => swarm_supervisor::child::world_main(&args),
+        Command::Vehicle(args) => swarm_supervisor::child::vehicle_main(&args),
     };
     std::process::exit(code);
 }

@@ -10,7 +10,7 @@
 # FlameGraph scripts (stackcollapse-perf.pl, flamegraph.pl in PATH or in $FLAMEGRAPH_DIR).
 # Writes runs/perf-<vehicle>-<time>/: the run's results, perf.data, perf.folded and
 # flamegraph.svg. Without a flame graph tool it stops after perf.data and says so.
-# The vehicle is started as `perf record … -- swarm-vehicle …` by the supervisor
+# The vehicle is started as `perf record … -- swarm vehicle …` by the supervisor
 # (SWARM_VEHICLE_WRAPPER); every other process runs as usual.
 set -euo pipefail
 

@@ -249,7 +249,7 @@ fn two_runs_at_the_same_time_do_not_interfere() {
 fn a_vehicle_started_by_hand_without_a_world_fails_clearly() {
     let prefix = format!("swarm_{}_manualtest_", std::process::id());
     let t0 = Instant::now();
-    let out = std::process::Command::new(vehicle_exe())
+    let out = vehicle()
         .args(["ugv-0", "--prefix", &prefix, "--connect-timeout-s", "2"])
         .stdin(Stdio::null())
         .output()

@@ -11,8 +11,11 @@ pub fn swarm() -> Command {
     Command::new(env!("CARGO_BIN_EXE_swarm"))
 }
 
-pub fn vehicle_exe() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_swarm-vehicle"))
+/// `swarm vehicle …`: a vehicle process, as the supervisor starts it.
+pub fn vehicle() -> Command {
+    let mut c = swarm();
+    c.arg("vehicle");
+    c
 }
 
 pub fn repo() -> PathBuf {

@@ -2,7 +2,7 @@
 //! "Benchmarks" section; `scripts/bench.sh` builds everything and runs this).
 //!
 //! 1. latency of swarm's world → vehicle → world path (lockstep, realtime) against a
-//!    real `swarm-vehicle` with a trivial controller;
+//!    real `swarm vehicle` with a trivial controller;
 //! 2. the same round trip over bare iceoryx2 (pub/sub + event) and a Unix socket;
 //! 3. lockstep scaling at N vehicle processes: the real world loop with trivial and real
 //!    controllers beside a bare iceoryx2 lockstep loop, plus the in-process compute;

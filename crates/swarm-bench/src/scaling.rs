@@ -1,5 +1,5 @@
 //! Lockstep scaling: the real world loop (`swarm_ipc::world_loop::run` over
-//! `WorldPorts`, in this process) against N real `swarm-vehicle` processes, trivial or
+//! `WorldPorts`, in this process) against N real `swarm vehicle` processes, trivial or
 //! real controllers, timed per tick through the loop's `Observer::tick` hook (called once
 //! after every tick, so the interval between two calls is one whole tick: publish to every
 //! vehicle, wait for every reply, apply, advance). Plus the in-process cost of the world
@@ -114,7 +114,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
     let n = s.ugvs.len() + 1;
     let mut procs = Procs::new();
     let mut ports = WorldPorts::create(&procs.prefix, n)?;
-    let exe = sibling_exe("swarm-vehicle")?;
+    let exe = sibling_exe("swarm")?;
     let env: &[(&str, &str)] = if trivial {
         &[("SWARM_TRIVIAL_CONTROLLER", "1")]
     } else {
@@ -123,6 +123,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
     let t0 = Instant::now();
     for i in 0..n as u16 {
         let args = vec![
+            "vehicle".into(),
             VehicleId::from_index(i).name(),
             "--prefix".into(),
             procs.prefix.clone(),

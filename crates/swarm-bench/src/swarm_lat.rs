@@ -1,4 +1,4 @@
-//! Latency of swarm's world → vehicle → world path, against a real `swarm-vehicle`
+//! Latency of swarm's world → vehicle → world path, against a real `swarm vehicle`
 //! process (trivial controller: `SWARM_TRIVIAL_CONTROLLER=1`, so its answer costs no
 //! agent time) running the real vehicle loop. The world side here creates the very
 //! services `swarm_ipc::world_loop::WorldPorts` creates (same names, wire types and
@@ -95,7 +95,8 @@ pub fn run(
     let (frame_service, frame_pub) = swarm_ipc::world_loop::create_frame(&node, n_vehicles)?;
 
     let args = vec![
-        "uav-0".to_string(),
+        "vehicle".to_string(),
+        "uav-0".into(),
         "--prefix".into(),
         procs.prefix.clone(),
         "--scenario".into(),
@@ -110,7 +111,7 @@ pub fn run(
         spin_us.to_string(),
     ];
     procs.kids.push(spawn_on(
-        &sibling_exe("swarm-vehicle")?,
+        &sibling_exe("swarm")?,
         &args,
         &[("SWARM_TRIVIAL_CONTROLLER", "1")],
         child_cpu,
@@ -122,7 +123,7 @@ pub fn run(
     {
         procs.check_alive()?;
         if t0.elapsed() > Duration::from_secs(30) {
-            return Err(anyhow!("swarm-vehicle did not connect"));
+            return Err(anyhow!("swarm vehicle did not connect"));
         }
         std::thread::sleep(Duration::from_millis(2));
     }

@@ -75,6 +75,17 @@ pub fn remove_prefix(prefix: &str) -> Vec<PathBuf> {
     files
 }
 
+/// [`remove_prefix`] for the last process of a run whose supervisor died: again after a
+/// while, since under load a file of the prefix (iceoryx2's global_mgmt counter) was seen
+/// to reappear after the first pass, about one full test run in ten
+/// (`sigkill_of_the_supervisor_takes_every_child_with_it`).
+pub fn remove_prefix_settled(prefix: &str) {
+    for wait in crate::timeouts::ORPHAN_CLEANUP_PASSES {
+        std::thread::sleep(wait);
+        remove_prefix(prefix);
+    }
+}
+
 fn pid_alive(pid: i32) -> bool {
     // SAFETY: kill with signal 0 only checks for existence.
     unsafe { libc::kill(pid, 0) == 0 || *libc::__errno_location() == libc::EPERM }

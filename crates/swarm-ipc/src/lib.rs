@@ -11,6 +11,7 @@
 
 pub mod cleanup;
 pub mod clock;
+pub mod timeouts;
 pub mod vehicle_loop;
 pub mod world_loop;
 
@@ -117,16 +118,6 @@ pub fn set_process_name(name: &str) {
     }
 }
 
-/// Asks the kernel to send `signal` to this process when its parent dies. Returns false
-/// when the parent is already gone (the caller should exit).
-pub fn die_with_parent(signal: i32, expected_parent: i32) -> bool {
-    // SAFETY: plain prctl/getppid calls.
-    unsafe {
-        libc::prctl(libc::PR_SET_PDEATHSIG, signal as libc::c_ulong, 0, 0, 0);
-        libc::getppid() == expected_parent
-    }
-}
-
 /// How long a lockstep process polls for its next sample before it blocks on its event
 /// (µs), when every process of the run has a core of its own.
 pub const SPIN_US: u64 = 50;
@@ -194,11 +185,7 @@ pub fn wait_until(
 ) -> Result<(), IpcError> {
     let margin = std::time::Duration::from_millis(5);
     if left > margin {
-        wait_at_most(
-            listener,
-            (left - margin).min(std::time::Duration::from_millis(100)),
-            |_| {},
-        )?;
+        wait_at_most(listener, (left - margin).min(crate::timeouts::SHUTDOWN_POLL), |_| {})?;
     } else {
         std::thread::sleep(left);
     }

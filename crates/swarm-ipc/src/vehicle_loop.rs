@@ -150,11 +150,11 @@ pub fn run_profiled(
             let until = next_step.saturating_duration_since(Instant::now());
             if until.is_zero() && pending.is_none() {
                 // due, but this period's state has not arrived: block until it does
-                (Duration::from_millis(100), Duration::ZERO)
+                (crate::timeouts::SHUTDOWN_POLL, Duration::ZERO)
             } else if until <= margin {
                 (Duration::ZERO, until)
             } else {
-                ((until - margin).min(Duration::from_millis(100)), Duration::ZERO)
+                ((until - margin).min(crate::timeouts::SHUTDOWN_POLL), Duration::ZERO)
             }
         } else {
             // Lockstep: with a core of its own, poll for the next input a little first;

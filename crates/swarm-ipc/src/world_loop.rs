@@ -54,9 +54,9 @@ impl Default for WorldOptions {
     fn default() -> Self {
         Self {
             pacing: Pacing::Lockstep,
-            startup_timeout: Duration::from_secs(20),
-            reply_timeout: Duration::from_secs(2),
-            rejoin_timeout: Duration::from_secs(15),
+            startup_timeout: crate::timeouts::VEHICLES_CONNECT,
+            reply_timeout: crate::timeouts::REPLY_DEADLINE,
+            rejoin_timeout: crate::timeouts::REJOIN,
             spin: Duration::ZERO,
         }
     }
@@ -371,7 +371,7 @@ fn wait_hello(ports: &mut WorldPorts, i: usize, timeout: Duration, shutdown: &At
         }
         crate::wait_at_most(
             &ports.out_listener,
-            (deadline - now).min(Duration::from_millis(100)),
+            (deadline - now).min(crate::timeouts::SHUTDOWN_POLL),
             |_| {},
         )?;
     }
@@ -497,7 +497,7 @@ pub fn run_profiled(
                     // Wake on a reply, or every 100 ms to look at the shutdown flag.
                     crate::wait_at_most(
                         &ports.out_listener,
-                        (deadline - now).min(Duration::from_millis(100)),
+                        (deadline - now).min(crate::timeouts::SHUTDOWN_POLL),
                         |_| {},
                     )?;
                 }

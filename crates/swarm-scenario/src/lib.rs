@@ -164,6 +164,10 @@ fn default_ugv() -> UgvConfig {
     }
 }
 
+/// The longest scenario name (bytes): `runs/<name>-<time>-<k>/` stays within a file
+/// name's 255 bytes.
+pub const MAX_NAME_BYTES: usize = 200;
+
 /// Parses scenario text; `origin` names the file in errors.
 pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
     let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
@@ -226,6 +230,15 @@ impl Scenario {
         };
         if self.name.trim().is_empty() {
             return Err(bad("name", "must not be empty".into()));
+        }
+        if self.name.len() > MAX_NAME_BYTES {
+            return Err(bad(
+                "name",
+                format!(
+                    "{} bytes is longer than the {MAX_NAME_BYTES} bytes allowed (a run directory is named after it)",
+                    self.name.len()
+                ),
+            ));
         }
         let t = &self.time;
         pos("time.control_rate_hz", t.control_rate_hz)?;

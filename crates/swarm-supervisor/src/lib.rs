@@ -1,6 +1,7 @@
 //! The supervisor of swarm: resolves a scenario, prepares the run directory, runs the
 //! swarm (as processes, or in this process) and writes the results and a summary.
 
+pub mod child;
 pub mod procs;
 pub mod progress;
 pub mod rundir;
@@ -42,8 +43,10 @@ impl SwarmError {
     }
 }
 
+pub use swarm_ipc::timeouts;
+
 /// How vehicles are timed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {
     /// The world is the clock: every live vehicle answers each control period before the
     /// world advances. Bit-for-bit reproducible.
@@ -58,6 +61,12 @@ impl Mode {
             Mode::Lockstep => "lockstep",
             Mode::Realtime => "realtime",
         }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -114,21 +123,6 @@ impl Instrument {
     pub fn any(&self) -> bool {
         self.profile || self.trace || self.live
     }
-    /// The flags that tell a world or vehicle process the same. `--profile` implies live
-    /// status, so `swarm top` can follow every profiled run.
-    pub fn flags(&self) -> Vec<String> {
-        let mut v = Vec::new();
-        if self.profile {
-            v.push("--profile".to_string());
-        }
-        if self.trace {
-            v.push("--trace".to_string());
-        }
-        if self.live || self.profile {
-            v.push("--live".to_string());
-        }
-        v
-    }
 }
 
 /// Loads the scenario (or the embedded default) and applies the seed override.
@@ -155,52 +149,97 @@ pub fn run_with(
     instr: &Instrument,
     shutdown: &AtomicBool,
 ) -> Result<(Metrics, PathBuf, Option<swarm_profile::report::Profile>), SwarmError> {
+    // Every check that can refuse the run comes before anything is written.
     if req.in_process && instr.any() {
         return Err(SwarmError::Invalid(anyhow::anyhow!(
             "--profile, --trace and --live measure processes; they do not go with --in-process"
         )));
     }
+    if req.in_process && req.mode == Mode::Realtime {
+        return Err(SwarmError::Invalid(anyhow::anyhow!(
+            "--in-process runs in lockstep only (--mode realtime needs processes)"
+        )));
+    }
     let mut instr = *instr;
-    // a profiled run also writes live status (see Instrument::flags)
+    // a profiled run also writes live status, so `swarm top` can follow it
     instr.live |= instr.profile;
     let s = resolve_scenario(req.scenario.as_deref(), req.seed)?;
-    // (checked before anything is written)
     let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
-    let dir = rundir::choose(req.out.as_deref(), &s.name);
+    let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(|e| SwarmError::Invalid(e.into()))?;
+    // From here on the run directory exists: a failure says what happened in error.txt.
     let mut out = swarm_world::output::RunDir::create(&dir, &s)
         .with_context(|| format!("cannot create run directory {}", dir.display()))
-        .map_err(SwarmError::Runtime)?;
-    if req.in_process {
-        if req.mode == Mode::Realtime {
-            return Err(SwarmError::Invalid(anyhow::anyhow!(
-                "--in-process runs in lockstep only (realtime needs processes)"
-            )));
+        .map_err(SwarmError::Invalid)?;
+    // an earlier run's results in the same --out must not pass for this run's
+    for stale in ["metrics.json", ERROR_FILE, "processes.json"] {
+        let p = dir.join(stale);
+        if p.exists() {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("cannot remove the earlier run's {}", p.display()))
+                .map_err(SwarmError::Invalid)?;
         }
-        let mut bar = progress::Progress::new(&s, req.quiet, &mut out);
-        let m = swarm_world::run_in_process(&s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
-        bar.finish();
-        out.write_metrics(&m)
-            .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
-            .map_err(SwarmError::Runtime)?;
-        return check_failed(m, dir).map(|(m, d)| (m, d, None));
     }
-    // Processes: the world writes trajectory.csv and metrics.json itself.
-    drop(out);
+    let result = if req.in_process {
+        run_here(&s, req, shutdown, &mut out, &dir)
+    } else {
+        // Processes: the world writes trajectory.csv and metrics.json itself.
+        drop(out);
+        run_as_processes(&s, req, &instr, spin, shutdown, &dir)
+    };
+    if let Err(SwarmError::Runtime(e)) = &result {
+        let p = dir.join(ERROR_FILE);
+        if let Err(w) = swarm_world::output::write_atomic(&p, format!("{e:#}\n").as_bytes()) {
+            eprintln!("swarm: cannot write {}: {w}", p.display());
+        }
+    }
+    result
+}
+
+/// The file in a run directory that says why the run failed (a runtime failure).
+pub const ERROR_FILE: &str = "error.txt";
+
+type RunOutcome = (Metrics, PathBuf, Option<swarm_profile::report::Profile>);
+
+fn run_here(
+    s: &Scenario,
+    req: &RunRequest,
+    shutdown: &AtomicBool,
+    out: &mut swarm_world::output::RunDir,
+    dir: &Path,
+) -> Result<RunOutcome, SwarmError> {
+    let mut bar = progress::Progress::new(s, req.quiet, out);
+    let m = swarm_world::run_in_process(s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
+    bar.finish();
+    out.write_metrics(&m)
+        .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
+        .map_err(SwarmError::Runtime)?;
+    check_failed(m, dir.to_path_buf()).map(|(m, d)| (m, d, None))
+}
+
+fn run_as_processes(
+    s: &Scenario,
+    req: &RunRequest,
+    instr: &Instrument,
+    spin: u64,
+    shutdown: &AtomicBool,
+    dir: &Path,
+) -> Result<RunOutcome, SwarmError> {
     let mut sink = swarm_world::runner::NullObserver;
-    let mut bar = progress::Progress::new(&s, req.quiet, &mut sink);
-    let outcome = procs::run_processes_with(&s, &dir, req.mode, shutdown, &mut |t| bar.update(t, ""), &instr, spin);
+    let mut bar = progress::Progress::new(s, req.quiet, &mut sink);
+    let outcome = procs::run_processes_with(s, dir, req.mode, shutdown, &mut |t| bar.update(t, ""), instr, spin);
     bar.finish();
     let outcome = outcome?;
-    let text = std::fs::read_to_string(dir.join("metrics.json"))
-        .with_context(|| format!("the world wrote no {}", dir.join("metrics.json").display()))
+    let metrics = dir.join("metrics.json");
+    let text = std::fs::read_to_string(&metrics)
+        .with_context(|| format!("the world wrote no {}", metrics.display()))
         .map_err(SwarmError::Runtime)?;
     let m: Metrics = serde_json::from_str(&text)
-        .context("metrics.json")
+        .with_context(|| format!("{} does not parse", metrics.display()))
         .map_err(SwarmError::Runtime)?;
     if outcome.interrupted {
-        return Err(SwarmError::Interrupted(dir));
+        return Err(SwarmError::Interrupted(dir.to_path_buf()));
     }
-    check_failed(m, dir).map(|(m, d)| (m, d, outcome.profile))
+    check_failed(m, dir.to_path_buf()).map(|(m, d)| (m, d, outcome.profile))
 }
 
 /// `swarm top`: redraws the live status of the run in `dir` (default: the newest run

@@ -5,7 +5,8 @@
 //! that never outlive the supervisor (PR_SET_PDEATHSIG), and clean-up of the run's shared
 //! memory afterwards.
 
-use crate::{Instrument, Mode, SwarmError};
+use crate::child::{VehicleArgs, WorldArgs, WorldLine};
+use crate::{timeouts, Instrument, Mode, SwarmError};
 use anyhow::{anyhow, Context};
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
@@ -82,24 +83,17 @@ impl Proc {
     }
 }
 
-/// Where the world and vehicle executables are: beside the running `swarm`.
-pub fn sibling_exe(name: &str) -> Result<PathBuf, SwarmError> {
-    let me = std::env::current_exe()
-        .context("cannot find the running executable")
-        .map_err(SwarmError::Runtime)?;
-    let p = me.with_file_name(name);
-    if p.exists() {
-        Ok(p)
-    } else {
-        Err(SwarmError::Runtime(anyhow!(
-            "cannot find `{name}` next to {} (build with `cargo build --release`)",
-            me.display()
-        )))
-    }
+/// The executable that runs world and vehicles: this one, re-executed with the hidden
+/// `world` / `vehicle` subcommands ([`crate::child`]). A program that embeds the
+/// supervisor must dispatch those subcommands too (as `swarm`'s main does).
+pub fn swarm_exe() -> Result<PathBuf, SwarmError> {
+    std::env::current_exe()
+        .context("cannot find the running executable (/proc/self/exe)")
+        .map_err(SwarmError::Runtime)
 }
 
 /// `SWARM_VEHICLE_WRAPPER="<vehicle>:<command…>"` (scripts/profile-vehicle.sh): that
-/// vehicle's process is started as `<command…> swarm-vehicle <args>`, e.g. under
+/// vehicle's process is started as `<command…> swarm vehicle <args>`, e.g. under
 /// `perf record -g -o perf.data --`.
 fn wrapper_for(name: &str) -> Option<Vec<String>> {
     let w = std::env::var("SWARM_VEHICLE_WRAPPER").ok()?;
@@ -200,22 +194,10 @@ pub fn run_processes_with(
     let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
     // `cd <run dir> && iox2 service list` shows this run's services
     swarm_ipc::write_cli_config(&prefix, dir).map_err(|e| SwarmError::Runtime(e.into()))?;
-    let world_exe = sibling_exe("swarm-world")?;
-    let vehicle_exe = sibling_exe("swarm-vehicle")?;
+    let exe = swarm_exe()?;
     let mut procs: Vec<Proc> = Vec::new();
     let result = supervise(
-        s,
-        dir,
-        mode,
-        shutdown,
-        progress,
-        &prefix,
-        &world_exe,
-        &vehicle_exe,
-        &mut procs,
-        instr,
-        spin_us,
-        &mut probe,
+        s, dir, mode, shutdown, progress, &prefix, &exe, &mut procs, instr, spin_us, &mut probe,
     );
     // Whatever happened: nothing of the run survives.
     for p in &procs {
@@ -299,8 +281,7 @@ fn supervise(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
     prefix: &str,
-    world_exe: &Path,
-    vehicle_exe: &Path,
+    exe: &Path,
     procs: &mut Vec<Proc>,
     instr: &Instrument,
     spin_us: u64,
@@ -313,70 +294,68 @@ fn supervise(
             SwarmError::Runtime(e)
         }
     };
-    let mut world_args = vec![
-        "--prefix".into(),
-        prefix.to_string(),
-        "--run-dir".into(),
-        dir.display().to_string(),
-        "--mode".into(),
-        mode.name().into(),
-        "--spin-us".into(),
-        spin_us.to_string(),
-    ];
-    world_args.extend(instr.flags());
-    let mut world = spawn(world_exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
+    let live = instr.live || instr.profile;
+    let world_args = WorldArgs {
+        prefix: prefix.to_string(),
+        run_dir: dir.to_path_buf(),
+        mode,
+        startup_timeout_s: timeouts::VEHICLES_CONNECT.as_secs_f64(),
+        spin_us,
+        profile: instr.profile,
+        trace: instr.trace,
+        live,
+    }
+    .to_args();
+    let mut world = spawn(exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
     let stdout = world.child.stdout.take();
     procs.push(world);
-    let (tx, rx) = mpsc::channel::<String>();
+    let (tx, rx) = mpsc::channel::<WorldLine>();
     if let Some(out) = stdout {
         std::thread::spawn(move || {
             for line in BufReader::new(out).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
+                match line.parse::<WorldLine>() {
+                    Ok(l) => {
+                        if tx.send(l).is_err() {
+                            break;
+                        }
+                    }
+                    // (the world writes nothing else to stdout: say so, never guess)
+                    Err(e) => eprintln!("swarm: {e}"),
                 }
             }
         });
     }
     // Handshake 1: the world has created the services.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    wait_line(&rx, "ready", deadline, procs, shutdown).map_err(rt)?;
-    let world_pid = procs[0].pid().to_string();
-    let scenario_path = dir.join("scenario.toml").display().to_string();
+    let deadline = Instant::now() + timeouts::WORLD_READY;
+    wait_line(&rx, WorldLine::Ready, deadline, procs, shutdown).map_err(rt)?;
+    let world_pid = procs[0].pid() as i32;
+    let scenario_path = dir.join("scenario.toml");
     let vehicle_args = |id: VehicleId, rejoin: bool| {
-        let mut args = vec![
-            id.name(),
-            "--prefix".into(),
-            prefix.to_string(),
-            "--scenario".into(),
-            scenario_path.clone(),
-            "--mode".into(),
-            mode.name().into(),
-            "--world-pid".into(),
-            world_pid.clone(),
-            "--connect-timeout-s".into(),
-            "10".into(),
-            "--spin-us".into(),
-            spin_us.to_string(),
-        ];
-        if rejoin {
-            args.push("--rejoin".into());
+        VehicleArgs {
+            name: id,
+            prefix: prefix.to_string(),
+            scenario: Some(scenario_path.clone()),
+            mode,
+            world_pid: Some(world_pid),
+            connect_timeout_s: timeouts::WORLD_CONNECT_SUPERVISED.as_secs_f64(),
+            rejoin,
+            run_dir: instr.any().then(|| dir.to_path_buf()),
+            spin_us,
+            profile: instr.profile,
+            trace: instr.trace,
+            live,
         }
-        if instr.any() {
-            args.push("--run-dir".into());
-            args.push(dir.display().to_string());
-            args.extend(instr.flags());
-        }
-        args
+        .to_args()
     };
     for i in 0..=s.ugvs.len() as u16 {
         let id = VehicleId::from_index(i);
-        procs.push(spawn(vehicle_exe, &vehicle_args(id, false), &id.name(), libc::SIGKILL, false).map_err(rt)?);
+        procs.push(spawn(exe, &vehicle_args(id, false), &id.name(), libc::SIGKILL, false).map_err(rt)?);
     }
     // Handshake 2: every vehicle is connected; the world starts t = 0.
     wait_line(
         &rx,
-        "running",
-        Instant::now() + Duration::from_secs(30),
+        WorldLine::Running,
+        Instant::now() + timeouts::ALL_RUNNING,
         procs,
         shutdown,
     )
@@ -393,18 +372,14 @@ fn supervise(
         let now = probe.now();
         probe.step_done(now, now, sim_t_s);
         while let Ok(line) = rx.try_recv() {
-            if let Some(t) = line.strip_prefix("progress ").and_then(|t| t.parse::<f64>().ok()) {
-                progress(t);
-                sim_t_s = t;
-            } else if line == "done" {
-                world_done = true;
-            } else if let Some(rest) = line.strip_prefix("fault ") {
-                let mut it = rest.split_whitespace();
-                if let (Some(action), Some(name)) = (it.next(), it.next()) {
-                    if let (Some(a), Some(id)) = (Action::parse(action), VehicleId::parse(name)) {
-                        inject(procs, a, id, |id| vehicle_args(id, true), vehicle_exe).map_err(rt)?;
-                    }
+            match line {
+                WorldLine::Progress(t) => {
+                    progress(t);
+                    sim_t_s = t;
                 }
+                WorldLine::Done => world_done = true,
+                WorldLine::Fault(a, id) => inject(procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
+                WorldLine::Ready | WorldLine::Running => {}
             }
         }
         if shutdown.load(Ordering::Relaxed) && stop_sent.is_none() {
@@ -414,7 +389,7 @@ fn supervise(
         }
         if let Some(st) = procs[0].poll() {
             // The world is done: vehicles got their stop event; give them a moment.
-            let until = Instant::now() + Duration::from_millis(1500);
+            let until = Instant::now() + timeouts::STOP_GRACE;
             while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none()) {
                 std::thread::sleep(Duration::from_millis(5));
             }
@@ -433,14 +408,16 @@ fn supervise(
                 }
                 // A vehicle exits 0 only when the world stopped it: the world's `done`
                 // may still be on its way through the pipe. Give it a moment.
-                if st.success() && clean_exit_seen.get_or_insert_with(Instant::now).elapsed() < Duration::from_secs(1) {
+                if st.success()
+                    && clean_exit_seen.get_or_insert_with(Instant::now).elapsed() < timeouts::CLEAN_EXIT_GRACE
+                {
                     continue;
                 }
                 procs[0].signal(libc::SIGTERM);
                 let name = procs[i].name.clone();
                 let pid = procs[i].pid();
                 // let the world flush its partial results
-                let until = Instant::now() + Duration::from_millis(1500);
+                let until = Instant::now() + timeouts::STOP_GRACE;
                 while Instant::now() < until && procs[0].poll().is_none() {
                     std::thread::sleep(Duration::from_millis(5));
                 }
@@ -452,11 +429,11 @@ fn supervise(
             }
         }
         if let Some(t0) = stop_sent {
-            if t0.elapsed() > Duration::from_millis(1500) {
+            if t0.elapsed() > timeouts::STOP_GRACE {
                 return Ok(true); // the caller kills what is left
             }
         }
-        std::thread::sleep(Duration::from_millis(10));
+        std::thread::sleep(timeouts::WATCH_PERIOD);
     }
 }
 
@@ -466,7 +443,7 @@ fn inject(
     a: Action,
     id: VehicleId,
     args: impl Fn(VehicleId) -> Vec<String>,
-    vehicle_exe: &Path,
+    exe: &Path,
 ) -> anyhow::Result<()> {
     let name = id.name();
     let Some(i) = procs.iter().rposition(|p| p.name == name) else {
@@ -484,7 +461,7 @@ fn inject(
             if procs[i].status.is_none() {
                 procs[i].status = procs[i].child.wait().ok();
             }
-            procs.push(spawn(vehicle_exe, &args(id), &name, libc::SIGKILL, false)?);
+            procs.push(spawn(exe, &args(id), &name, libc::SIGKILL, false)?);
         }
     }
     Ok(())
@@ -499,8 +476,8 @@ fn describe(st: ExitStatus) -> String {
 }
 
 fn wait_line(
-    rx: &mpsc::Receiver<String>,
-    want: &str,
+    rx: &mpsc::Receiver<WorldLine>,
+    want: WorldLine,
     deadline: Instant,
     procs: &mut [Proc],
     shutdown: &AtomicBool,

@@ -1,0 +1,36 @@
+//! Every timeout and grace period of a run, in one place: the world, the vehicles and the
+//! supervisor take them from here.
+
+use std::time::Duration;
+
+/// How long the world waits for every vehicle to connect at start-up.
+pub const VEHICLES_CONNECT: Duration = Duration::from_secs(20);
+/// How long a vehicle started by hand looks for the world's services.
+pub const WORLD_CONNECT: Duration = Duration::from_secs(3);
+/// How long a vehicle started by the supervisor looks for the world's services.
+pub const WORLD_CONNECT_SUPERVISED: Duration = Duration::from_secs(10);
+/// Lockstep: how long the world waits for a vehicle's answer before it records a missed
+/// deadline and goes on without it.
+pub const REPLY_DEADLINE: Duration = Duration::from_secs(2);
+/// How long a restarted vehicle gets to connect again.
+pub const REJOIN: Duration = Duration::from_secs(15);
+/// The longest a blocking wait sleeps before it looks at the shutdown flag again.
+pub const SHUTDOWN_POLL: Duration = Duration::from_millis(100);
+/// How long the supervisor waits for the world to report that it created the services.
+pub const WORLD_READY: Duration = Duration::from_secs(20);
+/// How long the supervisor waits for the world to report that every vehicle is connected.
+pub const ALL_RUNNING: Duration = Duration::from_secs(30);
+/// How long processes get to exit by themselves after a stop (world flushes its results,
+/// vehicles see their stop event) before they are killed.
+pub const STOP_GRACE: Duration = Duration::from_millis(1500);
+/// A vehicle that exited 0 before the world said `done`: how long the `done` line may
+/// take through the pipe before the exit counts as a failure.
+pub const CLEAN_EXIT_GRACE: Duration = Duration::from_secs(1);
+/// The supervisor's watch loop period.
+pub const WATCH_PERIOD: Duration = Duration::from_millis(10);
+/// The pauses before each pass of an orphaned world's clean-up of its run's files.
+pub const ORPHAN_CLEANUP_PASSES: [Duration; 3] = [
+    Duration::from_millis(200),
+    Duration::from_millis(300),
+    Duration::from_millis(700),
+];

@@ -1,0 +1,532 @@
+//! The two child processes of a run, world and vehicle, as hidden subcommands of the one
+//! `swarm` executable (`swarm world …`, `swarm vehicle NAME …`). The supervisor starts its
+//! children by re-executing itself ([`std::env::current_exe`]), so `cargo run`, `cargo
+//! install --path .` and a copied binary all carry world and vehicle with them.
+//!
+//! A child's arguments are a struct ([`WorldArgs`], [`VehicleArgs`]) that builds its own
+//! command line ([`WorldArgs::to_args`]) and parses it (clap): the supervisor and the child
+//! share one definition of every flag, checked by a round-trip test. The world's standard
+//! output speaks a typed line protocol to the supervisor ([`WorldLine`]).
+
+use crate::Mode;
+use anyhow::Context;
+use std::fmt;
+use std::io::Write;
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+use swarm_ipc::vehicle_loop::{self, VehicleOptions};
+use swarm_ipc::world_loop::{self, Pacing, WorldOptions, WorldPorts};
+use swarm_model::VehicleId;
+use swarm_world::faults::Action;
+use swarm_world::output::RunDir;
+use swarm_world::runner::Observer;
+use swarm_world::vehicle::Vehicle;
+use swarm_world::world::TrajectoryRow;
+
+/// The hidden subcommand that runs the world process.
+pub const WORLD_SUBCOMMAND: &str = "world";
+/// The hidden subcommand that runs a vehicle process.
+pub const VEHICLE_SUBCOMMAND: &str = "vehicle";
+
+/// A number of seconds from a command line: finite and positive, at most a day.
+fn seconds(v: &str) -> Result<f64, String> {
+    match v.trim().parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 && s <= 86_400.0 => Ok(s),
+        _ => Err(format!("`{v}`: expected seconds, more than 0 and at most 86400")),
+    }
+}
+
+/// µs to poll before blocking: at most one second.
+fn spin_micros(v: &str) -> Result<u64, String> {
+    match v.trim().parse::<u64>() {
+        Ok(us) if us <= 1_000_000 => Ok(us),
+        _ => Err(format!("`{v}`: expected µs, 0 to 1000000")),
+    }
+}
+
+fn vehicle_name(v: &str) -> Result<VehicleId, String> {
+    VehicleId::parse(v).ok_or_else(|| format!("`{v}` is not a vehicle name (uav-0, ugv-0, ugv-1, …)"))
+}
+
+fn flag(v: &mut Vec<String>, on: bool, name: &str) {
+    if on {
+        v.push(name.to_string());
+    }
+}
+
+/// `swarm world`: the world process of a run.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct WorldArgs {
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// The run directory (holds the resolved scenario.toml; results are written there).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// Timing mode.
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
+    /// Seconds the vehicles get to connect.
+    #[arg(long, default_value_t = crate::timeouts::VEHICLES_CONNECT.as_secs_f64(), value_parser = seconds)]
+    pub startup_timeout_s: f64,
+    /// Lockstep: µs to poll for the next sample before blocking on its event.
+    #[arg(long, default_value_t = 0, value_parser = spin_micros)]
+    pub spin_us: u64,
+    /// Measure this process; write profile-world-<pid>.json into the run directory.
+    #[arg(long)]
+    pub profile: bool,
+    /// Record a timeline; write trace-world-<pid>.json into the run directory.
+    #[arg(long)]
+    pub trace: bool,
+    /// Rewrite live-world.json in the run directory every 0.5 s (`swarm top`).
+    #[arg(long)]
+    pub live: bool,
+}
+
+impl WorldArgs {
+    /// The command line (after the executable) that starts this world process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = vec![
+            WORLD_SUBCOMMAND.to_string(),
+            "--prefix".into(),
+            self.prefix.clone(),
+            "--run-dir".into(),
+            self.run_dir.display().to_string(),
+            "--mode".into(),
+            self.mode.to_string(),
+            "--startup-timeout-s".into(),
+            self.startup_timeout_s.to_string(),
+            "--spin-us".into(),
+            self.spin_us.to_string(),
+        ];
+        flag(&mut v, self.profile, "--profile");
+        flag(&mut v, self.trace, "--trace");
+        flag(&mut v, self.live, "--live");
+        v
+    }
+}
+
+/// `swarm vehicle NAME`: one vehicle's process (`uav-0`, `ugv-3`, …).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct VehicleArgs {
+    /// The vehicle: uav-0, ugv-0, ugv-1, …
+    #[arg(value_parser = vehicle_name)]
+    pub name: VehicleId,
+    /// The run's iceoryx2 prefix.
+    #[arg(long)]
+    pub prefix: String,
+    /// The scenario (default: the embedded kinematic-5).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Timing mode.
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
+    /// The world's pid: exit when it is gone.
+    #[arg(long)]
+    pub world_pid: Option<i32>,
+    /// Seconds to look for the world's services before giving up.
+    #[arg(long, default_value_t = crate::timeouts::WORLD_CONNECT.as_secs_f64(), value_parser = seconds)]
+    pub connect_timeout_s: f64,
+    /// A restart: say hello to the world, and build the controller from the body's
+    /// current state on the first input.
+    #[arg(long)]
+    pub rejoin: bool,
+    /// Where profile, trace and live files go (default: the current directory).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Lockstep: µs to poll for the next sample before blocking on its event.
+    #[arg(long, default_value_t = 0, value_parser = spin_micros)]
+    pub spin_us: u64,
+    /// Measure this process; write profile-<name>-<pid>.json at exit.
+    #[arg(long)]
+    pub profile: bool,
+    /// Record a timeline; write trace-<name>-<pid>.json at exit.
+    #[arg(long)]
+    pub trace: bool,
+    /// Rewrite live-<name>.json every 0.5 s (`swarm top`).
+    #[arg(long)]
+    pub live: bool,
+}
+
+impl VehicleArgs {
+    /// The command line (after the executable) that starts this vehicle process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = vec![
+            VEHICLE_SUBCOMMAND.to_string(),
+            self.name.name(),
+            "--prefix".into(),
+            self.prefix.clone(),
+            "--mode".into(),
+            self.mode.to_string(),
+            "--connect-timeout-s".into(),
+            self.connect_timeout_s.to_string(),
+            "--spin-us".into(),
+            self.spin_us.to_string(),
+        ];
+        if let Some(s) = &self.scenario {
+            v.push("--scenario".into());
+            v.push(s.display().to_string());
+        }
+        if let Some(pid) = self.world_pid {
+            v.push("--world-pid".into());
+            v.push(pid.to_string());
+        }
+        if let Some(d) = &self.run_dir {
+            v.push("--run-dir".into());
+            v.push(d.display().to_string());
+        }
+        flag(&mut v, self.rejoin, "--rejoin");
+        flag(&mut v, self.profile, "--profile");
+        flag(&mut v, self.trace, "--trace");
+        flag(&mut v, self.live, "--live");
+        v
+    }
+}
+
+/// One line of the world's standard output to the supervisor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WorldLine {
+    /// The world has created the run's services: the vehicles may start.
+    Ready,
+    /// Every vehicle is connected; t = 0.
+    Running,
+    /// Sim time reached (s).
+    Progress(f64),
+    /// A process fault the supervisor carries out now.
+    Fault(Action, VehicleId),
+    /// The run is over and metrics.json is written.
+    Done,
+}
+
+impl fmt::Display for WorldLine {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            WorldLine::Ready => write!(f, "ready"),
+            WorldLine::Running => write!(f, "running"),
+            WorldLine::Progress(t) => write!(f, "progress {t}"),
+            WorldLine::Fault(a, id) => write!(f, "fault {} {id}", a.name()),
+            WorldLine::Done => write!(f, "done"),
+        }
+    }
+}
+
+/// A line of the world's protocol that is not one.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("not a line of the world's protocol: `{0}`")]
+pub struct BadLine(pub String);
+
+impl FromStr for WorldLine {
+    type Err = BadLine;
+    fn from_str(line: &str) -> Result<Self, BadLine> {
+        let bad = || BadLine(line.to_string());
+        let mut it = line.split_whitespace();
+        let l = match (it.next(), it.next(), it.next()) {
+            (Some("ready"), None, None) => WorldLine::Ready,
+            (Some("running"), None, None) => WorldLine::Running,
+            (Some("done"), None, None) => WorldLine::Done,
+            (Some("progress"), Some(t), None) => {
+                let t: f64 = t.parse().map_err(|_| bad())?;
+                if !t.is_finite() {
+                    return Err(bad());
+                }
+                WorldLine::Progress(t)
+            }
+            (Some("fault"), Some(a), Some(id)) => {
+                let a = Action::parse(a).ok_or_else(bad)?;
+                let id = VehicleId::parse(id).ok_or_else(bad)?;
+                WorldLine::Fault(a, id)
+            }
+            _ => return Err(bad()),
+        };
+        if it.next().is_some() {
+            return Err(bad());
+        }
+        Ok(l)
+    }
+}
+
+/// Writes one protocol line (stdout, a pipe to the supervisor). A supervisor that is gone
+/// (SIGKILLed) is no error here: println! would panic on the broken pipe before the world
+/// noticed its SIGTERM, and a panicking world left the run's files behind (found by
+/// `sigkill_of_the_supervisor_takes_every_child_with_it`).
+fn say(line: WorldLine) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let _ = out.flush();
+}
+
+struct Reporter<'a> {
+    dir: &'a mut RunDir,
+    last: f64,
+}
+
+impl Observer for Reporter<'_> {
+    fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        self.dir.rows(rows)
+    }
+    fn actions(&mut self, actions: &[(VehicleId, Action)]) {
+        for (id, a) in actions {
+            say(WorldLine::Fault(*a, *id));
+        }
+    }
+    fn tick(&mut self, world: &swarm_world::World) {
+        let t = world.t_s();
+        if t - self.last >= 0.5 {
+            self.last = t;
+            say(WorldLine::Progress(t));
+        }
+    }
+}
+
+/// Runs the world process; returns its exit status.
+pub fn world_main(args: &WorldArgs) -> i32 {
+    swarm_ipc::set_process_name("world");
+    let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
+        name: "world".into(),
+        role: "world".into(),
+        mode: args.mode.to_string(),
+        dir: args.run_dir.clone(),
+        profile: args.profile,
+        trace: args.trace,
+        live: args.live,
+    });
+    // SAFETY: getppid has no preconditions.
+    let parent = unsafe { libc::getppid() };
+    let code = match run_world(args, &mut probe) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("world: {e:#}");
+            1
+        }
+    };
+    if let Err(e) = probe.finish() {
+        eprintln!("world: writing the profile: {e}");
+    }
+    // The supervisor normally cleans up. If it died (SIGKILL), the world is the last of
+    // the run: its vehicles died with the supervisor, so remove what they left.
+    // SAFETY: as above.
+    if unsafe { libc::getppid() } != parent {
+        swarm_ipc::cleanup::remove_prefix_settled(&args.prefix);
+    }
+    code
+}
+
+fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
+    let shutdown = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
+    }
+    let s = swarm_scenario::load(&args.run_dir.join("scenario.toml")).context("scenario")?;
+    let pacing = match args.mode {
+        Mode::Lockstep => Pacing::Lockstep,
+        Mode::Realtime => Pacing::Realtime,
+    };
+    let mut ports = WorldPorts::create(&args.prefix, s.ugvs.len() + 1).context("creating the run's services")?;
+    say(WorldLine::Ready);
+    let opts = WorldOptions {
+        pacing,
+        startup_timeout: Duration::from_secs_f64(args.startup_timeout_s),
+        spin: Duration::from_micros(args.spin_us),
+        ..WorldOptions::default()
+    };
+    ports.wait_for_vehicles(opts.startup_timeout, &shutdown)?;
+    say(WorldLine::Running);
+    let mut dir = RunDir::open_existing(&args.run_dir).context("run directory")?;
+    let result = {
+        let mut rep = Reporter {
+            dir: &mut dir,
+            last: 0.0,
+        };
+        world_loop::run_profiled(&s, &mut ports, &opts, &shutdown, &mut rep, probe)
+    };
+    match result {
+        Ok(m) => {
+            dir.write_metrics(&m).context("writing metrics.json")?;
+            say(WorldLine::Done);
+            ports.stop_all();
+            Ok(())
+        }
+        Err(e) => {
+            ports.stop_all();
+            dir.flush()?;
+            Err(e.into())
+        }
+    }
+}
+
+/// Runs one vehicle process; returns its exit status.
+pub fn vehicle_main(args: &VehicleArgs) -> i32 {
+    let name = args.name.name();
+    swarm_ipc::set_process_name(&name);
+    let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
+        name: name.clone(),
+        role: "vehicle".into(),
+        mode: args.mode.to_string(),
+        dir: args.run_dir.clone().unwrap_or_else(|| PathBuf::from(".")),
+        profile: args.profile,
+        trace: args.trace,
+        live: args.live,
+    });
+    let r = run_vehicle(args, &mut probe);
+    if let Err(e) = probe.finish() {
+        eprintln!("{name}: writing the profile: {e}");
+    }
+    match r {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("{name}: {e:#}");
+            1
+        }
+    }
+}
+
+fn run_vehicle(args: &VehicleArgs, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
+    let id = args.name;
+    let shutdown = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&shutdown)).context("signal handler")?;
+    // SIGINT from a terminal reaches the whole process group: the supervisor decides.
+    // SAFETY: the handler does nothing, which is async-signal-safe.
+    unsafe {
+        signal_hook::low_level::register(signal_hook::consts::SIGINT, || {}).context("SIGINT")?;
+    }
+    let s = match &args.scenario {
+        Some(p) => swarm_scenario::load(p)?,
+        None => swarm_scenario::default_scenario(),
+    };
+    if let VehicleId::Ugv(k) = id {
+        anyhow::ensure!(
+            (k as usize) < s.ugvs.len(),
+            "the scenario has only {} UGVs",
+            s.ugvs.len()
+        );
+    }
+    // SWARM_TRIVIAL_CONTROLLER=1 (inherited from the supervisor; used by `swarm-bench`):
+    // answer every input with a zero command and no radio messages, so a run measures the
+    // IPC and the world alone.
+    let trivial = std::env::var("SWARM_TRIVIAL_CONTROLLER").is_ok_and(|v| v == "1");
+    let vehicle = if trivial {
+        Some(Vehicle::Trivial)
+    } else if args.rejoin {
+        None // built from the first input: the body's current state
+    } else {
+        Some(Vehicle::build(&s, id).context("building the onboard controller")?)
+    };
+    let opts = VehicleOptions {
+        realtime: args.mode == Mode::Realtime,
+        connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
+        world_pid: args.world_pid,
+        rejoin: args.rejoin,
+        spin: Duration::from_micros(args.spin_us),
+    };
+    vehicle_loop::run_profiled(&s, &args.prefix, id, vehicle, &opts, &shutdown, probe)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    enum Cli {
+        World(WorldArgs),
+        Vehicle(VehicleArgs),
+    }
+
+    fn parse(args: &[String]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("swarm".to_string()).chain(args.iter().cloned()))
+    }
+
+    #[test]
+    fn world_arguments_round_trip() {
+        let a = WorldArgs {
+            prefix: "swarm_1_2_".into(),
+            run_dir: PathBuf::from("/tmp/a run"),
+            mode: Mode::Realtime,
+            startup_timeout_s: 12.5,
+            spin_us: 50,
+            profile: true,
+            trace: false,
+            live: true,
+        };
+        match parse(&a.to_args()).unwrap() {
+            Cli::World(b) => assert_eq!(a, b),
+            Cli::Vehicle(_) => panic!("parsed as a vehicle"),
+        }
+    }
+
+    #[test]
+    fn vehicle_arguments_round_trip() {
+        for (rejoin, scenario, run_dir) in [(false, None, None), (true, Some("/x/s.toml"), Some("/x"))] {
+            let a = VehicleArgs {
+                name: VehicleId::Ugv(3),
+                prefix: "swarm_1_2_".into(),
+                scenario: scenario.map(PathBuf::from),
+                mode: Mode::Lockstep,
+                world_pid: Some(42),
+                connect_timeout_s: 10.0,
+                rejoin,
+                run_dir: run_dir.map(PathBuf::from),
+                spin_us: 0,
+                profile: false,
+                trace: true,
+                live: false,
+            };
+            match parse(&a.to_args()).unwrap() {
+                Cli::Vehicle(b) => assert_eq!(a, b),
+                Cli::World(_) => panic!("parsed as the world"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_child_refuses_an_unknown_mode_and_bad_numbers() {
+        // (the old vehicle binary treated any unknown mode as lockstep)
+        let base = ["vehicle", "ugv-0", "--prefix", "p_"];
+        for extra in [
+            &["--mode", "fast"][..],
+            &["--connect-timeout-s", "nan"],
+            &["--connect-timeout-s", "-1"],
+            &["--spin-us", "2000000"],
+        ] {
+            let args: Vec<String> = base.iter().chain(extra).map(|s| s.to_string()).collect();
+            assert!(parse(&args).is_err(), "{args:?} was accepted");
+        }
+        let args: Vec<String> = ["vehicle", "car-1", "--prefix", "p_"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let e = parse(&args).err().expect("a bad name is refused").to_string();
+        assert!(e.contains("car-1"), "{e}");
+    }
+
+    #[test]
+    fn protocol_lines_round_trip() {
+        for l in [
+            WorldLine::Ready,
+            WorldLine::Running,
+            WorldLine::Done,
+            WorldLine::Progress(12.5),
+            WorldLine::Progress(0.1 + 0.2),
+            WorldLine::Fault(Action::Kill, VehicleId::Ugv(2)),
+            WorldLine::Fault(Action::Restart, VehicleId::Uav),
+        ] {
+            assert_eq!(l.to_string().parse::<WorldLine>(), Ok(l), "{l}");
+        }
+        for bad in [
+            "",
+            "readyy",
+            "progress",
+            "progress nan",
+            "progress 1 2",
+            "fault kill",
+            "fault fly ugv-1",
+            "done now",
+        ] {
+            assert!(bad.parse::<WorldLine>().is_err(), "`{bad}` was accepted");
+        }
+    }
+}
