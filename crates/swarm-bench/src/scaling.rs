@@ -1,4 +1,4 @@
-//! Lockstep scaling: the real world loop (`swarm_ipc::world_loop::run` over
+//! Lockstep scaling: the real world loop (`swarm_ipc_world::run` over
 //! `WorldPorts`, in this process) against N real `swarm vehicle` processes, trivial or
 //! real controllers, timed per tick through the loop's `Observer::tick` hook (called once
 //! after every tick, so the interval between two calls is one whole tick: publish to every
@@ -11,12 +11,12 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
-use swarm_ipc::world_loop::{self, Pacing, WorldOptions, WorldPorts};
+use swarm_ipc_world::{Pacing, WorldOptions, WorldPorts};
 use swarm_model::agent::ModelKind;
 use swarm_model::VehicleId;
 use swarm_scenario::{Scenario, UgvStart};
-use swarm_world::runner::Observer;
-use swarm_world::vehicle::{Command, VehicleOutput};
+use swarm_seam::{Command, OwnState, Vehicle, VehicleOutput};
+use swarm_world::stepper::Observer;
 use swarm_world::world::TrajectoryRow;
 use swarm_world::World;
 
@@ -154,7 +154,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
         hist: Hist::new()?,
         first_recorded: None,
     };
-    let m = world_loop::run(s, &mut ports, &opts, &shutdown, &mut timer)?;
+    let m = swarm_ipc_world::run(s, &mut ports, &opts, &shutdown, &mut timer, &mut swarm_profile::Probe::off())?;
     let end = timer.last.unwrap_or_else(Instant::now);
     let recorded = timer.hist.len();
     let wall = timer
@@ -211,22 +211,23 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
     let mut t_world = Duration::ZERO;
     let mut t_adv = Duration::ZERO;
     let mut k = 0;
+    let mut answers: Vec<Option<VehicleOutput>> = vec![None; n];
     while k < ticks {
         let t0 = Instant::now();
-        for i in 0..n as u16 {
-            let id = VehicleId::from_index(i);
-            let input = w.input(id);
-            let out = VehicleOutput {
+        let tick = w.begin_tick();
+        for (i, a) in answers.iter_mut().enumerate() {
+            let id = VehicleId::from_index(i as u16);
+            *a = tick.input(id).map(|input| VehicleOutput {
                 command: match input.own {
-                    swarm_world::vehicle::OwnState::Uav(_) => Command::Ugv(swarm_model::unicycle::UgvCommand::STOP),
-                    swarm_world::vehicle::OwnState::Ugv(_) => Command::Uav([0.0; 4]),
+                    OwnState::Uav(_) => Command::Ugv(swarm_model::unicycle::UgvCommand::STOP),
+                    OwnState::Ugv(_) => Command::Uav([0.0; 4]),
                 },
                 outbox: Vec::new(),
-            };
-            w.apply(id, &out);
+            });
         }
+        let applied = tick.apply(&answers);
         let t1 = Instant::now();
-        let end = w.advance();
+        let end = applied.advance();
         let t2 = Instant::now();
         t_world += t2 - t0;
         t_adv += t2 - t1;
@@ -238,7 +239,9 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
     let per = |d: Duration, k: u64| d.as_secs_f64() * 1e6 / k.max(1) as f64;
     let (world_trivial_us, advance_trivial_us) = (per(t_world, k), per(t_adv, k));
     // Real agents.
-    let mut vehicles = swarm_world::runner::build_vehicles(s)?;
+    let mut vehicles = (0..n as u16)
+        .map(|i| Vehicle::build(s, VehicleId::from_index(i)))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut w = World::new(s);
     let dt = w.dt_s();
     let mut t_world = Duration::ZERO;
@@ -247,23 +250,27 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
     let mut t_apply = Duration::ZERO;
     let mut k = 0;
     while k < ticks {
-        for (i, v) in vehicles.iter_mut().enumerate() {
+        let t0 = Instant::now();
+        let tick = w.begin_tick();
+        t_input += t0.elapsed();
+        let mut agents_this_tick = Duration::ZERO;
+        for (i, (v, a)) in vehicles.iter_mut().zip(answers.iter_mut()).enumerate() {
             let id = VehicleId::from_index(i as u16);
             let t0 = Instant::now();
-            let input = w.input(id);
+            let input = tick.input(id);
             let t1 = Instant::now();
-            let out = v.step(dt, &input);
+            *a = input.map(|input| v.step(dt, &input));
             let t2 = Instant::now();
-            w.apply(id, &out);
-            let t3 = Instant::now();
-            t_world += (t1 - t0) + (t3 - t2);
             t_input += t1 - t0;
-            t_apply += t3 - t2;
-            t_agents += t2 - t1;
+            agents_this_tick += t2 - t1;
         }
-        let t0 = Instant::now();
-        let end = w.advance();
-        t_world += t0.elapsed();
+        t_agents += agents_this_tick;
+        let t2 = Instant::now();
+        let applied = tick.apply(&answers);
+        let t3 = Instant::now();
+        t_apply += t3 - t2;
+        let end = applied.advance();
+        t_world += t0.elapsed() - agents_this_tick;
         k += 1;
         if end.is_some() {
             break;

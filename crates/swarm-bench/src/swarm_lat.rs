@@ -1,7 +1,7 @@
 //! Latency of swarm's world → vehicle → world path, against a real `swarm vehicle`
 //! process (trivial controller: `SWARM_TRIVIAL_CONTROLLER=1`, so its answer costs no
 //! agent time) running the real vehicle loop. The world side here creates the very
-//! services `swarm_ipc::world_loop::WorldPorts` creates (same names, wire types and
+//! services `swarm_ipc_world::WorldPorts` creates (same names, wire types and
 //! limits) and publishes the same way (loan a slice, write the `InHeader` with
 //! `sent_mono_ns`, the inbox, send, notify), but also reads the reply's
 //! `OutHeader::sent_mono_ns`, which `WorldPorts` keeps to itself. Each tick carries a
@@ -19,7 +19,7 @@ use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::Vector2;
 use swarm_wire::{FrameHeader, InHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
-use swarm_world::vehicle::OwnState;
+use swarm_seam::OwnState;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SwarmLatency {
@@ -90,9 +90,9 @@ pub fn run(
     let node = swarm_ipc::node(&cfg, "world")?;
     let capacity = swarm_ipc::radio_capacity(n_vehicles);
     // The very services the world creates (same names, wire types and limits).
-    let (service, publisher, notifier) = swarm_ipc::world_loop::create_input(&node, 0, capacity)?;
-    let (out_service, sub, listener) = swarm_ipc::world_loop::create_output(&node, n_vehicles)?;
-    let (frame_service, frame_pub) = swarm_ipc::world_loop::create_frame(&node, n_vehicles)?;
+    let (service, publisher, notifier) = swarm_ipc_world::create_input(&node, 0, capacity)?;
+    let (out_service, sub, listener) = swarm_ipc_world::create_output(&node, n_vehicles)?;
+    let (frame_service, frame_pub) = swarm_ipc_world::create_frame(&node, n_vehicles)?;
 
     let args = vec![
         "vehicle".to_string(),

@@ -1,6 +1,7 @@
-//! iceoryx2 plumbing of swarm: the per-run isolated configuration, the services sized
-//! from the scenario, the lockstep and realtime loops of the world and vehicle
-//! processes, and the clean-up of a run's shared memory.
+//! iceoryx2 plumbing of swarm: the per-run isolated configuration, the services' names
+//! and limits, the vehicle process's loop, the timeouts, and the clean-up of a run's
+//! shared memory. It knows nothing of the world's physics, radio medium or results (the
+//! world's side of the services is `swarm-ipc-world`), so a vehicle links none of them.
 //!
 //! The world creates every service (it owns them) and the vehicles open them. Wake-ups
 //! go through iceoryx2 events, and an idle swarm blocks in the kernel. The one exception:
@@ -13,14 +14,13 @@ pub mod cleanup;
 pub mod clock;
 pub mod timeouts;
 pub mod vehicle_loop;
-pub mod world_loop;
 
 use iceoryx2::prelude::*;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    #[error("iceoryx2: {0}")]
-    Iox(String),
+    #[error("iceoryx2: {op}: {detail}")]
+    Iox { op: &'static str, detail: String },
     #[error("no world is running for this run (iceoryx2 prefix `{prefix}`): service `{service}` does not exist after {waited_s:.1} s")]
     NoWorld {
         prefix: String,
@@ -45,8 +45,12 @@ pub enum IpcError {
     Vehicle { vehicle: String, message: String },
 }
 
-pub(crate) fn iox<E: std::fmt::Debug>(context: &str) -> impl FnOnce(E) -> IpcError + '_ {
-    move |e| IpcError::Iox(format!("{context}: {e:?}"))
+/// Maps an iceoryx2 error of operation `op` (create a service, loan a sample, …).
+pub fn iox<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> IpcError {
+    move |e| IpcError::Iox {
+        op,
+        detail: format!("{e:?}"),
+    }
 }
 
 /// A run's iceoryx2 configuration: the default configuration (never a config file found
@@ -73,7 +77,10 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
 /// `./config/iceoryx2.toml`) lists the run's services and nodes when started in `dir`.
 pub fn write_cli_config(prefix: &str, dir: &std::path::Path) -> Result<(), IpcError> {
     let cfg = config(prefix)?;
-    let text = toml::to_string_pretty(&cfg).map_err(|e| IpcError::Iox(format!("config: {e}")))?;
+    let text = toml::to_string_pretty(&cfg).map_err(|e| IpcError::Iox {
+        op: "write the command line's config",
+        detail: e.to_string(),
+    })?;
     std::fs::create_dir_all(dir.join("config"))?;
     std::fs::write(dir.join("config/iceoryx2.toml"), text)?;
     Ok(())
@@ -96,14 +103,18 @@ pub fn node(cfg: &Config, name: &str) -> Result<Node<ipc::Service>, IpcError> {
         .map_err(iox("node"))
 }
 
-pub(crate) fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+pub fn service_name(s: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(s).map_err(iox("service name"))
 }
 
 /// Capacity of one inbox / outbox sample for a run with `n_vehicles`.
 pub fn radio_capacity(n_vehicles: usize) -> usize {
-    swarm_world::world::inbox_capacity(n_vehicles)
+    swarm_seam::inbox_capacity(n_vehicles)
 }
+
+/// How many radio frames a vehicle's subscriber holds: a vehicle that lags finds the
+/// frame of every input it still holds.
+pub const FRAME_BUFFER: usize = 4;
 
 /// Process set-up for a child of the supervisor: its name as `ps` shows it (`uav-0`,
 /// `ugv-3`, `world`) and the signal it gets when the supervisor dies.
@@ -171,7 +182,7 @@ pub fn wait_at_most<F: FnMut(EventActivation)>(
         Ok(n) => Ok(n),
         // A signal interrupted the wait: the caller looks at its shutdown flag.
         Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
-        Err(e) => Err(IpcError::Iox(format!("wait: {e:?}"))),
+        Err(e) => Err(iox("wait for an event")(e)),
     }
 }
 

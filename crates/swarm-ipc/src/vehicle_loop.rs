@@ -13,7 +13,7 @@ use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP};
-use swarm_world::vehicle::{Vehicle, VehicleInput};
+use swarm_seam::{Vehicle, VehicleInput};
 
 pub struct VehicleOptions {
     pub realtime: bool,
@@ -106,12 +106,14 @@ pub fn run_profiled(
     let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
     let frames = frame_service
         .subscriber_builder()
-        .buffer_size(crate::world_loop::FRAME_BUFFER)
+        .buffer_size(crate::FRAME_BUFFER)
         .create()
         .map_err(iox("frame subscriber"))?;
     // The frame of the latest tick read (inputs refer to the frame of their own tick).
     let mut frame: Option<FrameSample> = None;
-    let mut frames_missed = 0u64;
+    // inbox entries lost and inputs that did not decode (reported the first time)
+    let mut inbox_lost = 0u64;
+    let mut bad_inputs = 0u64;
     let publisher = out_service
         .publisher_builder()
         .initial_max_slice_len(radio_capacity(n_vehicles))
@@ -183,23 +185,38 @@ pub fn run_profiled(
         while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
             let h = sample.user_header();
             let refs = sample.payload();
-            let messages: &[WireRadio] = if h.n_inbox > 0 && frame_for(&frames, &mut frame, h.tick)? {
-                frame.as_ref().map_or(&[], |f| f.payload())
+            let messages: Option<&[WireRadio]> = if h.n_inbox == 0 {
+                Some(&[])
+            } else if frame_for(&frames, &mut frame, h.tick)? {
+                frame.as_ref().map(|f| f.payload())
             } else {
-                &[]
+                None
             };
-            if !swarm_wire::inbox_resolves(h, refs, messages) {
-                frames_missed += 1;
-                if frames_missed == 1 {
+            let decoded = match swarm_wire::decode_input(h, refs, messages) {
+                Ok(d) => d,
+                Err(e) => {
+                    // (an input this vehicle cannot read is no step: the world records
+                    // the missed answer)
+                    bad_inputs += 1;
+                    if bad_inputs == 1 {
+                        eprintln!("{}: the input of tick {} does not decode: {e}", id.name(), h.tick);
+                    }
+                    continue;
+                }
+            };
+            if decoded.lost > 0 {
+                inbox_lost += decoded.lost as u64;
+                if inbox_lost == decoded.lost as u64 {
                     eprintln!(
-                        "{}: the radio frame of tick {} is missing; {} messages of its inbox are lost",
+                        "{}: {} messages of the inbox of tick {} are lost ({})",
                         id.name(),
+                        decoded.lost,
                         h.tick,
-                        h.n_inbox
+                        decoded.first_error.map(|e| e.to_string()).unwrap_or_default()
                     );
                 }
             }
-            let input = swarm_wire::decode_input(h, refs, messages);
+            let input = decoded.input;
             let issued_ns = h.sent_mono_ns;
             if probe.on() {
                 on_receive(probe, issued_ns, &input);
@@ -320,7 +337,7 @@ fn on_receive(probe: &mut Probe, issued_ns: u64, input: &VehicleInput) {
 
 /// Probe: a control step that began at `s0` is done (compute time, each radio message's
 /// wait for this step, the mission phase for the live view).
-fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_world::vehicle::VehicleOutput) {
+fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_seam::VehicleOutput) {
     let s1 = probe.now();
     probe.record(H::Compute, s1 - s0);
     for d in &input.inbox {
@@ -378,7 +395,7 @@ fn answer(
     publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
     notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
     probe: &Probe,
-) -> Result<(u64, swarm_world::vehicle::VehicleOutput), IpcError> {
+) -> Result<(u64, swarm_seam::VehicleOutput), IpcError> {
     let s0 = probe.now();
     let v = ensure_built(vehicle, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
@@ -391,7 +408,7 @@ fn send(
     notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
     id: VehicleId,
     tick: u64,
-    out: &swarm_world::vehicle::VehicleOutput,
+    out: &swarm_seam::VehicleOutput,
 ) -> Result<(), IpcError> {
     let mut sample = publisher
         .loan_slice_uninit(out.outbox.len())

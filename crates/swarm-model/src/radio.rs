@@ -37,15 +37,17 @@ pub enum Phase {
 }
 
 impl Phase {
-    pub fn from_u8(v: u8) -> Phase {
-        match v {
+    /// The phase numbered `v` (as `phase as u8` numbers them), if there is one.
+    pub fn from_u8(v: u8) -> Option<Phase> {
+        Some(match v {
+            0 => Phase::Waiting,
             1 => Phase::Approach,
             2 => Phase::Surround,
             3 => Phase::ToSlot,
             4 => Phase::Parked,
             5 => Phase::Halted,
-            _ => Phase::Waiting,
-        }
+            _ => return None,
+        })
     }
 }
 

@@ -18,12 +18,12 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 use swarm_ipc::vehicle_loop::{self, VehicleOptions};
-use swarm_ipc::world_loop::{self, Pacing, WorldOptions, WorldPorts};
+use swarm_ipc_world::{Pacing, WorldOptions, WorldPorts};
 use swarm_model::VehicleId;
 use swarm_world::faults::Action;
 use swarm_world::output::RunDir;
-use swarm_world::runner::Observer;
-use swarm_world::vehicle::Vehicle;
+use swarm_seam::Vehicle;
+use swarm_world::stepper::Observer;
 use swarm_world::world::TrajectoryRow;
 
 /// The hidden subcommand that runs the world process.
@@ -340,7 +340,7 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
             dir: &mut dir,
             last: 0.0,
         };
-        world_loop::run_profiled(&s, &mut ports, &opts, &shutdown, &mut rep, probe)
+        swarm_ipc_world::run(&s, &mut ports, &opts, &shutdown, &mut rep, probe)
     };
     match result {
         Ok(m) => {

@@ -224,7 +224,7 @@ fn run_as_processes(
     shutdown: &AtomicBool,
     dir: &Path,
 ) -> Result<RunOutcome, SwarmError> {
-    let mut sink = swarm_world::runner::NullObserver;
+    let mut sink = swarm_world::stepper::NullObserver;
     let mut bar = progress::Progress::new(s, req.quiet, &mut sink);
     let outcome = procs::run_processes_with(s, dir, req.mode, shutdown, &mut |t| bar.update(t, ""), instr, spin);
     bar.finish();

@@ -4,7 +4,7 @@
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::time::{Duration, Instant};
 use swarm_scenario::Scenario;
-use swarm_world::runner::Observer;
+use swarm_world::stepper::Observer;
 use swarm_world::world::TrajectoryRow;
 use swarm_world::World;
 

@@ -18,9 +18,7 @@ use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::unicycle::{UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3};
-use swarm_world::radio::Message;
-use swarm_world::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
-use swarm_world::world::InboxRef;
+use swarm_seam::{Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 
 /// Event id of "a new input is ready" / "a reply is ready".
 pub const EVENT_DATA: usize = 0;
@@ -143,27 +141,71 @@ pub fn encode_payload(sender: u16, sent_s: f64, delivered_s: f64, p: &Payload) -
     }
 }
 
-pub fn decode_payload(w: &WireRadio) -> Option<Payload> {
+/// Why a sample from another process does not decode: it is rejected and counted, never
+/// read as some default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("unknown body kind {0} (expected {KIND_UAV} = UAV or {KIND_UGV} = UGV)")]
+    BodyKind(u32),
+    #[error("unknown radio payload kind {0}")]
+    PayloadKind(u32),
+    #[error("unknown mission phase {0}")]
+    Phase(u32),
+    #[error("the header counts {said} entries, the sample holds {held}")]
+    Count { said: u32, held: usize },
+    #[error("inbox reference {index} points outside the tick's frame of {len} messages")]
+    Reference { index: u32, len: usize },
+    #[error("the radio frame of the tick is missing")]
+    NoFrame,
+}
+
+impl DecodeError {
+    /// A short stable name of the kind of error (metrics.json keys).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            DecodeError::BodyKind(_) => "body_kind",
+            DecodeError::PayloadKind(_) => "payload_kind",
+            DecodeError::Phase(_) => "phase",
+            DecodeError::Count { .. } => "count",
+            DecodeError::Reference { .. } => "reference",
+            DecodeError::NoFrame => "no_frame",
+        }
+    }
+}
+
+pub fn decode_payload(w: &WireRadio) -> Result<Payload, DecodeError> {
     match w.kind {
-        RADIO_UAV_BEACON => Some(Payload::UavBeacon {
+        RADIO_UAV_BEACON => Ok(Payload::UavBeacon {
             vl: Vector2::new(w.data[0], w.data[1]),
             on_target: w.flag != 0,
         }),
-        RADIO_UGV_STATUS => Some(Payload::UgvStatus {
+        RADIO_UGV_STATUS => Ok(Payload::UgvStatus {
             pos: Vector2::new(w.data[0], w.data[1]),
             vel: Vector2::new(w.data[2], w.data[3]),
-            phase: Phase::from_u8(w.flag as u8),
+            phase: u8::try_from(w.flag)
+                .ok()
+                .and_then(Phase::from_u8)
+                .ok_or(DecodeError::Phase(w.flag))?,
         }),
-        _ => None,
+        k => Err(DecodeError::PayloadKind(k)),
     }
+}
+
+/// A frame message as the world stored it.
+pub fn decode_message(w: &WireRadio) -> Result<Message, DecodeError> {
+    Ok(Message {
+        sender: w.sender as u16,
+        sent_s: w.sent_s,
+        payload: decode_payload(w)?,
+    })
 }
 
 pub fn encode_delivery(d: &Delivery) -> WireRadio {
     encode_payload(d.sender, d.sent_s, d.delivered_s, &d.payload)
 }
 
-pub fn decode_delivery(w: &WireRadio) -> Option<Delivery> {
-    Some(Delivery {
+pub fn decode_delivery(w: &WireRadio) -> Result<Delivery, DecodeError> {
+    Ok(Delivery {
         sender: w.sender as u16,
         sent_s: w.sent_s,
         delivered_s: w.delivered_s,
@@ -213,48 +255,79 @@ pub fn encode_input_header(tick: u64, t_s: f64, own: &OwnState, n_inbox: usize, 
     }
 }
 
+/// A vehicle's input rebuilt from the wire, and what of its inbox was lost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodedInput {
+    pub input: VehicleInput,
+    /// Inbox entries that gave no delivery (a missing frame, a bad reference, a message
+    /// that does not decode), and the first reason.
+    pub lost: usize,
+    pub first_error: Option<DecodeError>,
+}
+
 /// Rebuilds the vehicle's input from a header, its inbox references and the frame of the
-/// same tick (references outside the frame are skipped; see [`inbox_resolves`]).
-pub fn decode_input(h: &InHeader, inbox: &[WireRef], frame: &[WireRadio]) -> VehicleInput {
+/// same tick (`None`: no frame for the tick). The state must decode; inbox entries that do
+/// not are counted in [`DecodedInput::lost`], never guessed.
+pub fn decode_input(h: &InHeader, inbox: &[WireRef], frame: Option<&[WireRadio]>) -> Result<DecodedInput, DecodeError> {
     let s = &h.state;
-    let own = if h.kind == KIND_UAV {
-        OwnState::Uav(QuadState {
+    let own = match h.kind {
+        KIND_UAV => OwnState::Uav(QuadState {
             pos: Vector3::new(s[0], s[1], s[2]),
             vel: Vector3::new(s[3], s[4], s[5]),
             att: Vector3::new(s[6], s[7], s[8]),
             att_rate: Vector3::new(s[9], s[10], s[11]),
-        })
-    } else {
-        OwnState::Ugv(UgvState {
+        }),
+        KIND_UGV => OwnState::Ugv(UgvState {
             x_m: s[0],
             y_m: s[1],
             heading_rad: s[2],
-        })
+        }),
+        k => return Err(DecodeError::BodyKind(k)),
     };
-    let n = (h.n_inbox as usize).min(inbox.len());
-    VehicleInput {
-        tick: h.tick,
-        t_s: h.t_s,
-        own,
-        inbox: inbox[..n]
-            .iter()
-            .filter_map(|r| {
-                let w = frame.get(r.frame_index as usize)?;
-                Some(Delivery {
-                    sender: w.sender as u16,
-                    sent_s: w.sent_s,
+    let said = h.n_inbox as usize;
+    let n = said.min(inbox.len());
+    let mut lost = said - n;
+    let mut first_error = (lost > 0).then_some(DecodeError::Count {
+        said: h.n_inbox,
+        held: inbox.len(),
+    });
+    let mut deliveries = Vec::with_capacity(n);
+    if n > 0 {
+        match frame {
+            None => {
+                lost += n;
+                first_error.get_or_insert(DecodeError::NoFrame);
+            }
+            Some(frame) => {
+                let refs = inbox[..n].iter().map(|r| InboxRef {
+                    frame_index: r.frame_index,
                     delivered_s: r.delivered_s,
-                    payload: decode_payload(w)?,
-                })
-            })
-            .collect(),
+                });
+                if let Err((bad, e)) =
+                    swarm_seam::resolve_inbox(refs, |k| frame.get(k as usize).map(decode_message), &mut deliveries)
+                {
+                    lost += bad;
+                    first_error.get_or_insert(match e {
+                        swarm_seam::ResolveError::Missing(index) => DecodeError::Reference {
+                            index,
+                            len: frame.len(),
+                        },
+                        swarm_seam::ResolveError::Decode(e) => e,
+                    });
+                }
+            }
+        }
     }
-}
-
-/// Whether every inbox reference of `h` points into `frame`.
-pub fn inbox_resolves(h: &InHeader, inbox: &[WireRef], frame: &[WireRadio]) -> bool {
-    let n = (h.n_inbox as usize).min(inbox.len());
-    inbox[..n].iter().all(|r| (r.frame_index as usize) < frame.len())
+    Ok(DecodedInput {
+        input: VehicleInput {
+            tick: h.tick,
+            t_s: h.t_s,
+            own,
+            inbox: deliveries,
+        },
+        lost,
+        first_error,
+    })
 }
 
 pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_mono_ns: u64) -> OutHeader {
@@ -273,20 +346,27 @@ pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_m
     }
 }
 
-pub fn decode_output(h: &OutHeader, outbox: &[WireRadio]) -> VehicleOutput {
-    let command = if h.kind == KIND_UAV {
-        Command::Uav(h.command)
-    } else {
-        Command::Ugv(UgvCommand {
+/// A vehicle's answer rebuilt from the wire. Anything that does not decode rejects the
+/// whole answer (the world counts and records it).
+pub fn decode_output(h: &OutHeader, outbox: &[WireRadio]) -> Result<VehicleOutput, DecodeError> {
+    let command = match h.kind {
+        KIND_UAV => Command::Uav(h.command),
+        KIND_UGV => Command::Ugv(UgvCommand {
             u1_mps: h.command[0],
             u2_radps: h.command[1],
-        })
+        }),
+        k => return Err(DecodeError::BodyKind(k)),
     };
-    let n = (h.n_outbox as usize).min(outbox.len());
-    VehicleOutput {
-        command,
-        outbox: outbox[..n].iter().filter_map(decode_payload).collect(),
+    if h.n_outbox as usize != outbox.len() {
+        return Err(DecodeError::Count {
+            said: h.n_outbox,
+            held: outbox.len(),
+        });
     }
+    Ok(VehicleOutput {
+        command,
+        outbox: outbox.iter().map(decode_payload).collect::<Result<_, _>>()?,
+    })
 }
 
 #[cfg(test)]
@@ -305,7 +385,7 @@ mod tests {
                 phase: Phase::ToSlot,
             },
         };
-        assert_eq!(decode_delivery(&encode_delivery(&d)), Some(d));
+        assert_eq!(decode_delivery(&encode_delivery(&d)), Ok(d));
         let b = Delivery {
             payload: Payload::UavBeacon {
                 vl: Vector2::new(2.0, 1.0),
@@ -313,7 +393,7 @@ mod tests {
             },
             ..d
         };
-        assert_eq!(decode_delivery(&encode_delivery(&b)), Some(b));
+        assert_eq!(decode_delivery(&encode_delivery(&b)), Ok(b));
         let input = VehicleInput {
             tick: 7,
             t_s: 0.14,
@@ -338,9 +418,13 @@ mod tests {
                 delivered_s: d.delivered_s,
             })
             .collect();
-        assert!(inbox_resolves(&h, &refs, &frame));
-        assert_eq!(decode_input(&h, &refs, &frame), input);
-        assert!(!inbox_resolves(&h, &refs, &frame[..1]));
+        let got = decode_input(&h, &refs, Some(&frame)).unwrap();
+        assert_eq!((got.input, got.lost, got.first_error), (input.clone(), 0, None));
+        let short = decode_input(&h, &refs, Some(&frame[..1])).unwrap();
+        assert_eq!(short.lost, 1);
+        assert_eq!(short.first_error, Some(DecodeError::Reference { index: 1, len: 1 }));
+        let none = decode_input(&h, &refs, None).unwrap();
+        assert_eq!((none.lost, none.first_error), (2, Some(DecodeError::NoFrame)));
         let out = VehicleOutput {
             command: Command::Ugv(UgvCommand {
                 u1_mps: 0.3,
@@ -350,6 +434,37 @@ mod tests {
         };
         let oh = encode_output_header(2, 7, &out, 0);
         let w: Vec<WireRadio> = out.outbox.iter().map(|p| encode_payload(2, 0.0, 0.0, p)).collect();
-        assert_eq!(decode_output(&oh, &w), out);
+        assert_eq!(decode_output(&oh, &w), Ok(out));
+    }
+
+    #[test]
+    fn what_does_not_decode_is_an_error_never_a_default() {
+        // (unknown payload kinds were dropped, unknown phases read as Waiting, any kind
+        // but the UAV's decoded as a UGV)
+        let status = Payload::UgvStatus {
+            pos: Vector2::zeros(),
+            vel: Vector2::zeros(),
+            phase: Phase::Parked,
+        };
+        let mut w = encode_payload(1, 0.0, 0.0, &status);
+        w.flag = 9;
+        assert_eq!(decode_payload(&w), Err(DecodeError::Phase(9)));
+        w.kind = 77;
+        assert_eq!(decode_payload(&w), Err(DecodeError::PayloadKind(77)));
+        let out = VehicleOutput {
+            command: Command::Ugv(UgvCommand::STOP),
+            outbox: vec![],
+        };
+        let mut oh = encode_output_header(2, 7, &out, 0);
+        oh.kind = 3;
+        assert_eq!(decode_output(&oh, &[]), Err(DecodeError::BodyKind(3)));
+        oh.kind = KIND_UGV;
+        oh.n_outbox = 2;
+        assert_eq!(decode_output(&oh, &[]), Err(DecodeError::Count { said: 2, held: 0 }));
+        oh.n_outbox = 1;
+        assert_eq!(decode_output(&oh, &[w]), Err(DecodeError::PayloadKind(77)));
+        let mut ih = encode_input_header(1, 0.02, &OwnState::Ugv(UgvState::default()), 0, 0);
+        ih.kind = 0;
+        assert_eq!(decode_input(&ih, &[], None), Err(DecodeError::BodyKind(0)));
     }
 }

@@ -13,8 +13,8 @@
 //! bias, dropout = the last reading repeated); actuator faults change what its command
 //! does (a stuck wheel; a weak or dead UAV motor).
 
-use crate::radio::stream_seed;
-use crate::vehicle::OwnState;
+use swarm_seam::stream_seed;
+use swarm_seam::OwnState;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

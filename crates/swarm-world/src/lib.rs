@@ -1,14 +1,15 @@
 //! The world of swarm: the radio medium, the physics of every body, contacts and the
-//! success figures, and the in-process runner that steps the same world and vehicle code
-//! in one process. The world process of the multi-process system is a thin shell around
-//! [`world::World`]; the vehicle processes around [`vehicle::Vehicle`].
+//! success figures, the fault schedule, and the one tick loop ([`stepper::run`]) that
+//! drives every run over a [`Transport`]: the in-process transport
+//! ([`stepper::InProcess`]) calls the controllers directly, the world process's iceoryx2
+//! transport (`swarm-ipc-world`) reaches the vehicle processes. The vehicles' side of the
+//! seam (inputs, answers, controllers) is `swarm-seam`, below this crate.
 
 pub mod faults;
 pub mod output;
 pub mod radio;
-pub mod runner;
-pub mod vehicle;
+pub mod stepper;
 pub mod world;
 
-pub use runner::{run_in_process, Observer, RunError};
-pub use world::{EndReason, Metrics, World};
+pub use stepper::{run_in_process, Observer, RunError, Transport};
+pub use world::{Applied, EndReason, Metrics, Tick, World};

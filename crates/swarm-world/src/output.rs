@@ -1,7 +1,7 @@
 //! The run directory: the resolved scenario, `trajectory.csv` (streamed, flushed as it
 //! goes) and `metrics.json` (written atomically at the end: never half-written).
 
-use crate::runner::Observer;
+use crate::stepper::Observer;
 use crate::world::{Metrics, TrajectoryRow, TRAJECTORY_HEADER};
 use std::fs::File;
 use std::io::{BufWriter, Write};

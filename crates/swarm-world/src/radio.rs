@@ -77,22 +77,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::{BTreeMap, VecDeque};
 use swarm_model::radio::{Delivery, LinkClass, Payload};
+use swarm_seam::{stream_seed, Message};
 use swarm_scenario::{vehicle_index, DelayDistribution, LinkConfig, RadioConfig, PARETO_SHAPE};
-
-/// A 64-bit seed for the stream `name` of a run seeded with `seed` (splitmix64 over an
-/// FNV-1a hash of the name): independent streams, stable across versions.
-pub fn stream_seed(seed: u64, name: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in name.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    let mut z = seed ^ h;
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
 
 /// Message counts of one link class (one count per sender → recipient copy); see the
 /// module documentation for what each counts.
@@ -210,15 +196,6 @@ pub struct Radio {
     /// Per recipient (dense index): its copies in flight, sorted by (delivery tick, arrival
     /// time bits, sequence).
     queues: Vec<VecDeque<InFlight>>,
-}
-
-/// A posted message: its content, stored once for all its recipients.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Message {
-    /// Dense vehicle index of the sender.
-    pub sender: u16,
-    pub sent_s: f64,
-    pub payload: Payload,
 }
 
 /// Index of a message in the medium's table (valid while a copy of it is in flight or

@@ -7,13 +7,13 @@
 //! control period.
 
 use crate::faults::{Action, EventRecord, Faults, Status};
-use crate::radio::{Due, LinkStats, Message, Radio};
-use crate::vehicle::{Command, OwnState, VehicleInput, VehicleOutput};
+use crate::radio::{Due, LinkStats, Radio};
+use swarm_seam::{inbox_capacity, Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use swarm_model::metrics::{self, Formation, UgvTruth};
 use swarm_model::quadrotor::{self, QuadState};
-use swarm_model::radio::{Delivery, LinkClass, Payload, Phase};
+use swarm_model::radio::{LinkClass, Payload, Phase};
 use swarm_model::unicycle::{self, UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3, VehicleId};
 use swarm_scenario::Scenario;
@@ -81,6 +81,27 @@ pub struct Metrics {
     /// Why the run failed, when it did (end_reason `failed`).
     #[serde(default)]
     pub failure: Option<String>,
+    /// Samples from vehicles that were rejected (they did not decode), by kind of error;
+    /// the first of each kind per vehicle is an event too. (Left out of metrics.json when
+    /// none was.)
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub rejected: BTreeMap<String, u64>,
+    /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
+    /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
+    /// run against another).
+    #[serde(default)]
+    pub state_digest: String,
+}
+
+impl Metrics {
+    /// XXH3-64 (hex) of every figure but `mode` (which names the kind of run): equal for
+    /// an in-process and a multi-process run of the same scenario.
+    pub fn digest(&self) -> String {
+        let mut m = self.clone();
+        m.mode.clear();
+        let json = serde_json::to_vec(&m).unwrap_or_default();
+        format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
+    }
 }
 
 fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
@@ -148,6 +169,14 @@ pub struct World {
     /// Tick of each vehicle's last command (the motor watchdog).
     last_cmd_tick: Vec<u64>,
     inbox_overflow: u64,
+    /// Rejected samples by kind ([`Metrics::rejected`]), and the (vehicle, kind) pairs
+    /// already recorded as an event.
+    rejected: BTreeMap<String, u64>,
+    rejected_seen: std::collections::BTreeSet<(VehicleId, &'static str)>,
+    /// The digest of every body's state after every tick ([`Metrics::state_digest`]).
+    digest: xxhash_rust::xxh3::Xxh3,
+    /// Scratch bytes of one tick's digest update.
+    digest_buf: Vec<u8>,
     /// This tick's inputs, gathered once per tick ([`World::gather`]).
     inputs: Inputs,
 }
@@ -166,21 +195,10 @@ pub struct FrameStats {
     pub max_messages: u64,
 }
 
-/// A reference to one message of the tick's frame, as a vehicle's inbox holds it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct InboxRef {
-    /// Index into [`World::frame`].
-    pub frame_index: u32,
-    /// When this copy arrived (the recipient's own delay).
-    pub delivered_s: f64,
-}
-
 /// The inputs of one tick: each due message once in `frame`, each vehicle's inbox as
 /// references into it.
 #[derive(Debug, Default)]
 struct Inputs {
-    /// Tick + 1 of the gathering (0: none yet).
-    tick: u64,
     frame: Vec<Message>,
     /// Per vehicle: gathered this tick, its sensed state and inbox.
     gathered: Vec<bool>,
@@ -188,14 +206,6 @@ struct Inputs {
     inbox: Vec<Vec<InboxRef>>,
     due: Vec<Due>,
     stats: FrameStats,
-    /// Whether this tick's frame and copies are counted in `stats` already.
-    counted: bool,
-}
-
-/// How many messages a vehicle's receive queue holds per control step (the size of the
-/// inbox slice on the wire too).
-pub fn inbox_capacity(n_vehicles: usize) -> usize {
-    4 * n_vehicles + 16
 }
 
 impl World {
@@ -241,6 +251,10 @@ impl World {
             faults: Faults::new(s),
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
+            rejected: BTreeMap::new(),
+            rejected_seen: Default::default(),
+            digest: xxhash_rust::xxh3::Xxh3::new(),
+            digest_buf: Vec::new(),
             inputs: Inputs {
                 gathered: vec![false; n + 1],
                 own: vec![OwnState::Ugv(UgvState::default()); n + 1],
@@ -317,6 +331,15 @@ impl World {
         self.faults.record(t, id, event);
     }
 
+    /// Counts a sample from vehicle `id` that was rejected (`kind`: a short stable name of
+    /// why); the first of each kind per vehicle is recorded as an event with `detail`.
+    pub fn record_rejected(&mut self, id: VehicleId, kind: &'static str, detail: &str) {
+        *self.rejected.entry(kind.to_string()).or_default() += 1;
+        if self.rejected_seen.insert((id, kind)) {
+            self.record_event(id, &format!("rejected: {detail}"));
+        }
+    }
+
     fn apply_schedule(&mut self) {
         let t = self.t_s();
         for id in self.faults.on_tick(t) {
@@ -324,15 +347,12 @@ impl World {
         }
     }
 
-    /// Gathers this tick's inputs of every vehicle that is up ([`World::expects_answer`]):
-    /// senses its state and takes its due messages from the radio, writing each message
-    /// due to anyone once into the tick's [`World::frame`] and each inbox as references
-    /// into it. Call once per tick before the inputs are read ([`World::input`] gathers
-    /// on its own when this was not called).
-    pub fn gather(&mut self) {
-        self.count_frame();
-        self.inputs.tick = self.tick + 1;
-        self.inputs.counted = false;
+    /// Starts the current tick: senses the state of every vehicle that is up
+    /// ([`World::expects_answer`]) and takes its due messages from the radio, writing each
+    /// message due to anyone once into the tick's frame ([`Tick::frame`]) and each inbox as
+    /// references into it. The returned [`Tick`] is the only way to read the inputs, apply
+    /// the answers and advance: the order gather → answers → advance cannot be broken.
+    pub fn begin_tick(&mut self) -> Tick<'_> {
         self.inputs.frame.clear();
         self.inputs.gathered.iter_mut().for_each(|g| *g = false);
         for i in 0..self.n_vehicles() as u16 {
@@ -341,6 +361,14 @@ impl World {
                 self.gather_one(id);
             }
         }
+        let st = &mut self.inputs.stats;
+        let n = self.inputs.frame.len() as u64;
+        if n > 0 {
+            st.frames += 1;
+            st.messages += n;
+            st.max_messages = st.max_messages.max(n);
+        }
+        Tick { w: self }
     }
 
     fn gather_one(&mut self, id: VehicleId) {
@@ -373,72 +401,9 @@ impl World {
         self.inputs.gathered[i] = true;
     }
 
-    /// The frame counts, the gathered tick's frame included.
-    fn frame_stats(&self) -> FrameStats {
-        let x = &self.inputs;
-        let mut st = x.stats;
-        if x.tick != 0 && !x.counted && !x.frame.is_empty() {
-            st.frames += 1;
-            st.messages += x.frame.len() as u64;
-            st.max_messages = st.max_messages.max(x.frame.len() as u64);
-        }
-        st
-    }
-
-    /// Adds the gathered tick's frame to the counts (once).
-    fn count_frame(&mut self) {
-        self.inputs.stats = self.frame_stats();
-        self.inputs.counted = true;
-    }
-
-    fn ensure_gathered(&mut self, id: VehicleId) {
-        if self.inputs.tick != self.tick + 1 {
-            self.gather();
-        }
-        if !self.inputs.gathered.get(id.index() as usize).copied().unwrap_or(true) {
-            self.gather_one(id);
-        }
-    }
-
-    /// Every message due to some vehicle this tick, once each (after [`World::gather`]).
-    pub fn frame(&self) -> &[Message] {
-        &self.inputs.frame
-    }
-
-    /// Vehicle `id`'s input of this tick as its sensed state and its inbox of references
-    /// into [`World::frame`].
-    pub fn input_refs(&mut self, id: VehicleId) -> (OwnState, &[InboxRef]) {
-        self.ensure_gathered(id);
-        let i = id.index() as usize;
-        (self.inputs.own[i], &self.inputs.inbox[i])
-    }
-
-    /// The input of vehicle `id` for the current tick, its inbox resolved from the frame.
-    pub fn input(&mut self, id: VehicleId) -> VehicleInput {
-        self.ensure_gathered(id);
-        let i = id.index() as usize;
-        let frame = &self.inputs.frame;
-        let inbox = self.inputs.inbox[i]
-            .iter()
-            .filter_map(|r| {
-                frame.get(r.frame_index as usize).map(|m| Delivery {
-                    sender: m.sender,
-                    sent_s: m.sent_s,
-                    delivered_s: r.delivered_s,
-                    payload: m.payload,
-                })
-            })
-            .collect();
-        VehicleInput {
-            tick: self.tick,
-            t_s: self.t_s(),
-            own: self.inputs.own[i],
-            inbox,
-        }
-    }
-
-    /// Applies the answer of vehicle `id` for the current tick. Call in vehicle-index order.
-    pub fn apply(&mut self, id: VehicleId, out: &VehicleOutput) {
+    /// Applies the answer of vehicle `id` for the current tick (in vehicle-index order:
+    /// [`Tick::apply`]).
+    fn apply_one(&mut self, id: VehicleId, out: &VehicleOutput) {
         if !self.is_alive(id) {
             return;
         }
@@ -491,7 +456,7 @@ impl World {
 
     /// Integrates one control period, checks contacts and the formation. Returns the end
     /// reason when the run is over.
-    pub fn advance(&mut self) -> Option<EndReason> {
+    fn advance(&mut self) -> Option<EndReason> {
         let h = self.dt_s / self.substeps as f64;
         let t = self.t_s();
         let timeout_ticks = (self.s.ugv.body.command_timeout_s / self.dt_s).round() as u64;
@@ -522,6 +487,7 @@ impl World {
             self.check_contacts();
         }
         self.tick += 1;
+        self.update_digest();
         self.apply_schedule();
         if self.faults.failure().is_some() {
             return Some(EndReason::Failed);
@@ -540,6 +506,27 @@ impl World {
             return Some(EndReason::TimeLimit);
         }
         None
+    }
+
+    /// Adds the bits of every body's state and applied command to the run's digest.
+    fn update_digest(&mut self) {
+        let b = &mut self.digest_buf;
+        b.clear();
+        let mut put = |v: f64| b.extend_from_slice(&v.to_bits().to_le_bytes());
+        let q = &self.uav;
+        for v in [q.pos, q.vel, q.att, q.att_rate] {
+            v.iter().for_each(|x| put(*x));
+        }
+        self.uav_rotors.iter().for_each(|x| put(*x));
+        for u in &self.ugvs {
+            for x in [u.state.x_m, u.state.y_m, u.state.heading_rad, u.applied.u1_mps, u.applied.u2_radps] {
+                put(x);
+            }
+        }
+        b.push(self.uav_alive as u8);
+        b.extend(self.ugvs.iter().map(|u| u.alive as u8));
+        b.extend_from_slice(&self.tick.to_le_bytes());
+        self.digest.update(b);
     }
 
     /// Contacts and the smallest gap, after every physics substep. Below
@@ -715,10 +702,99 @@ impl World {
             overlaps: self.overlaps,
             links: self.radio.stats(),
             inbox_overflow: self.inbox_overflow,
-            radio_frames: self.frame_stats(),
+            radio_frames: self.inputs.stats,
             events: self.faults.events().to_vec(),
             failure: self.faults.failure().map(str::to_string),
+            rejected: self.rejected.clone(),
+            state_digest: format!("{:016x}", self.digest.digest()),
         }
+    }
+}
+
+/// One tick of the world between [`World::begin_tick`] and [`Applied::advance`]: the
+/// tick's inputs (gathered once), then the vehicles' answers.
+pub struct Tick<'w> {
+    w: &'w mut World,
+}
+
+impl<'w> Tick<'w> {
+    pub fn world(&self) -> &World {
+        self.w
+    }
+    pub fn tick(&self) -> u64 {
+        self.w.tick
+    }
+    pub fn t_s(&self) -> f64 {
+        self.w.t_s()
+    }
+    pub fn n_vehicles(&self) -> usize {
+        self.w.n_vehicles()
+    }
+    /// Whether vehicle `id` got an input this tick (it is up: alive, not frozen or down).
+    pub fn expects_answer(&self, id: VehicleId) -> bool {
+        self.w.inputs.gathered.get(id.index() as usize).copied().unwrap_or(false)
+    }
+    /// Every message due to some vehicle this tick, once each.
+    pub fn frame(&self) -> &[Message] {
+        &self.w.inputs.frame
+    }
+    /// Vehicle `id`'s input of this tick as its sensed state and its inbox of references
+    /// into [`Tick::frame`]; None when it is not up.
+    pub fn input_refs(&self, id: VehicleId) -> Option<(OwnState, &[InboxRef])> {
+        let i = id.index() as usize;
+        self.expects_answer(id)
+            .then(|| (self.w.inputs.own[i], self.w.inputs.inbox[i].as_slice()))
+    }
+    /// Vehicle `id`'s input of this tick, its inbox resolved from the frame; None when it
+    /// is not up.
+    pub fn input(&self, id: VehicleId) -> Option<VehicleInput> {
+        let (own, refs) = self.input_refs(id)?;
+        let frame = &self.w.inputs.frame;
+        let mut inbox = Vec::with_capacity(refs.len());
+        // (the world's own references always resolve)
+        let _ = swarm_seam::resolve_inbox(
+            refs.iter().copied(),
+            |k| frame.get(k as usize).map(|m| Ok::<_, std::convert::Infallible>(*m)),
+            &mut inbox,
+        );
+        Some(VehicleInput {
+            tick: self.w.tick,
+            t_s: self.w.t_s(),
+            own,
+            inbox,
+        })
+    }
+    /// Records something that happened to a vehicle this tick (a missed deadline…).
+    pub fn record_event(&mut self, id: VehicleId, event: &str) {
+        self.w.record_event(id, event);
+    }
+    /// Counts (and the first time records) a sample of vehicle `id` that was rejected.
+    pub fn record_rejected(&mut self, id: VehicleId, kind: &'static str, detail: &str) {
+        self.w.record_rejected(id, kind, detail);
+    }
+    /// Applies the answers of this tick in vehicle-index order (`answers[i]`: vehicle
+    /// `i`'s, None when it gave none; the last command stays in force until the motor
+    /// watchdog stops it).
+    pub fn apply(self, answers: &[Option<VehicleOutput>]) -> Applied<'w> {
+        for (i, a) in answers.iter().enumerate() {
+            if let Some(out) = a {
+                self.w.apply_one(VehicleId::from_index(i as u16), out);
+            }
+        }
+        Applied { w: self.w }
+    }
+}
+
+/// A tick whose answers are applied: what is left is to integrate it.
+pub struct Applied<'w> {
+    w: &'w mut World,
+}
+
+impl Applied<'_> {
+    /// Integrates the control period, checks contacts and the formation, applies the fault
+    /// schedule. Returns the end reason when the run is over.
+    pub fn advance(self) -> Option<EndReason> {
+        self.w.advance()
     }
 }
 
@@ -739,20 +815,21 @@ mod tests {
             vel: Vector2::zeros(),
             phase: Phase::Approach,
         };
-        w.gather();
         let out = VehicleOutput {
             command: Command::Ugv(UgvCommand::STOP),
             outbox: vec![status],
         };
-        w.apply(VehicleId::Ugv(0), &out);
-        assert_eq!(w.radio.messages_in_flight(), 1, "one stored message for all recipients");
-        w.advance();
-        w.gather();
-        assert_eq!(w.frame().len(), 1, "written once");
+        let mut answers = vec![None; n];
+        answers[VehicleId::Ugv(0).index() as usize] = Some(out);
+        let applied = w.begin_tick().apply(&answers);
+        assert_eq!(applied.w.radio.messages_in_flight(), 1, "one stored message for all recipients");
+        applied.advance();
+        let tick = w.begin_tick();
+        assert_eq!(tick.frame().len(), 1, "written once");
         let mut refs = 0;
         for i in 1..n as u16 {
             let id = VehicleId::from_index(i);
-            let (_, inbox) = w.input_refs(id);
+            let (_, inbox) = tick.input_refs(id).unwrap();
             if id == VehicleId::Ugv(0) {
                 assert!(inbox.is_empty());
                 continue;
@@ -760,11 +837,12 @@ mod tests {
             assert_eq!(inbox.len(), 1, "{id:?}");
             assert_eq!(inbox[0].frame_index, 0);
             refs += 1;
-            let input = w.input(id);
+            let input = tick.input(id).unwrap();
             assert_eq!(input.inbox[0].payload, status);
             assert_eq!(input.inbox[0].sender, VehicleId::Ugv(0).index());
         }
         assert_eq!(refs, n - 2);
+        drop(tick);
         assert_eq!(w.radio.messages_in_flight(), 0, "freed once every copy was taken");
         let m = w.metrics("test", EndReason::Interrupted);
         assert_eq!(

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use swarm_model::radio::Phase;
-use swarm_world::runner::Collect;
+use swarm_world::stepper::Collect;
 use swarm_world::{run_in_process, EndReason, Metrics};
 
 fn run(name: &str) -> (Metrics, Collect) {
@@ -126,7 +126,7 @@ fn sensor_and_actuator_faults_apply_and_the_swarm_copes() {
 fn regression_one_ugv_metrics_round_trip_through_json() {
     let mut s = swarm_scenario::random_starts(swarm_model::agent::ModelKind::Kinematic, 1, 1);
     s.time.time_limit_s = 5.0;
-    let m = run_in_process(&s, &AtomicBool::new(false), &mut swarm_world::runner::NullObserver).expect("run");
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut swarm_world::stepper::NullObserver).expect("run");
     let json = serde_json::to_string(&m).expect("json");
     let back: Metrics = serde_json::from_str(&json).expect("metrics.json reads back");
     assert!(back.min_separation_m.is_infinite());

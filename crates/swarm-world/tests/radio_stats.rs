@@ -12,7 +12,7 @@ use swarm_model::radio::{Delivery, LinkClass, Payload, Phase};
 use swarm_model::Vector2;
 use swarm_scenario::{DelayDistribution, LinkConfig, PairConfig, Partition, RadioConfig};
 use swarm_world::radio::{range_loss, LinkStats, Radio};
-use swarm_world::runner::NullObserver;
+use swarm_world::stepper::NullObserver;
 
 const DT: f64 = 0.02;
 const K: f64 = 5.0;

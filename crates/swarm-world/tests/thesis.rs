@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use swarm_model::agent::ModelKind;
-use swarm_world::runner::{Collect, NullObserver};
+use swarm_world::stepper::{Collect, NullObserver};
 use swarm_world::{run_in_process, Metrics};
 
 fn run_file(name: &str) -> (Metrics, f64) {

@@ -1,4 +1,6 @@
-//! The world process's loops. The world owns every service of a run: it creates them
+//! The world process's side of a run's iceoryx2 services, and the transport
+//! ([`IoxTransport`]) over which the one stepper (`swarm_world::stepper::run`) drives the
+//! vehicle processes. The world owns every service of a run: it creates them
 //! with limits sized from the scenario's vehicle count, waits until every vehicle has
 //! connected (naming the ones that did not), then steps [`swarm_world::World`]:
 //!
@@ -11,7 +13,7 @@
 //! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
 //!   sent last (a late command leaves the last one in force), and publishes each tick.
 
-use crate::{clock, iox, radio_capacity, service_name, IpcError};
+use swarm_ipc::{clock, iox, radio_capacity, service_name, IpcError, FRAME_BUFFER};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -21,10 +23,10 @@ use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
+use swarm_seam::VehicleOutput;
 use swarm_world::faults::Action;
-use swarm_world::runner::Observer;
-use swarm_world::vehicle::VehicleOutput;
-use swarm_world::{EndReason, Metrics, World};
+use swarm_world::stepper::{self, Flow, Observer, StepError, Transport};
+use swarm_world::{Metrics, Tick, World};
 
 /// How the world paces itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,7 +48,7 @@ pub struct WorldOptions {
     /// How long a restarted vehicle gets to connect again.
     pub rejoin_timeout: Duration,
     /// Lockstep: how long to poll for the replies before blocking on the reply event
-    /// (see [`crate::auto_spin_us`]; zero: block at once).
+    /// (see [`swarm_ipc::auto_spin_us`]; zero: block at once).
     pub spin: Duration,
 }
 
@@ -54,9 +56,9 @@ impl Default for WorldOptions {
     fn default() -> Self {
         Self {
             pacing: Pacing::Lockstep,
-            startup_timeout: crate::timeouts::VEHICLES_CONNECT,
-            reply_timeout: crate::timeouts::REPLY_DEADLINE,
-            rejoin_timeout: crate::timeouts::REJOIN,
+            startup_timeout: swarm_ipc::timeouts::VEHICLES_CONNECT,
+            reply_timeout: swarm_ipc::timeouts::REPLY_DEADLINE,
+            rejoin_timeout: swarm_ipc::timeouts::REJOIN,
             spin: Duration::ZERO,
         }
     }
@@ -171,9 +173,6 @@ pub fn create_output(
     Ok((out_service, out_sub, out_listener))
 }
 
-/// Subscriber buffer of the frame service: as deep as an input's, so a vehicle that
-/// lags finds the frame of every input it still holds.
-pub const FRAME_BUFFER: usize = 4;
 
 /// The radio frame service (`swarm/radio`, pub/sub) for `n_vehicles` subscribers, with
 /// the world's publisher. Its slices start at two messages per vehicle (one tick's
@@ -206,8 +205,8 @@ pub fn create_frame(node: &Node<ipc::Service>, n_vehicles: usize) -> Result<(Fra
 impl WorldPorts {
     /// Creates every service of the run (the world is their only creator).
     pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
-        let cfg = crate::config(prefix)?;
-        let node = crate::node(&cfg, "world")?;
+        let cfg = swarm_ipc::config(prefix)?;
+        let node = swarm_ipc::node(&cfg, "world")?;
         let capacity = radio_capacity(n_vehicles);
         let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;
         let mut ports = Vec::with_capacity(n_vehicles);
@@ -271,8 +270,7 @@ impl WorldPorts {
     }
 
     /// Gathers the tick's inputs and publishes its radio frame (when a message is due).
-    fn publish_frame(&mut self, world: &mut World) -> Result<(), IpcError> {
-        world.gather();
+    fn publish_frame(&mut self, world: &Tick<'_>) -> Result<(), IpcError> {
         let frame = world.frame();
         if frame.is_empty() {
             return Ok(());
@@ -293,10 +291,12 @@ impl WorldPorts {
         Ok(())
     }
 
-    fn publish(&mut self, world: &mut World, i: usize) -> Result<(), IpcError> {
+    fn publish(&mut self, world: &Tick<'_>, i: usize) -> Result<(), IpcError> {
         let port = &self.ports[i];
         let (tick, t_s) = (world.tick(), world.t_s());
-        let (own, inbox) = world.input_refs(port.id);
+        let Some((own, inbox)) = world.input_refs(port.id) else {
+            return Ok(());
+        };
         let inbox = &inbox[..inbox.len().min(self.capacity)];
         let mut header = swarm_wire::encode_input_header(tick, t_s, &own, inbox.len(), 0);
         let mut sample = port
@@ -324,6 +324,7 @@ impl WorldPorts {
     /// or the latest of any tick when `tick` is None).
     fn drain(
         &mut self,
+        world: &mut Tick<'_>,
         tick: Option<u64>,
         replies: &mut [Option<VehicleOutput>],
         probe: &mut Probe,
@@ -346,19 +347,29 @@ impl WorldPorts {
             if tick.is_some_and(|t| h.tick != t) {
                 continue;
             }
-            if let Some(slot) = replies.get_mut(h.vehicle as usize) {
-                *slot = Some(swarm_wire::decode_output(&h, sample.payload()));
+            if let Some(slot) = replies.get_mut(v) {
+                match swarm_wire::decode_output(&h, sample.payload()) {
+                    Ok(out) => *slot = Some(out),
+                    // rejected, counted and recorded: never read as some default
+                    Err(e) => world.record_rejected(VehicleId::from_index(v as u16), e.kind(), &e.to_string()),
+                }
             }
         }
         Ok(())
     }
 }
 
-fn wait_hello(ports: &mut WorldPorts, i: usize, timeout: Duration, shutdown: &AtomicBool) -> Result<(), IpcError> {
+fn wait_hello(
+    ports: &mut WorldPorts,
+    world: &mut Tick<'_>,
+    i: usize,
+    timeout: Duration,
+    shutdown: &AtomicBool,
+) -> Result<(), IpcError> {
     let deadline = Instant::now() + timeout;
     let mut scratch: Vec<Option<VehicleOutput>> = vec![None; ports.ports.len()];
     while !ports.hello[i] {
-        ports.drain(Some(u64::MAX - 1), &mut scratch, &mut Probe::off())?;
+        ports.drain(world, Some(u64::MAX - 1), &mut scratch, &mut Probe::off())?;
         if ports.hello[i] || shutdown.load(Ordering::Relaxed) {
             break;
         }
@@ -369,35 +380,250 @@ fn wait_hello(ports: &mut WorldPorts, i: usize, timeout: Duration, shutdown: &At
                 timeout.as_secs_f64(),
             ));
         }
-        crate::wait_at_most(
+        swarm_ipc::wait_at_most(
             &ports.out_listener,
-            (deadline - now).min(crate::timeouts::SHUTDOWN_POLL),
+            (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL),
             |_| {},
         )?;
     }
     Ok(())
 }
 
-/// Runs the world to its end; returns its metrics (also on an interruption).
-pub fn run(
-    s: &Scenario,
-    ports: &mut WorldPorts,
-    opts: &WorldOptions,
-    shutdown: &AtomicBool,
-    obs: &mut dyn Observer,
-) -> Result<Metrics, IpcError> {
-    run_profiled(s, ports, opts, shutdown, obs, &mut Probe::off())
-}
-
-/// [`run`], measured by `probe` (per tick: period, lag, compute = the tick minus the wait
-/// for vehicles, physics, radio, wait; per reply: IPC latency). The probe only reads the
-/// clock: the run is the same with or without it.
+/// The world process's transport: the stepper's exchange over the run's iceoryx2
+/// services, measured by a probe (per tick: period, lag, compute = the tick minus the
+/// wait for vehicles, physics, radio, wait; per reply: IPC latency). The probe only reads
+/// the clock: the run is the same with or without it.
 ///
 /// Schedule: in realtime tick k is due at start + k·dt; its lag is how late it began and
 /// period and lag are corrected for coordinated omission against dt. In lockstep the world
 /// is the schedule (tick k+1 is issued as soon as tick k is complete), so nothing is
 /// omitted: the period is recorded as is and there is no lag.
-pub fn run_profiled(
+pub struct IoxTransport<'a> {
+    ports: &'a mut WorldPorts,
+    opts: &'a WorldOptions,
+    shutdown: &'a AtomicBool,
+    probe: &'a mut Probe,
+    dt: Duration,
+    start: Instant,
+    /// Vehicles that missed a deadline (lockstep) or fell silent (realtime), until they
+    /// answer again.
+    silent: Vec<bool>,
+    /// Restarted vehicles that have not said hello yet.
+    rejoining: Vec<bool>,
+    /// Realtime: the tick of each vehicle's last answer.
+    last_heard: Vec<u64>,
+    /// Probe stamps of this tick: start, inputs published, replies in, applied, advanced.
+    t: [u64; 5],
+    start_ns: u64,
+    prev_tick_ns: u64,
+}
+
+impl<'a> IoxTransport<'a> {
+    pub fn new(
+        ports: &'a mut WorldPorts,
+        opts: &'a WorldOptions,
+        shutdown: &'a AtomicBool,
+        probe: &'a mut Probe,
+        dt_s: f64,
+    ) -> Self {
+        let n = ports.ports.len();
+        let start_ns = probe.now();
+        Self {
+            ports,
+            opts,
+            shutdown,
+            probe,
+            dt: Duration::from_secs_f64(dt_s),
+            start: Instant::now(),
+            silent: vec![false; n],
+            rejoining: vec![false; n],
+            last_heard: vec![0; n],
+            t: [0; 5],
+            start_ns,
+            prev_tick_ns: 0,
+        }
+    }
+
+    fn publish_all(&mut self, tick: &Tick<'_>) -> Result<(), IpcError> {
+        self.ports.publish_frame(tick)?;
+        for i in 0..self.ports.ports.len() {
+            if tick.expects_answer(VehicleId::from_index(i as u16)) {
+                self.ports.publish(tick, i)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn lockstep(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
+        let n = replies.len();
+        // A restarted vehicle must be connected again before it gets its input.
+        for i in 0..n {
+            if self.rejoining[i] && tick.expects_answer(VehicleId::from_index(i as u16)) {
+                wait_hello(self.ports, tick, i, self.opts.rejoin_timeout, self.shutdown)?;
+                self.rejoining[i] = false;
+            }
+        }
+        self.publish_all(tick)?;
+        self.t[1] = self.probe.now();
+        let deadline = Instant::now() + self.opts.reply_timeout;
+        let spin_until = Instant::now() + self.opts.spin;
+        loop {
+            self.ports.drain(tick, Some(tick.tick()), replies, self.probe)?;
+            for (i, (quiet, heard)) in self.silent.iter_mut().zip(self.ports.heard.iter_mut()).enumerate() {
+                if *quiet && *heard {
+                    *quiet = false;
+                    tick.record_event(VehicleId::from_index(i as u16), "recovered");
+                }
+                *heard = false;
+            }
+            let silent = &self.silent;
+            let waits_for =
+                |i: usize| replies[i].is_none() && !silent[i] && tick.expects_answer(VehicleId::from_index(i as u16));
+            if !(0..n).any(waits_for) || self.shutdown.load(Ordering::Relaxed) {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                // Missed deadline: record it and go on without them.
+                let waiting: Vec<usize> = (0..n).filter(|&i| waits_for(i)).collect();
+                for i in waiting {
+                    self.silent[i] = true;
+                    tick.record_event(VehicleId::from_index(i as u16), "missed_deadline");
+                }
+                break;
+            }
+            if now < spin_until {
+                // Poll for the replies a little first (each process has a core).
+                let sub = &self.ports.out_sub;
+                if swarm_ipc::spin_until(spin_until - now, || sub.has_samples().unwrap_or(true)) {
+                    continue;
+                }
+            }
+            // Wake on a reply, or every so often to look at the shutdown flag.
+            swarm_ipc::wait_at_most(
+                &self.ports.out_listener,
+                (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL),
+                |_| {},
+            )?;
+        }
+        if self.shutdown.load(Ordering::Relaxed) {
+            return Ok(Flow::Interrupted);
+        }
+        self.t[2] = self.probe.now();
+        Ok(Flow::Go)
+    }
+
+    fn realtime(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
+        // Publish the state of this tick, then collect replies until the next tick is
+        // due on the wall clock.
+        self.publish_all(tick)?;
+        self.t[1] = self.probe.now();
+        let due = self.start + self.dt * (tick.tick() as u32 + 1);
+        loop {
+            self.ports.drain(tick, None, replies, self.probe)?;
+            let now = Instant::now();
+            if now >= due || self.shutdown.load(Ordering::Relaxed) {
+                break;
+            }
+            swarm_ipc::wait_until(&self.ports.out_listener, due - now)?;
+        }
+        self.t[2] = self.probe.now();
+        let k = tick.tick();
+        for (i, r) in replies.iter().enumerate() {
+            let id = VehicleId::from_index(i as u16);
+            if r.is_some() {
+                self.last_heard[i] = k;
+                if self.silent[i] {
+                    self.silent[i] = false;
+                    tick.record_event(id, "recovered");
+                }
+            } else if tick.expects_answer(id) && !self.silent[i] && k >= self.last_heard[i] + 2 {
+                // silent for 2 control periods
+                self.silent[i] = true;
+                tick.record_event(id, "silent");
+            }
+        }
+        Ok(Flow::Go)
+    }
+}
+
+impl Transport for IoxTransport<'_> {
+    type Error = IpcError;
+
+    fn mode(&self) -> &'static str {
+        match self.opts.pacing {
+            Pacing::Lockstep => "lockstep",
+            Pacing::Realtime => "realtime",
+        }
+    }
+
+    fn exchange(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
+        let realtime = self.opts.pacing == Pacing::Realtime;
+        let t0 = self.probe.now();
+        self.t[0] = t0;
+        if self.probe.on() {
+            let dt_ns = self.dt.as_nanos() as u64;
+            if tick.tick() > 0 {
+                let expected = if realtime { dt_ns } else { 0 };
+                self.probe
+                    .record_correct(H::Period, t0.saturating_sub(self.prev_tick_ns), expected);
+            }
+            if realtime {
+                let due = self.start_ns + dt_ns * tick.tick();
+                self.probe.record_lag(t0.saturating_sub(due), dt_ns);
+            }
+            self.prev_tick_ns = t0;
+        }
+        if realtime {
+            self.realtime(tick, replies)
+        } else {
+            self.lockstep(tick, replies)
+        }
+    }
+
+    fn applied(&mut self) {
+        self.t[3] = self.probe.now();
+    }
+
+    fn advanced(&mut self) {
+        self.t[4] = self.probe.now();
+    }
+
+    fn faults(&mut self, world: &World, actions: &[(VehicleId, Action)]) -> Result<(), IpcError> {
+        for (id, a) in actions {
+            if *a == Action::Restart {
+                let i = id.index() as usize;
+                self.rejoining[i] = true;
+                self.ports.hello[i] = false;
+                self.last_heard[i] = world.tick();
+            }
+        }
+        Ok(())
+    }
+
+    fn tick_done(&mut self, world: &World) {
+        if self.probe.on() {
+            let [t0, t1, t2, t3, t4] = self.t;
+            let t5 = self.probe.now();
+            let p = &mut *self.probe;
+            p.record(H::Radio, (t1 - t0) + (t3 - t2));
+            p.record(H::WaitVehicles, t2 - t1);
+            p.record(H::Physics, t4 - t3);
+            p.record(H::Compute, (t5 - t0) - (t2 - t1));
+            p.span("tick", t0, t5);
+            p.span("radio", t0, t1);
+            p.span("wait", t1, t2);
+            p.span("radio", t2, t3);
+            p.span("physics", t3, t4);
+            p.step_done(t0, t5, world.t_s());
+        }
+    }
+}
+
+/// Runs the world to its end over the run's services; returns its metrics (also on an
+/// interruption). The caller stops the vehicles ([`WorldPorts::stop_all`]) once the
+/// results are safe.
+pub fn run(
     s: &Scenario,
     ports: &mut WorldPorts,
     opts: &WorldOptions,
@@ -405,190 +631,10 @@ pub fn run_profiled(
     obs: &mut dyn Observer,
     probe: &mut Probe,
 ) -> Result<Metrics, IpcError> {
-    let mut world = World::new(s);
-    let n = world.n_vehicles();
-    let mut rows = Vec::new();
-    world.trajectory_rows(&mut rows);
-    obs.rows(&rows)?;
-    let mode = match opts.pacing {
-        Pacing::Lockstep => "lockstep",
-        Pacing::Realtime => "realtime",
-    };
-    let dt = Duration::from_secs_f64(world.dt_s());
-    let start = Instant::now();
-    let mut replies: Vec<Option<VehicleOutput>> = vec![None; n];
-    let mut silent = vec![false; n];
-    let mut rejoining = vec![false; n];
-    let mut last_heard = vec![0u64; n];
-    let dt_ns = dt.as_nanos() as u64;
-    let start_ns = probe.now();
-    let mut prev_tick_ns = 0u64;
     probe.set_phase("running");
-    let end = loop {
-        if shutdown.load(Ordering::Relaxed) {
-            break EndReason::Interrupted;
-        }
-        let tick = world.tick();
-        // Probe: t0 tick start, t1 inputs published, t2 replies in, t3 replies applied.
-        let t0 = probe.now();
-        let (t1, t2, t3);
-        if probe.on() {
-            if tick > 0 {
-                let expected = if opts.pacing == Pacing::Realtime { dt_ns } else { 0 };
-                probe.record_correct(H::Period, t0.saturating_sub(prev_tick_ns), expected);
-            }
-            if opts.pacing == Pacing::Realtime {
-                let due = start_ns + dt_ns * tick;
-                probe.record_lag(t0.saturating_sub(due), dt_ns);
-            }
-            prev_tick_ns = t0;
-        }
-        match opts.pacing {
-            Pacing::Lockstep => {
-                // A restarted vehicle must be connected again before it gets its input.
-                for (i, r) in rejoining.iter_mut().enumerate() {
-                    if *r && world.expects_answer(VehicleId::from_index(i as u16)) {
-                        wait_hello(ports, i, opts.rejoin_timeout, shutdown)?;
-                        *r = false;
-                    }
-                }
-                ports.publish_frame(&mut world)?;
-                for (i, r) in replies.iter_mut().enumerate() {
-                    *r = None;
-                    if world.expects_answer(VehicleId::from_index(i as u16)) {
-                        ports.publish(&mut world, i)?;
-                    }
-                }
-                t1 = probe.now();
-                let deadline = Instant::now() + opts.reply_timeout;
-                let spin_until = Instant::now() + opts.spin;
-                loop {
-                    ports.drain(Some(tick), &mut replies, probe)?;
-                    for (i, (quiet, heard)) in silent.iter_mut().zip(ports.heard.iter_mut()).enumerate() {
-                        if *quiet && *heard {
-                            *quiet = false;
-                            world.record_event(VehicleId::from_index(i as u16), "recovered");
-                        }
-                        *heard = false;
-                    }
-                    let waits_for = |i: usize| {
-                        replies[i].is_none() && !silent[i] && world.expects_answer(VehicleId::from_index(i as u16))
-                    };
-                    if !(0..n).any(waits_for) || shutdown.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    let now = Instant::now();
-                    if now >= deadline {
-                        // Missed deadline: record it and go on without them.
-                        let waiting: Vec<usize> = (0..n).filter(|&i| waits_for(i)).collect();
-                        for &i in &waiting {
-                            silent[i] = true;
-                            world.record_event(VehicleId::from_index(i as u16), "missed_deadline");
-                        }
-                        break;
-                    }
-                    if now < spin_until {
-                        // Poll for the replies a little first (each process has a core).
-                        let sub = &ports.out_sub;
-                        if crate::spin_until(spin_until - now, || sub.has_samples().unwrap_or(true)) {
-                            continue;
-                        }
-                    }
-                    // Wake on a reply, or every 100 ms to look at the shutdown flag.
-                    crate::wait_at_most(
-                        &ports.out_listener,
-                        (deadline - now).min(crate::timeouts::SHUTDOWN_POLL),
-                        |_| {},
-                    )?;
-                }
-                if shutdown.load(Ordering::Relaxed) {
-                    break EndReason::Interrupted;
-                }
-                t2 = probe.now();
-                for (i, r) in replies.iter().enumerate() {
-                    if let Some(out) = r {
-                        world.apply(VehicleId::from_index(i as u16), out);
-                    }
-                }
-                t3 = probe.now();
-            }
-            Pacing::Realtime => {
-                // Publish the state of this tick, then collect replies until the next
-                // tick is due on the wall clock.
-                ports.publish_frame(&mut world)?;
-                for i in 0..n {
-                    if world.expects_answer(VehicleId::from_index(i as u16)) {
-                        ports.publish(&mut world, i)?;
-                    }
-                }
-                t1 = probe.now();
-                let due = start + dt * (tick as u32 + 1);
-                for r in replies.iter_mut() {
-                    *r = None;
-                }
-                loop {
-                    ports.drain(None, &mut replies, probe)?;
-                    let now = Instant::now();
-                    if now >= due || shutdown.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    crate::wait_until(&ports.out_listener, due - now)?;
-                }
-                t2 = probe.now();
-                for (i, r) in replies.iter().enumerate() {
-                    let id = VehicleId::from_index(i as u16);
-                    if let Some(out) = r {
-                        world.apply(id, out);
-                        last_heard[i] = tick;
-                        if silent[i] {
-                            silent[i] = false;
-                            world.record_event(id, "recovered");
-                        }
-                    } else if world.expects_answer(id) && !silent[i] && tick >= last_heard[i] + 2 {
-                        // silent for 2 control periods
-                        silent[i] = true;
-                        world.record_event(id, "silent");
-                    }
-                }
-                t3 = probe.now();
-            }
-        }
-        let end = world.advance();
-        let t4 = probe.now();
-        let actions = world.take_actions();
-        for (id, a) in &actions {
-            if *a == Action::Restart {
-                rejoining[id.index() as usize] = true;
-                ports.hello[id.index() as usize] = false;
-                last_heard[id.index() as usize] = world.tick();
-            }
-        }
-        if !actions.is_empty() {
-            obs.actions(&actions);
-        }
-        rows.clear();
-        world.trajectory_rows(&mut rows);
-        if !rows.is_empty() {
-            obs.rows(&rows)?;
-        }
-        obs.tick(&world);
-        if probe.on() {
-            let t5 = probe.now();
-            probe.record(H::Radio, (t1 - t0) + (t3 - t2));
-            probe.record(H::WaitVehicles, t2 - t1);
-            probe.record(H::Physics, t4 - t3);
-            probe.record(H::Compute, (t5 - t0) - (t2 - t1));
-            probe.span("tick", t0, t5);
-            probe.span("radio", t0, t1);
-            probe.span("wait", t1, t2);
-            probe.span("radio", t2, t3);
-            probe.span("physics", t3, t4);
-            probe.step_done(t0, t5, world.t_s());
-        }
-        if let Some(e) = end {
-            break e;
-        }
-    };
-    // The caller stops the vehicles ([`WorldPorts::stop_all`]) once the results are safe.
-    Ok(world.metrics(mode, end))
+    let mut t = IoxTransport::new(ports, opts, shutdown, probe, s.time.dt_s());
+    stepper::run(s, &mut t, shutdown, obs).map_err(|e| match e {
+        StepError::Transport(e) => e,
+        StepError::Io(e) => IpcError::Io(e),
+    })
 }

@@ -1,0 +1,231 @@
+//! The seam between a vehicle and the world, the one vocabulary every process of a run
+//! shares: what a vehicle receives each control step ([`VehicleInput`]: its own sensed
+//! state, the radio messages delivered to it, sim time), what it answers
+//! ([`VehicleOutput`]: its actuator command, the messages it sends), the radio message as
+//! the world stores it once for all recipients ([`Message`]) and a recipient's reference to
+//! it ([`InboxRef`]), and the controller interface ([`Controller`]) with the thesis's two
+//! onboard controllers ([`Vehicle`]).
+//!
+//! It sits low in the crate graph (above the pure models and the scenario, below the wire
+//! types and the world), so that a vehicle process links none of the world's physics,
+//! radio medium or result writing. The world's stepper, its in-process transport and the
+//! vehicle process all call [`Controller::step`] on the same inputs, which is what makes a
+//! lockstep run bit-for-bit the same in one process and as many.
+
+use swarm_model::agent::{UavAgent, UgvAgent};
+use swarm_model::planning::PlanError;
+use swarm_model::quadrotor::QuadState;
+use swarm_model::radio::{Delivery, Payload};
+use swarm_model::unicycle::{UgvCommand, UgvState};
+use swarm_model::{Vector2, Vector3, VehicleId};
+use swarm_scenario::Scenario;
+
+/// A vehicle's own state, as its sensors give it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum OwnState {
+    Uav(QuadState),
+    Ugv(UgvState),
+}
+
+/// A vehicle's actuator command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Rotor speeds (rad/s), (2.22).
+    Uav([f64; 4]),
+    /// (u1, u2), (2.1).
+    Ugv(UgvCommand),
+}
+
+/// Everything one vehicle gets for one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleInput {
+    pub tick: u64,
+    pub t_s: f64,
+    pub own: OwnState,
+    pub inbox: Vec<Delivery>,
+}
+
+/// Everything one vehicle answers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleOutput {
+    pub command: Command,
+    pub outbox: Vec<Payload>,
+}
+
+/// An onboard controller.
+#[derive(Debug, Clone)]
+pub enum Vehicle {
+    Uav(Box<UavAgent>),
+    Ugv(Box<UgvAgent>),
+    /// Answers every input at once with a zero command and no messages (benchmarks of
+    /// the IPC and the world alone).
+    Trivial,
+}
+
+impl Vehicle {
+    /// Builds the onboard controller of `id` from the scenario (the UAV plans its path here).
+    pub fn build(s: &Scenario, id: VehicleId) -> Result<Self, PlanError> {
+        Self::rejoin(s, id, 0.0, None)
+    }
+
+    /// Builds the controller of a vehicle (re)starting at `t0_s` from its body's current
+    /// state `own` (a restarted process): the UAV plans from where it is; a UGV starts its
+    /// reference robot at its own pose on its first step anyway.
+    pub fn rejoin(s: &Scenario, id: VehicleId, t0_s: f64, own: Option<OwnState>) -> Result<Self, PlanError> {
+        let target = Vector2::new(s.target.x_m, s.target.y_m);
+        match id {
+            VehicleId::Uav => {
+                let st = match own {
+                    Some(OwnState::Uav(q)) => [q.pos.x, q.pos.y, q.pos.z],
+                    _ => s.uav.start_m,
+                };
+                let agent = UavAgent::new(
+                    s.uav.agent,
+                    s.uav.body,
+                    Vector3::new(st[0], st[1], st[2]),
+                    target,
+                    &s.obstacles,
+                    (
+                        Vector2::new(s.arena.min_m[0], s.arena.min_m[1]),
+                        Vector2::new(s.arena.max_m[0], s.arena.max_m[1]),
+                    ),
+                    stream_seed(s.seed, "uav/prm"),
+                    t0_s,
+                )?;
+                Ok(Vehicle::Uav(Box::new(agent)))
+            }
+            VehicleId::Ugv(_) => Ok(Vehicle::Ugv(Box::new(UgvAgent::new(
+                id.index(),
+                s.model,
+                s.target.d_t_m,
+                s.ugv.agent,
+                s.ugv.body,
+                s.obstacles.clone(),
+            )))),
+        }
+    }
+
+    /// One control step.
+    pub fn step(&mut self, dt_s: f64, input: &VehicleInput) -> VehicleOutput {
+        let mut outbox = Vec::new();
+        let command = match (self, input.own) {
+            (Vehicle::Uav(a), OwnState::Uav(s)) => Command::Uav(a.step(input.t_s, dt_s, &s, &input.inbox, &mut outbox)),
+            (Vehicle::Ugv(a), OwnState::Ugv(s)) => {
+                Command::Ugv(a.step(input.t_s, dt_s, &s, &input.inbox, &mut outbox).cmd)
+            }
+            // A state of the wrong kind is a wiring bug; answer with a safe command.
+            (Vehicle::Uav(_), _) => Command::Uav([0.0; 4]),
+            (Vehicle::Ugv(_), _) | (Vehicle::Trivial, OwnState::Ugv(_)) => Command::Ugv(UgvCommand::STOP),
+            (Vehicle::Trivial, OwnState::Uav(_)) => Command::Uav([0.0; 4]),
+        };
+        VehicleOutput { command, outbox }
+    }
+}
+
+/// A posted radio message: its content, stored once for all its recipients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Message {
+    /// Dense vehicle index of the sender.
+    pub sender: u16,
+    pub sent_s: f64,
+    pub payload: Payload,
+}
+
+/// A reference to one message of a tick's frame, as a vehicle's inbox holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InboxRef {
+    /// Index into the tick's frame.
+    pub frame_index: u32,
+    /// When this copy arrived (the recipient's own delay).
+    pub delivered_s: f64,
+}
+
+/// How many messages a vehicle's receive queue holds per control step (the size of the
+/// inbox slice on the wire, and of a vehicle's outbox, too).
+pub fn inbox_capacity(n_vehicles: usize) -> usize {
+    4 * n_vehicles + 16
+}
+
+/// An inbox reference that points outside its tick's frame (the frame was lost or the
+/// reference is corrupt): the message it stands for is not delivered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("inbox reference {frame_index} points outside a frame of {frame_len} messages")]
+pub struct Unresolved {
+    pub frame_index: u32,
+    pub frame_len: usize,
+}
+
+/// Resolves an inbox of references against its tick's frame into deliveries (appended to
+/// `out`, in inbox order). `lookup(i)` gives message `i` of the frame. This is the one
+/// implementation every side uses (the world's in-process transport and the vehicle
+/// process). References that resolve to nothing are skipped and counted: the result is
+/// the number of them and the first.
+pub fn resolve_inbox<E>(
+    refs: impl IntoIterator<Item = InboxRef>,
+    mut lookup: impl FnMut(u32) -> Option<Result<Message, E>>,
+    out: &mut Vec<Delivery>,
+) -> Result<(), (usize, ResolveError<E>)> {
+    let mut bad = 0usize;
+    let mut first = None;
+    for r in refs {
+        match lookup(r.frame_index) {
+            Some(Ok(m)) => out.push(Delivery {
+                sender: m.sender,
+                sent_s: m.sent_s,
+                delivered_s: r.delivered_s,
+                payload: m.payload,
+            }),
+            Some(Err(e)) => {
+                bad += 1;
+                first.get_or_insert(ResolveError::Decode(e));
+            }
+            None => {
+                bad += 1;
+                first.get_or_insert(ResolveError::Missing(r.frame_index));
+            }
+        }
+    }
+    match first {
+        None => Ok(()),
+        Some(e) => Err((bad, e)),
+    }
+}
+
+/// Why an inbox reference gave no delivery.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ResolveError<E> {
+    /// The frame holds no message at this index.
+    Missing(u32),
+    /// The frame's message does not decode.
+    Decode(E),
+}
+
+/// A 64-bit seed for the stream `name` of a run seeded with `seed` (splitmix64 over an
+/// FNV-1a hash of the name): independent streams, stable across versions.
+pub fn stream_seed(seed: u64, name: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in name.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut z = seed ^ h;
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A vehicle's onboard controller: a function of its own sensed state, the radio messages
+/// it received and sim time (all in [`VehicleInput`]) to its actuator command and the
+/// messages it sends ([`VehicleOutput`]). Its parameters come from the scenario when it is
+/// built. Deterministic controllers keep lockstep runs bit-for-bit reproducible.
+pub trait Controller {
+    /// One control step of `dt_s` seconds.
+    fn step(&mut self, dt_s: f64, input: &VehicleInput) -> VehicleOutput;
+}
+
+impl Controller for Vehicle {
+    fn step(&mut self, dt_s: f64, input: &VehicleInput) -> VehicleOutput {
+        Vehicle::step(self, dt_s, input)
+    }
+}

@@ -1,0 +1,210 @@
+//! The one tick loop of every run. [`run`] drives the world over a [`Transport`]: begin
+//! the tick (the world gathers every input once), hand each vehicle its input and collect
+//! the answers through the transport, apply them in vehicle order, advance, pass the
+//! process faults the world scheduled back to the transport, report. The in-process runner
+//! ([`InProcess`]: the controllers called directly) and the world process (the iceoryx2
+//! transport of `swarm-ipc-world`) are this loop with a different transport, so a lockstep
+//! run is bit-for-bit the same both ways.
+
+use crate::faults::Action;
+use crate::world::{EndReason, Metrics, Tick, TrajectoryRow, World};
+use std::sync::atomic::{AtomicBool, Ordering};
+use swarm_model::planning::PlanError;
+use swarm_model::VehicleId;
+use swarm_scenario::Scenario;
+use swarm_seam::{Controller, Vehicle, VehicleOutput};
+
+/// Whether a tick's exchange went through or the run was interrupted meanwhile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Go,
+    Interrupted,
+}
+
+/// How the stepper reaches the vehicles.
+pub trait Transport {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// The run's mode as metrics.json names it (`in-process`, `lockstep`, `realtime`).
+    fn mode(&self) -> &'static str;
+    /// Hands every vehicle that is up ([`Tick::expects_answer`]) its input of this tick
+    /// and collects the answers: `answers[i]` is vehicle `i`'s, None when it gave none
+    /// (it was reset to None by the stepper).
+    fn exchange(&mut self, tick: &mut Tick<'_>, answers: &mut [Option<VehicleOutput>]) -> Result<Flow, Self::Error>;
+    /// The process faults the world scheduled while it advanced (kill, freeze, restart…).
+    fn faults(&mut self, world: &World, actions: &[(VehicleId, Action)]) -> Result<(), Self::Error>;
+    /// The answers are applied (profiling).
+    fn applied(&mut self) {}
+    /// The world has advanced (profiling).
+    fn advanced(&mut self) {}
+    /// The tick is reported (profiling).
+    fn tick_done(&mut self, _world: &World) {}
+}
+
+/// Receives what a run produces as it goes, so a crash loses nothing finished.
+pub trait Observer {
+    /// Trajectory rows of one sampling tick.
+    fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()>;
+    /// Called after every tick (progress bars).
+    fn tick(&mut self, _world: &World) {}
+    /// Process faults the world scheduled this tick (the supervisor acts on them).
+    fn actions(&mut self, _actions: &[(VehicleId, Action)]) {}
+}
+
+/// Discards everything.
+pub struct NullObserver;
+impl Observer for NullObserver {
+    fn rows(&mut self, _rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Collects the rows in memory (tests).
+#[derive(Default)]
+pub struct Collect(pub Vec<TrajectoryRow>);
+impl Observer for Collect {
+    fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        self.0.extend_from_slice(rows);
+        Ok(())
+    }
+}
+
+/// Why a run stopped before its end.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError<E: std::error::Error + 'static> {
+    #[error(transparent)]
+    Transport(E),
+    #[error("writing results: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Runs `s` to its end over `transport`; returns its metrics (also on an interruption).
+pub fn run<T: Transport>(
+    s: &Scenario,
+    transport: &mut T,
+    shutdown: &AtomicBool,
+    obs: &mut dyn Observer,
+) -> Result<Metrics, StepError<T::Error>> {
+    let mut world = World::new(s);
+    let mut rows = Vec::new();
+    world.trajectory_rows(&mut rows);
+    obs.rows(&rows)?;
+    let mut answers: Vec<Option<VehicleOutput>> = vec![None; world.n_vehicles()];
+    let end = loop {
+        if shutdown.load(Ordering::Relaxed) {
+            break EndReason::Interrupted;
+        }
+        let mut tick = world.begin_tick();
+        answers.iter_mut().for_each(|a| *a = None);
+        if transport.exchange(&mut tick, &mut answers).map_err(StepError::Transport)? == Flow::Interrupted {
+            break EndReason::Interrupted;
+        }
+        let applied = tick.apply(&answers);
+        transport.applied();
+        let end = applied.advance();
+        transport.advanced();
+        let actions = world.take_actions();
+        if !actions.is_empty() {
+            transport.faults(&world, &actions).map_err(StepError::Transport)?;
+            obs.actions(&actions);
+        }
+        rows.clear();
+        world.trajectory_rows(&mut rows);
+        if !rows.is_empty() {
+            obs.rows(&rows)?;
+        }
+        obs.tick(&world);
+        transport.tick_done(&world);
+        if let Some(e) = end {
+            break e;
+        }
+    };
+    Ok(world.metrics(transport.mode(), end))
+}
+
+/// A controller that cannot be built.
+#[derive(Debug, thiserror::Error)]
+#[error("{vehicle}: cannot plan its path: {source}")]
+pub struct BuildError {
+    pub vehicle: String,
+    #[source]
+    pub source: PlanError,
+}
+
+/// The in-process transport: every vehicle's controller is called directly, in vehicle
+/// order. A restarted vehicle's controller is rebuilt from its first input after the
+/// restart (what its sensors say, as a restarted process sees it).
+pub struct InProcess {
+    s: Scenario,
+    vehicles: Vec<Option<Vehicle>>,
+}
+
+impl InProcess {
+    /// Builds every onboard controller of `s`.
+    pub fn new(s: &Scenario) -> Result<Self, BuildError> {
+        let vehicles = (0..=s.ugvs.len() as u16)
+            .map(|i| {
+                let id = VehicleId::from_index(i);
+                Vehicle::build(s, id)
+                    .map(Some)
+                    .map_err(|source| BuildError { vehicle: id.name(), source })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { s: s.clone(), vehicles })
+    }
+}
+
+impl Transport for InProcess {
+    type Error = BuildError;
+    fn mode(&self) -> &'static str {
+        "in-process"
+    }
+    fn exchange(&mut self, tick: &mut Tick<'_>, answers: &mut [Option<VehicleOutput>]) -> Result<Flow, BuildError> {
+        let dt = self.s.time.dt_s();
+        for (i, (v, a)) in self.vehicles.iter_mut().zip(answers.iter_mut()).enumerate() {
+            let id = VehicleId::from_index(i as u16);
+            let Some(input) = tick.input(id) else {
+                continue;
+            };
+            if v.is_none() {
+                // (as a rejoining vehicle process does on its first input)
+                let built = Vehicle::rejoin(&self.s, id, input.t_s, Some(input.own))
+                    .map_err(|source| BuildError { vehicle: id.name(), source })?;
+                *v = Some(built);
+            }
+            if let Some(v) = v {
+                *a = Some(Controller::step(v, dt, &input));
+            }
+        }
+        Ok(Flow::Go)
+    }
+    fn faults(&mut self, _world: &World, actions: &[(VehicleId, Action)]) -> Result<(), BuildError> {
+        // In one process only a restart needs doing: a fresh controller, built on its
+        // first input.
+        for (id, a) in actions {
+            if *a == Action::Restart {
+                if let Some(v) = self.vehicles.get_mut(id.index() as usize) {
+                    *v = None;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs a scenario to its end in this process.
+pub fn run_in_process(s: &Scenario, shutdown: &AtomicBool, obs: &mut dyn Observer) -> Result<Metrics, RunError> {
+    let mut t = InProcess::new(s)?;
+    run(s, &mut t, shutdown, obs).map_err(|e| match e {
+        StepError::Transport(b) => RunError::Build(b),
+        StepError::Io(e) => RunError::Io(e),
+    })
+}
+
+/// Why an in-process run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Build(#[from] BuildError),
+    #[error("writing results: {0}")]
+    Io(#[from] std::io::Error),
+}
