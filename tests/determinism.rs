@@ -72,9 +72,15 @@ fn every_scenario_is_bit_for_bit_the_same_in_process_as_processes_and_as_recorde
         let b = run(&file, true, "in-process-again");
         let c = run(&file, false, "processes");
         assert_eq!(a, b, "{name}: two in-process runs differ");
-        assert_eq!(a.0, c.0, "{name}: state digests differ between in-process and processes");
+        assert_eq!(
+            a.0, c.0,
+            "{name}: state digests differ between in-process and processes"
+        );
         assert_eq!(a.1, c.1, "{name}: metrics differ between in-process and processes");
-        assert!(a.2 == c.2, "{name}: trajectory.csv differs between in-process and processes");
+        assert!(
+            a.2 == c.2,
+            "{name}: trajectory.csv differs between in-process and processes"
+        );
         match want.get(&name) {
             Some(w) if *w == (a.0.clone(), a.1.clone()) => {}
             w => wrong.push(format!("{name}: recorded {w:?}, now ({}, {})", a.0, a.1)),

@@ -11,10 +11,11 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
-use swarm_ipc_world::{Pacing, WorldOptions, WorldPorts};
+use swarm_ipc_world::{WorldOptions, WorldPorts};
 use swarm_model::agent::ModelKind;
 use swarm_model::VehicleId;
 use swarm_scenario::{Scenario, UgvStart};
+use swarm_seam::Mode;
 use swarm_seam::{Command, OwnState, Vehicle, VehicleOutput};
 use swarm_world::stepper::Observer;
 use swarm_world::world::TrajectoryRow;
@@ -142,7 +143,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
     ports.wait_for_vehicles(Duration::from_secs(180), &shutdown)?;
     let startup_s = t0.elapsed().as_secs_f64();
     let opts = WorldOptions {
-        pacing: Pacing::Lockstep,
+        mode: Mode::Lockstep,
         startup_timeout: Duration::from_secs(180),
         reply_timeout: Duration::from_secs(60),
         ..WorldOptions::default()
@@ -154,7 +155,14 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
         hist: Hist::new()?,
         first_recorded: None,
     };
-    let m = swarm_ipc_world::run(s, &mut ports, &opts, &shutdown, &mut timer, &mut swarm_profile::Probe::off())?;
+    let m = swarm_ipc_world::run(
+        s,
+        &mut ports,
+        &opts,
+        &shutdown,
+        &mut timer,
+        &mut swarm_profile::Probe::off(),
+    )?;
     let end = timer.last.unwrap_or_else(Instant::now);
     let recorded = timer.hist.len();
     let wall = timer

@@ -18,8 +18,8 @@ use swarm_ipc::clock::mono_ns;
 use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::Vector2;
-use swarm_wire::{FrameHeader, InHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
 use swarm_seam::OwnState;
+use swarm_wire::{FrameHeader, InHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SwarmLatency {

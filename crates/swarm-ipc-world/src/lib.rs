@@ -13,32 +13,25 @@
 //! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
 //!   sent last (a late command leaves the last one in force), and publishes each tick.
 
-use swarm_ipc::{clock, iox, radio_capacity, service_name, IpcError, FRAME_BUFFER};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_ipc::{clock, iox, radio_capacity, service_name, IpcError, FRAME_BUFFER};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
+use swarm_seam::{Mode, VehicleOutput};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
-use swarm_seam::VehicleOutput;
 use swarm_world::faults::Action;
 use swarm_world::stepper::{self, Flow, Observer, StepError, Transport};
 use swarm_world::{Metrics, Tick, World};
 
-/// How the world paces itself.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Pacing {
-    Lockstep,
-    Realtime,
-}
-
 /// Options of the world loop.
 #[derive(Debug, Clone)]
 pub struct WorldOptions {
-    pub pacing: Pacing,
+    pub mode: Mode,
     /// How long vehicles may take to connect.
     pub startup_timeout: Duration,
     /// Lockstep: how long the world waits for a vehicle's answer before it records a
@@ -55,7 +48,7 @@ pub struct WorldOptions {
 impl Default for WorldOptions {
     fn default() -> Self {
         Self {
-            pacing: Pacing::Lockstep,
+            mode: Mode::Lockstep,
             startup_timeout: swarm_ipc::timeouts::VEHICLES_CONNECT,
             reply_timeout: swarm_ipc::timeouts::REPLY_DEADLINE,
             rejoin_timeout: swarm_ipc::timeouts::REJOIN,
@@ -172,7 +165,6 @@ pub fn create_output(
     let out_listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
     Ok((out_service, out_sub, out_listener))
 }
-
 
 /// The radio frame service (`swarm/radio`, pub/sub) for `n_vehicles` subscribers, with
 /// the world's publisher. Its slices start at two messages per vehicle (one tick's
@@ -551,14 +543,11 @@ impl Transport for IoxTransport<'_> {
     type Error = IpcError;
 
     fn mode(&self) -> &'static str {
-        match self.opts.pacing {
-            Pacing::Lockstep => "lockstep",
-            Pacing::Realtime => "realtime",
-        }
+        self.opts.mode.name()
     }
 
     fn exchange(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
-        let realtime = self.opts.pacing == Pacing::Realtime;
+        let realtime = self.opts.mode == Mode::Realtime;
         let t0 = self.probe.now();
         self.t[0] = t0;
         if self.probe.on() {

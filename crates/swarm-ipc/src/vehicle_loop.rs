@@ -12,11 +12,11 @@ use swarm_model::radio::{Payload, Phase};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
+use swarm_seam::{Mode, Vehicle, VehicleInput};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP};
-use swarm_seam::{Vehicle, VehicleInput};
 
 pub struct VehicleOptions {
-    pub realtime: bool,
+    pub mode: Mode,
     /// How long to retry opening the services before concluding there is no world.
     pub connect_timeout: Duration,
     /// The world's pid: the vehicle exits when it is gone.
@@ -148,7 +148,7 @@ pub fn run_profiled(
         // The listener's timeout counts in kernel ticks (4 ms here); the last few ms before
         // a realtime step are slept instead, with a high-resolution sleep.
         let margin = Duration::from_millis(5);
-        let (wait, sleep) = if opts.realtime {
+        let (wait, sleep) = if opts.mode == Mode::Realtime {
             let until = next_step.saturating_duration_since(Instant::now());
             if until.is_zero() && pending.is_none() {
                 // due, but this period's state has not arrived: block until it does
@@ -221,7 +221,7 @@ pub fn run_profiled(
             if probe.on() {
                 on_receive(probe, issued_ns, &input);
             }
-            if opts.realtime {
+            if opts.mode == Mode::Realtime {
                 pending = Some(match pending.take() {
                     Some(mut p) => {
                         p.inbox.extend(input.inbox);
@@ -245,7 +245,7 @@ pub fn run_profiled(
                 }
             }
         }
-        if opts.realtime && Instant::now() >= next_step {
+        if opts.mode == Mode::Realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
                 let (s0, out) = answer(&mut vehicle, s, id, &input, &publisher, &notifier, probe)?;
                 steps += 1;

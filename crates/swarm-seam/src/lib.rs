@@ -122,6 +122,50 @@ impl Vehicle {
     }
 }
 
+/// How a run is timed: the one representation every crate and process uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Mode {
+    /// The world is the clock: every live vehicle answers each control period before the
+    /// world advances. Bit-for-bit reproducible.
+    #[default]
+    Lockstep,
+    /// The world steps on the wall clock; each vehicle runs its own loop.
+    Realtime,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A mode name that is none.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown mode `{0}` (expected lockstep or realtime)")]
+pub struct UnknownMode(pub String);
+
+impl std::str::FromStr for Mode {
+    type Err = UnknownMode;
+    fn from_str(s: &str) -> Result<Self, UnknownMode> {
+        match s {
+            "lockstep" => Ok(Mode::Lockstep),
+            "realtime" => Ok(Mode::Realtime),
+            _ => Err(UnknownMode(s.to_string())),
+        }
+    }
+}
+
 /// A posted radio message: its content, stored once for all its recipients.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Message {

@@ -18,11 +18,11 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 use swarm_ipc::vehicle_loop::{self, VehicleOptions};
-use swarm_ipc_world::{Pacing, WorldOptions, WorldPorts};
+use swarm_ipc_world::{WorldOptions, WorldPorts};
 use swarm_model::VehicleId;
+use swarm_seam::Vehicle;
 use swarm_world::faults::Action;
 use swarm_world::output::RunDir;
-use swarm_seam::Vehicle;
 use swarm_world::stepper::Observer;
 use swarm_world::world::TrajectoryRow;
 
@@ -320,14 +320,10 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
         signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
     }
     let s = swarm_scenario::load(&args.run_dir.join("scenario.toml")).context("scenario")?;
-    let pacing = match args.mode {
-        Mode::Lockstep => Pacing::Lockstep,
-        Mode::Realtime => Pacing::Realtime,
-    };
     let mut ports = WorldPorts::create(&args.prefix, s.ugvs.len() + 1).context("creating the run's services")?;
     say(WorldLine::Ready);
     let opts = WorldOptions {
-        pacing,
+        mode: args.mode,
         startup_timeout: Duration::from_secs_f64(args.startup_timeout_s),
         spin: Duration::from_micros(args.spin_us),
         ..WorldOptions::default()
@@ -415,7 +411,7 @@ fn run_vehicle(args: &VehicleArgs, probe: &mut swarm_profile::Probe) -> anyhow::
         Some(Vehicle::build(&s, id).context("building the onboard controller")?)
     };
     let opts = VehicleOptions {
-        realtime: args.mode == Mode::Realtime,
+        mode: args.mode,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         world_pid: args.world_pid,
         rejoin: args.rejoin,

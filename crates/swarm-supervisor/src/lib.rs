@@ -2,10 +2,14 @@
 //! swarm (as processes, or in this process) and writes the results and a summary.
 
 pub mod child;
+pub mod cli;
 pub mod procs;
 pub mod progress;
 pub mod rundir;
 pub mod sweep;
+pub mod top;
+
+pub use top::top;
 
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -45,30 +49,7 @@ impl SwarmError {
 
 pub use swarm_ipc::timeouts;
 
-/// How vehicles are timed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// The world is the clock: every live vehicle answers each control period before the
-    /// world advances. Bit-for-bit reproducible.
-    Lockstep,
-    /// The world steps on the wall clock; each vehicle runs its own loop.
-    Realtime,
-}
-
-impl Mode {
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
-        }
-    }
-}
-
-impl std::fmt::Display for Mode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use swarm_seam::Mode;
 
 /// What `swarm run` was asked to do.
 #[derive(Debug, Clone)]
@@ -179,13 +160,13 @@ pub fn run_with(
                 .map_err(SwarmError::Invalid)?;
         }
     }
-    let result = if req.in_process {
+    let ended = if req.in_process {
         run_here(&s, req, shutdown, &mut out, &dir)
     } else {
-        // Processes: the world writes trajectory.csv and metrics.json itself.
         drop(out);
         run_as_processes(&s, req, &instr, spin, shutdown, &dir)
     };
+    let result = ended.and_then(|e| results(&dir, e));
     if let Err(SwarmError::Runtime(e)) = &result {
         let p = dir.join(ERROR_FILE);
         if let Err(w) = swarm_world::output::write_atomic(&p, format!("{e:#}\n").as_bytes()) {
@@ -200,22 +181,35 @@ pub const ERROR_FILE: &str = "error.txt";
 
 type RunOutcome = (Metrics, PathBuf, Option<swarm_profile::report::Profile>);
 
+/// How a run's processes (or its in-process loop) ended: interrupted or not, and the
+/// merged profile when there is one. The results themselves are in the run directory.
+struct Ended {
+    interrupted: bool,
+    profile: Option<swarm_profile::report::Profile>,
+}
+
+/// The in-process run: the stepper over the in-process transport, writing metrics.json
+/// as the world process does.
 fn run_here(
     s: &Scenario,
     req: &RunRequest,
     shutdown: &AtomicBool,
     out: &mut swarm_world::output::RunDir,
     dir: &Path,
-) -> Result<RunOutcome, SwarmError> {
+) -> Result<Ended, SwarmError> {
     let mut bar = progress::Progress::new(s, req.quiet, out);
     let m = swarm_world::run_in_process(s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
     bar.finish();
     out.write_metrics(&m)
         .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
         .map_err(SwarmError::Runtime)?;
-    check_failed(m, dir.to_path_buf()).map(|(m, d)| (m, d, None))
+    Ok(Ended {
+        interrupted: m.end_reason == swarm_world::EndReason::Interrupted,
+        profile: None,
+    })
 }
 
+/// The run as processes: the world process writes trajectory.csv and metrics.json.
 fn run_as_processes(
     s: &Scenario,
     req: &RunRequest,
@@ -223,91 +217,31 @@ fn run_as_processes(
     spin: u64,
     shutdown: &AtomicBool,
     dir: &Path,
-) -> Result<RunOutcome, SwarmError> {
+) -> Result<Ended, SwarmError> {
     let mut sink = swarm_world::stepper::NullObserver;
     let mut bar = progress::Progress::new(s, req.quiet, &mut sink);
     let outcome = procs::run_processes_with(s, dir, req.mode, shutdown, &mut |t| bar.update(t, ""), instr, spin);
     bar.finish();
     let outcome = outcome?;
+    Ok(Ended {
+        interrupted: outcome.interrupted,
+        profile: outcome.profile,
+    })
+}
+
+/// One path for both kinds of run: the results as the run directory holds them.
+fn results(dir: &Path, ended: Ended) -> Result<RunOutcome, SwarmError> {
     let metrics = dir.join("metrics.json");
     let text = std::fs::read_to_string(&metrics)
-        .with_context(|| format!("the world wrote no {}", metrics.display()))
+        .with_context(|| format!("the run wrote no {}", metrics.display()))
         .map_err(SwarmError::Runtime)?;
     let m: Metrics = serde_json::from_str(&text)
         .with_context(|| format!("{} does not parse", metrics.display()))
         .map_err(SwarmError::Runtime)?;
-    if outcome.interrupted {
+    if ended.interrupted {
         return Err(SwarmError::Interrupted(dir.to_path_buf()));
     }
-    check_failed(m, dir.to_path_buf()).map(|(m, d)| (m, d, outcome.profile))
-}
-
-/// `swarm top`: redraws the live status of the run in `dir` (default: the newest run
-/// directory under `runs/` with live files) every `interval` until the run ends (its live
-/// files are gone or every process has exited), or once.
-pub fn top(dir: Option<&Path>, once: bool, interval: std::time::Duration) -> Result<(), SwarmError> {
-    use std::io::{IsTerminal, Write};
-    let dir = match dir {
-        Some(d) => d.to_path_buf(),
-        None => newest_live_run(Path::new("runs")).ok_or_else(|| {
-            SwarmError::Invalid(anyhow::anyhow!(
-                "no run directory under runs/ has live status (start the run with --live or --profile, or name its directory)"
-            ))
-        })?,
-    };
-    let tty = std::io::stdout().is_terminal();
-    let started = std::time::Instant::now();
-    let mut seen = false;
-    loop {
-        let st = swarm_profile::live::read_all(&dir);
-        if st.is_empty() {
-            if seen {
-                println!("the run has ended; its results are in {}", dir.display());
-                return Ok(());
-            }
-            if once || started.elapsed() > std::time::Duration::from_secs(10) {
-                return Err(SwarmError::Invalid(anyhow::anyhow!(
-                    "no live status in {} (is the run going, started with --live or --profile?)",
-                    dir.display()
-                )));
-            }
-        } else {
-            seen = true;
-            let table = swarm_profile::live::render(&dir, &st);
-            if tty && !once {
-                print!("\x1b[2J\x1b[H");
-            }
-            print!("{table}");
-            let _ = std::io::stdout().flush();
-            if once || st.iter().all(|x| x.state == "exited") {
-                return Ok(());
-            }
-        }
-        std::thread::sleep(interval);
-    }
-}
-
-/// The most recently modified directory directly under `runs` that holds a live status file.
-fn newest_live_run(runs: &Path) -> Option<PathBuf> {
-    let has_live = |d: &Path| {
-        std::fs::read_dir(d)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .any(|e| e.file_name().to_string_lossy().starts_with("live-"))
-    };
-    let mut best: Option<(std::time::SystemTime, PathBuf)> = None;
-    for e in std::fs::read_dir(runs).into_iter().flatten().flatten() {
-        let p = e.path();
-        if !p.is_dir() || !has_live(&p) {
-            continue;
-        }
-        let t = e.metadata().and_then(|m| m.modified()).unwrap_or(std::time::UNIX_EPOCH);
-        if best.as_ref().is_none_or(|(bt, _)| t > *bt) {
-            best = Some((t, p));
-        }
-    }
-    best.map(|(_, p)| p)
+    check_failed(m, dir.to_path_buf()).map(|(m, d)| (m, d, ended.profile))
 }
 
 /// A run that ended because of a fault it cannot go on from is a runtime failure (its

@@ -119,15 +119,6 @@ pub struct SweepRequest {
     pub quiet: bool,
 }
 
-/// Timing mode of every run of a sweep.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum SweepMode {
-    #[default]
-    Lockstep,
-    Realtime,
-}
-
 /// One swept parameter as the file gives it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -148,7 +139,7 @@ pub struct SweepFile {
     /// A list of seeds, or a count N meaning 1..=N.
     pub seeds: Value,
     #[serde(default)]
-    pub mode: SweepMode,
+    pub mode: Mode,
     #[serde(default)]
     pub parameters: Vec<Parameter>,
 }
@@ -559,10 +550,7 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
             });
         }
     }
-    let mode = match file.mode {
-        SweepMode::Lockstep => Mode::Lockstep,
-        SweepMode::Realtime => Mode::Realtime,
-    };
+    let mode = file.mode;
     Ok(Plan {
         file,
         sweep_path: sweep_path.to_path_buf(),

@@ -13,8 +13,6 @@
 //! bias, dropout = the last reading repeated); actuator faults change what its command
 //! does (a stuck wheel; a weak or dead UAV motor).
 
-use swarm_seam::stream_seed;
-use swarm_seam::OwnState;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -23,6 +21,8 @@ use swarm_model::unicycle::{self, UgvCommand, UgvParams};
 use swarm_model::VehicleId;
 use swarm_scenario::faults::{Fault, RestartConfig, RestartPolicy, Wheel};
 use swarm_scenario::Scenario;
+use swarm_seam::stream_seed;
+use swarm_seam::OwnState;
 
 /// A vehicle's process status, as the world schedules it.
 #[derive(Debug, Clone, Copy, PartialEq)]

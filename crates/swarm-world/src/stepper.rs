@@ -95,7 +95,11 @@ pub fn run<T: Transport>(
         }
         let mut tick = world.begin_tick();
         answers.iter_mut().for_each(|a| *a = None);
-        if transport.exchange(&mut tick, &mut answers).map_err(StepError::Transport)? == Flow::Interrupted {
+        if transport
+            .exchange(&mut tick, &mut answers)
+            .map_err(StepError::Transport)?
+            == Flow::Interrupted
+        {
             break EndReason::Interrupted;
         }
         let applied = tick.apply(&answers);
@@ -144,9 +148,10 @@ impl InProcess {
         let vehicles = (0..=s.ugvs.len() as u16)
             .map(|i| {
                 let id = VehicleId::from_index(i);
-                Vehicle::build(s, id)
-                    .map(Some)
-                    .map_err(|source| BuildError { vehicle: id.name(), source })
+                Vehicle::build(s, id).map(Some).map_err(|source| BuildError {
+                    vehicle: id.name(),
+                    source,
+                })
             })
             .collect::<Result<_, _>>()?;
         Ok(Self { s: s.clone(), vehicles })
@@ -167,8 +172,10 @@ impl Transport for InProcess {
             };
             if v.is_none() {
                 // (as a rejoining vehicle process does on its first input)
-                let built = Vehicle::rejoin(&self.s, id, input.t_s, Some(input.own))
-                    .map_err(|source| BuildError { vehicle: id.name(), source })?;
+                let built = Vehicle::rejoin(&self.s, id, input.t_s, Some(input.own)).map_err(|source| BuildError {
+                    vehicle: id.name(),
+                    source,
+                })?;
                 *v = Some(built);
             }
             if let Some(v) = v {

@@ -8,7 +8,6 @@
 
 use crate::faults::{Action, EventRecord, Faults, Status};
 use crate::radio::{Due, LinkStats, Radio};
-use swarm_seam::{inbox_capacity, Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use swarm_model::metrics::{self, Formation, UgvTruth};
@@ -17,6 +16,7 @@ use swarm_model::radio::{LinkClass, Payload, Phase};
 use swarm_model::unicycle::{self, UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3, VehicleId};
 use swarm_scenario::Scenario;
+use swarm_seam::{inbox_capacity, Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 
 #[derive(Debug, Clone, Copy)]
 struct UgvBody {
@@ -519,7 +519,13 @@ impl World {
         }
         self.uav_rotors.iter().for_each(|x| put(*x));
         for u in &self.ugvs {
-            for x in [u.state.x_m, u.state.y_m, u.state.heading_rad, u.applied.u1_mps, u.applied.u2_radps] {
+            for x in [
+                u.state.x_m,
+                u.state.y_m,
+                u.state.heading_rad,
+                u.applied.u1_mps,
+                u.applied.u2_radps,
+            ] {
                 put(x);
             }
         }
@@ -732,7 +738,12 @@ impl<'w> Tick<'w> {
     }
     /// Whether vehicle `id` got an input this tick (it is up: alive, not frozen or down).
     pub fn expects_answer(&self, id: VehicleId) -> bool {
-        self.w.inputs.gathered.get(id.index() as usize).copied().unwrap_or(false)
+        self.w
+            .inputs
+            .gathered
+            .get(id.index() as usize)
+            .copied()
+            .unwrap_or(false)
     }
     /// Every message due to some vehicle this tick, once each.
     pub fn frame(&self) -> &[Message] {
@@ -822,7 +833,11 @@ mod tests {
         let mut answers = vec![None; n];
         answers[VehicleId::Ugv(0).index() as usize] = Some(out);
         let applied = w.begin_tick().apply(&answers);
-        assert_eq!(applied.w.radio.messages_in_flight(), 1, "one stored message for all recipients");
+        assert_eq!(
+            applied.w.radio.messages_in_flight(),
+            1,
+            "one stored message for all recipients"
+        );
         applied.advance();
         let tick = w.begin_tick();
         assert_eq!(tick.frame().len(), 1, "written once");
@@ -842,7 +857,6 @@ mod tests {
             assert_eq!(input.inbox[0].sender, VehicleId::Ugv(0).index());
         }
         assert_eq!(refs, n - 2);
-        drop(tick);
         assert_eq!(w.radio.messages_in_flight(), 0, "freed once every copy was taken");
         let m = w.metrics("test", EndReason::Interrupted);
         assert_eq!(

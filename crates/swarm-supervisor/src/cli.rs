@@ -1,0 +1,208 @@
+//! The `swarm` command line: `swarm run`, `swarm sweep`, `swarm top`, and the hidden
+//! `swarm world` / `swarm vehicle NAME` that the supervisor starts its children with.
+//! `bin/swarm.rs` only calls [`main`].
+
+use crate::child::{VehicleArgs, WorldArgs};
+use crate::{Mode, RunRequest, SwarmError};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "swarm",
+    version,
+    about = "Zero-copy multi-process simulator of a UAV guiding a group of ground robots"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one scenario (the embedded kinematic-5 when none is given).
+    Run {
+        /// Scenario file (TOML); see configs/.
+        scenario: Option<PathBuf>,
+        /// Timing mode.
+        #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+        mode: Mode,
+        /// Override the scenario's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Run directory (default: runs/<scenario>-<time>/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run every vehicle inside this process instead of one process each.
+        #[arg(long)]
+        in_process: bool,
+        /// No progress bar or summary.
+        #[arg(long, short)]
+        quiet: bool,
+        /// Every process measures itself (loop timing, compute, waits, IPC latency, radio
+        /// message age, CPU, context switches, memory): writes profile.json and prints a
+        /// table at the end. Implies --live.
+        #[arg(long)]
+        profile: bool,
+        /// Write trace.json, a timeline of every process (Perfetto, chrome://tracing).
+        #[arg(long)]
+        trace: bool,
+        /// Every process writes its live status for `swarm top` every 0.5 s.
+        #[arg(long)]
+        live: bool,
+    },
+    /// Live view of a running run's processes (rate, lag, CPU, phase); the run must be
+    /// started with --live or --profile.
+    Top {
+        /// The run directory (default: the newest one under runs/ with live status).
+        run_dir: Option<PathBuf>,
+        /// Print the table once and exit.
+        #[arg(long)]
+        once: bool,
+        /// Seconds between redraws (0.05 to 60).
+        #[arg(long, default_value_t = 0.5, value_parser = redraw_interval)]
+        interval_s: f64,
+    },
+    /// Run a grid of scenario parameters × seeds, several runs at a time (see
+    /// configs/sweeps/); finished runs in --out are not run again.
+    Sweep {
+        /// Sweep file (TOML); see configs/sweeps/.
+        sweep: PathBuf,
+        /// Output directory (default: runs/sweeps/<name>/); rerun on the same one to resume.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at a time (default: the number of cores).
+        #[arg(long, short, value_parser = clap::value_parser!(u32).range(1..))]
+        jobs: Option<u32>,
+        /// No progress bar or summary table.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// The world process of a run (started by `swarm run`).
+    #[command(hide = true)]
+    World(WorldArgs),
+    /// One vehicle process of a run (started by `swarm run`).
+    #[command(hide = true)]
+    Vehicle(VehicleArgs),
+}
+
+fn redraw_interval(v: &str) -> Result<f64, String> {
+    match v.trim().parse::<f64>() {
+        Ok(s) if (0.05..=60.0).contains(&s) => Ok(s),
+        _ => Err(format!("`{v}`: expected seconds between redraws, 0.05 to 60")),
+    }
+}
+
+/// Parses the command line and runs what it asks; returns the exit status.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            scenario,
+            mode,
+            seed,
+            out,
+            in_process,
+            quiet,
+            profile,
+            trace,
+            live,
+        } => {
+            let shutdown = shutdown_flag();
+            let req = RunRequest {
+                scenario,
+                mode,
+                seed,
+                out,
+                in_process,
+                quiet,
+                parallel_runs: 1,
+            };
+            let instr = crate::Instrument { profile, trace, live };
+            match crate::run_with(&req, &instr, &shutdown) {
+                Ok((m, dir, prof)) => {
+                    if !quiet {
+                        print!("{}", crate::summary(&m, &dir));
+                        if let Some(p) = prof {
+                            print!("{}", swarm_profile::report::table(&p));
+                        }
+                    }
+                    crate::EXIT_OK
+                }
+                Err(e) => report(&e),
+            }
+        }
+        Command::Top {
+            run_dir,
+            once,
+            interval_s,
+        } => {
+            let every = std::time::Duration::from_secs_f64(interval_s);
+            match crate::top(run_dir.as_deref(), once, every) {
+                Ok(()) => crate::EXIT_OK,
+                Err(e) => report(&e),
+            }
+        }
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            quiet,
+        } => {
+            let shutdown = shutdown_flag();
+            let req = crate::sweep::SweepRequest {
+                sweep,
+                out,
+                jobs: jobs.map(|j| j as usize),
+                quiet,
+            };
+            match crate::sweep::run(&req, &shutdown) {
+                Ok(o) => {
+                    if !quiet {
+                        print!("{}", o.summary_md);
+                    }
+                    print!("{}", o.report());
+                    if o.failed > 0 {
+                        eprintln!(
+                            "swarm: run failed: {} of {} runs failed (see error.txt in their run directories)",
+                            o.failed, o.total
+                        );
+                        crate::EXIT_RUNTIME
+                    } else {
+                        crate::EXIT_OK
+                    }
+                }
+                Err(e) => {
+                    eprintln!("swarm: {}: {e}", e.kind());
+                    e.exit_code()
+                }
+            }
+        }
+        Command::World(args) => crate::child::world_main(&args),
+        Command::Vehicle(args) => crate::child::vehicle_main(&args),
+    }
+}
+
+/// SIGINT/SIGTERM set the returned flag (the run stops cleanly and keeps its results).
+fn shutdown_flag() -> Arc<AtomicBool> {
+    let shutdown = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
+            eprintln!("swarm: cannot install signal handler: {e}");
+            std::process::exit(crate::EXIT_RUNTIME);
+        }
+    }
+    shutdown
+}
+
+fn report(e: &SwarmError) -> i32 {
+    let kind = match e {
+        SwarmError::Invalid(_) => "invalid input",
+        SwarmError::Runtime(_) => "run failed",
+        SwarmError::Interrupted(_) => "stopped",
+    };
+    eprintln!("swarm: {kind}: {e:#}");
+    e.exit_code()
+}
