@@ -18,7 +18,7 @@ use swarm_scenario::{Scenario, UgvStart};
 use swarm_seam::Mode;
 use swarm_seam::{Command, OwnState, Vehicle, VehicleOutput};
 use swarm_world::stepper::Observer;
-use swarm_world::world::TrajectoryRow;
+use swarm_world::TrajectoryRow;
 use swarm_world::World;
 
 /// A lockstep scenario with `n` vehicle processes (the UAV and n − 1 UGVs) that runs

@@ -40,6 +40,16 @@ pub enum ModelKind {
     Dynamic,
 }
 
+impl ModelKind {
+    /// The name scenario files and results use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Kinematic => "kinematic",
+            ModelKind::Dynamic => "dynamic",
+        }
+    }
+}
+
 /// Parameters of the UGV onboard controller.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -37,6 +37,18 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// The name trajectory.csv uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Waiting => "waiting",
+            Phase::Approach => "approach",
+            Phase::Surround => "surround",
+            Phase::ToSlot => "toslot",
+            Phase::Parked => "parked",
+            Phase::Halted => "halted",
+        }
+    }
+
     /// The phase numbered `v` (as `phase as u8` numbers them), if there is one.
     pub fn from_u8(v: u8) -> Option<Phase> {
         Some(match v {

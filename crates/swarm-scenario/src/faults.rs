@@ -206,59 +206,152 @@ impl Default for RestartConfig {
     }
 }
 
-/// Checks the faults against a scenario with `n_ugvs` UGVs; the error is (field, message).
-pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize) -> Result<(), (String, String)> {
+/// A field of the faults or the restart policy that is invalid, and why (the limit in
+/// the message).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FieldError {
+    pub field: String,
+    pub message: String,
+}
+
+/// Largest sensor bias (m) a fault may add.
+pub const MAX_BIAS_M: f64 = 100.0;
+/// Largest position noise sigma (m).
+pub const MAX_SIGMA_M: f64 = 10.0;
+/// Largest wheel speed (m/s) a stuck wheel may turn at.
+pub const MAX_STUCK_SPEED_MPS: f64 = 10.0;
+/// Most restarts a policy may allow.
+pub const MAX_RESTARTS: u32 = 1000;
+
+/// `v` lies in [lo, hi] (both finite).
+fn within(field: String, v: f64, lo: f64, hi: f64, what: &str) -> Result<(), FieldError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(FieldError {
+            field,
+            message: format!("must be {what} in [{lo}, {hi}], got {v}"),
+        })
+    }
+}
+
+/// A fault's duration: positive, finite or the default "to the end of the run" (inf).
+fn duration(field: String, v: f64) -> Result<(), FieldError> {
+    if v > 0.0 && !v.is_nan() {
+        Ok(())
+    } else {
+        Err(FieldError {
+            field,
+            message: format!("must be a positive time (s), or left out for \"to the end of the run\", got {v}"),
+        })
+    }
+}
+
+/// Checks the faults against a scenario with `n_ugvs` UGVs and a time limit of
+/// `time_limit_s`: every number finite and in range (the limit in the message), every
+/// vehicle one of the scenario's, every fault scheduled before the time limit.
+pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_limit_s: f64) -> Result<(), FieldError> {
+    let pi = std::f64::consts::PI;
     for (i, f) in faults.iter().enumerate() {
         let field = |k: &str| format!("faults[{i}].{k}");
+        let err = |k: &str, message: String| FieldError {
+            field: field(k),
+            message,
+        };
         let id = VehicleId::parse(f.vehicle()).filter(|id| match id {
             VehicleId::Uav => true,
             VehicleId::Ugv(k) => (*k as usize) < n_ugvs,
         });
         let Some(id) = id else {
-            return Err((
-                field("vehicle"),
-                format!("no vehicle `{}` in this scenario", f.vehicle()),
-            ));
+            return Err(err("vehicle", format!("no vehicle `{}` in this scenario", f.vehicle())));
         };
-        if !(f.at_s().is_finite() && f.at_s() >= 0.0) {
-            return Err((field("at_s"), format!("must be a time ≥ 0, got {}", f.at_s())));
+        if !(f.at_s().is_finite() && f.at_s() >= 0.0 && f.at_s() < time_limit_s) {
+            return Err(err(
+                "at_s",
+                format!(
+                    "must be a time ≥ 0 and before time.time_limit_s = {time_limit_s} s (a later fault would never be applied), got {}",
+                    f.at_s()
+                ),
+            ));
         }
         match f {
-            Fault::Freeze { duration_s, .. } if !(duration_s.is_finite() && *duration_s > 0.0) => {
-                return Err((
-                    field("duration_s"),
-                    format!("must be a positive time, got {duration_s}"),
-                ));
+            Fault::Kill { .. } | Fault::Crash { .. } => {}
+            Fault::Freeze { duration_s, .. } => within(field("duration_s"), *duration_s, f64::MIN_POSITIVE, 1e6, "a time (s)")?,
+            Fault::SensorNoise {
+                duration_s,
+                sigma_m,
+                sigma_rad,
+                ..
+            } => {
+                duration(field("duration_s"), *duration_s)?;
+                within(field("sigma_m"), *sigma_m, 0.0, MAX_SIGMA_M, "a noise sigma (m)")?;
+                within(field("sigma_rad"), *sigma_rad, 0.0, pi, "a noise sigma (rad)")?;
             }
-            Fault::SensorNoise { duration_s, .. }
-            | Fault::SensorBias { duration_s, .. }
-            | Fault::SensorDropout { duration_s, .. }
-            | Fault::StuckWheel { duration_s, .. }
-            | Fault::Motor { duration_s, .. }
-                if duration_s.is_nan() || *duration_s <= 0.0 =>
-            {
-                return Err((field("duration_s"), format!("must be positive, got {duration_s}")));
+            Fault::SensorBias {
+                duration_s,
+                x_m,
+                y_m,
+                heading_rad,
+                ..
+            } => {
+                duration(field("duration_s"), *duration_s)?;
+                within(field("x_m"), *x_m, -MAX_BIAS_M, MAX_BIAS_M, "a bias (m)")?;
+                within(field("y_m"), *y_m, -MAX_BIAS_M, MAX_BIAS_M, "a bias (m)")?;
+                within(field("heading_rad"), *heading_rad, -pi, pi, "a bias (rad)")?;
             }
-            Fault::SensorNoise { sigma_m, sigma_rad, .. } if *sigma_m < 0.0 || *sigma_rad < 0.0 => {
-                return Err((field("sigma_m"), "noise sigmas must be ≥ 0".into()));
+            Fault::SensorDropout { duration_s, .. } => duration(field("duration_s"), *duration_s)?,
+            Fault::StuckWheel {
+                duration_s, speed_mps, ..
+            } => {
+                if id == VehicleId::Uav {
+                    return Err(err("vehicle", "a stuck wheel needs a UGV".into()));
+                }
+                duration(field("duration_s"), *duration_s)?;
+                within(
+                    field("speed_mps"),
+                    *speed_mps,
+                    -MAX_STUCK_SPEED_MPS,
+                    MAX_STUCK_SPEED_MPS,
+                    "a wheel speed (m/s)",
+                )?;
             }
-            Fault::StuckWheel { .. } if id == VehicleId::Uav => {
-                return Err((field("vehicle"), "a stuck wheel needs a UGV".into()));
+            Fault::Motor {
+                duration_s,
+                motor,
+                efficiency,
+                ..
+            } => {
+                if id != VehicleId::Uav {
+                    return Err(err("vehicle", "a motor fault needs the UAV (uav-0)".into()));
+                }
+                duration(field("duration_s"), *duration_s)?;
+                if !(1..=4).contains(motor) {
+                    return Err(err("motor", format!("the UAV has motors 1..4, got {motor}")));
+                }
+                within(field("efficiency"), *efficiency, 0.0, 1.0, "an efficiency")?;
             }
-            Fault::Motor { .. } if id != VehicleId::Uav => {
-                return Err((field("vehicle"), "a motor fault needs the UAV (uav-0)".into()));
-            }
-            Fault::Motor { motor, .. } if !(1..=4).contains(motor) => {
-                return Err((field("motor"), format!("the UAV has motors 1..4, got {motor}")));
-            }
-            Fault::Motor { efficiency, .. } if !(0.0..=1.0).contains(efficiency) => {
-                return Err((field("efficiency"), format!("must be in [0, 1], got {efficiency}")));
-            }
-            _ => {}
         }
     }
-    if restart.policy == RestartPolicy::OnFailure && !(restart.window_s > 0.0 && restart.backoff_s >= 0.0) {
-        return Err(("restart".into(), "window_s must be > 0 and backoff_s ≥ 0".into()));
+    within(
+        "restart.window_s".into(),
+        restart.window_s,
+        f64::MIN_POSITIVE,
+        1e6,
+        "a time (s)",
+    )?;
+    within(
+        "restart.backoff_s".into(),
+        restart.backoff_s,
+        0.0,
+        time_limit_s,
+        "a time (s) within the time limit",
+    )?;
+    if restart.max_restarts > MAX_RESTARTS {
+        return Err(FieldError {
+            field: "restart.max_restarts".into(),
+            message: format!("must be at most {MAX_RESTARTS}, got {}", restart.max_restarts),
+        });
     }
     Ok(())
 }

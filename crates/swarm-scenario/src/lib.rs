@@ -378,8 +378,8 @@ impl Scenario {
                 }
             }
         }
-        if let Err((field, message)) = faults::validate(&self.faults, &self.restart, self.ugvs.len()) {
-            return Err(bad(&field, message));
+        if let Err(e) = faults::validate(&self.faults, &self.restart, self.ugvs.len(), t.time_limit_s) {
+            return Err(bad(&e.field, e.message));
         }
         if t.hold_s >= t.time_limit_s {
             return Err(bad("time.hold_s", "must be shorter than time.time_limit_s".into()));

@@ -24,7 +24,7 @@ use swarm_seam::Vehicle;
 use swarm_world::faults::Action;
 use swarm_world::output::RunDir;
 use swarm_world::stepper::Observer;
-use swarm_world::world::TrajectoryRow;
+use swarm_world::TrajectoryRow;
 
 /// The hidden subcommand that runs the world process.
 pub const WORLD_SUBCOMMAND: &str = "world";

@@ -5,7 +5,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::time::{Duration, Instant};
 use swarm_scenario::Scenario;
 use swarm_world::stepper::Observer;
-use swarm_world::world::TrajectoryRow;
+use swarm_world::TrajectoryRow;
 use swarm_world::World;
 
 pub struct Progress<'a> {

@@ -6,10 +6,13 @@
 //! seam (inputs, answers, controllers) is `swarm-seam`, below this crate.
 
 pub mod faults;
+pub mod metrics;
 pub mod output;
 pub mod radio;
 pub mod stepper;
 pub mod world;
 
+pub use metrics::{EndReason, Metrics};
+pub use output::TrajectoryRow;
 pub use stepper::{run_in_process, Observer, RunError, Transport};
-pub use world::{Applied, EndReason, Metrics, Tick, World};
+pub use world::{Applied, Tick, World};

@@ -1,11 +1,13 @@
 //! The run directory: the resolved scenario, `trajectory.csv` (streamed, flushed as it
 //! goes) and `metrics.json` (written atomically at the end: never half-written).
 
+use crate::metrics::Metrics;
 use crate::stepper::Observer;
-use crate::world::{Metrics, TrajectoryRow, TRAJECTORY_HEADER};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use swarm_model::radio::Phase;
+use swarm_model::{Vector3, VehicleId};
 use swarm_scenario::Scenario;
 
 /// Writes `contents` to `path` through a temporary file and a rename.
@@ -71,5 +73,39 @@ impl Observer for RunDir {
             writeln!(self.trajectory, "{}", r.to_csv())?;
         }
         Ok(())
+    }
+}
+
+/// What one vehicle looks like in trajectory.csv.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryRow {
+    pub t_s: f64,
+    pub id: VehicleId,
+    pub pos: Vector3<f64>,
+    pub heading_rad: f64,
+    pub speed_mps: f64,
+    pub turn_radps: f64,
+    pub phase: Option<Phase>,
+    pub alive: bool,
+}
+
+pub const TRAJECTORY_HEADER: &str = "time_s,vehicle,x_m,y_m,z_m,heading_rad,speed_mps,turn_radps,phase,alive";
+
+impl TrajectoryRow {
+    pub fn to_csv(&self) -> String {
+        let phase = self.phase.map(|p| p.name().to_string()).unwrap_or_else(|| "-".into());
+        format!(
+            "{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
+            self.t_s,
+            self.id,
+            self.pos.x,
+            self.pos.y,
+            self.pos.z,
+            self.heading_rad,
+            self.speed_mps,
+            self.turn_radps,
+            phase,
+            u8::from(self.alive)
+        )
     }
 }

@@ -7,7 +7,9 @@
 //! run is bit-for-bit the same both ways.
 
 use crate::faults::Action;
-use crate::world::{EndReason, Metrics, Tick, TrajectoryRow, World};
+use crate::metrics::{EndReason, Metrics};
+use crate::output::TrajectoryRow;
+use crate::world::{Tick, World};
 use std::sync::atomic::{AtomicBool, Ordering};
 use swarm_model::planning::PlanError;
 use swarm_model::VehicleId;

@@ -6,9 +6,10 @@
 //! [`World::apply`] (in vehicle-index order), then [`World::advance`] integrates one
 //! control period.
 
-use crate::faults::{Action, EventRecord, Faults, Status};
-use crate::radio::{Due, LinkStats, Radio};
-use serde::Serialize;
+use crate::faults::{Action, Faults, Status};
+use crate::metrics::{EndReason, FrameStats, Metrics};
+use crate::output::TrajectoryRow;
+use crate::radio::{Due, Radio};
 use std::collections::BTreeMap;
 use swarm_model::metrics::{self, Formation, UgvTruth};
 use swarm_model::quadrotor::{self, QuadState};
@@ -26,124 +27,6 @@ struct UgvBody {
     applied: UgvCommand,
     alive: bool,
     phase: Phase,
-}
-
-/// Why a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EndReason {
-    /// The formation held for `hold_s`.
-    Formation,
-    TimeLimit,
-    /// Stopped from outside (signal).
-    Interrupted,
-    /// A fault the run cannot go on from (a restart limit exceeded): see `failure`.
-    Failed,
-}
-
-/// The outcome figures of SPEC "Success".
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
-pub struct Metrics {
-    pub scenario: String,
-    pub model: String,
-    pub seed: u64,
-    pub mode: String,
-    pub success: bool,
-    pub end_reason: EndReason,
-    pub sim_time_s: f64,
-    pub ticks: u64,
-    pub time_to_formation_s: Option<f64>,
-    pub n_ugvs: usize,
-    pub n_ugvs_alive: usize,
-    pub radius_error_max_m: f64,
-    pub spacing_error_max_deg: f64,
-    pub heading_error_max_deg: f64,
-    pub uav_hover_error_m: f64,
-    pub uav_speed_mps: f64,
-    pub all_parked: bool,
-    /// Smallest surface-to-surface gap seen between two bodies (or a body and an obstacle);
-    /// `null` in JSON (infinite) when there is no pair (one UGV, no obstacle).
-    #[serde(deserialize_with = "null_is_infinite")]
-    pub min_separation_m: f64,
-    /// Number of contacts that began (a pair of bodies starting to overlap).
-    pub overlaps: u64,
-    pub links: BTreeMap<String, LinkStats>,
-    /// Messages lost because a receive queue was full (after a long freeze).
-    #[serde(default)]
-    pub inbox_overflow: u64,
-    /// How the radio handed messages out: each due message written once per tick into
-    /// that tick's frame, each recipient's copy a reference to it.
-    #[serde(default)]
-    pub radio_frames: FrameStats,
-    /// Faults applied and deadlines missed, in order.
-    #[serde(default)]
-    pub events: Vec<EventRecord>,
-    /// Why the run failed, when it did (end_reason `failed`).
-    #[serde(default)]
-    pub failure: Option<String>,
-    /// Samples from vehicles that were rejected (they did not decode), by kind of error;
-    /// the first of each kind per vehicle is an event too. (Left out of metrics.json when
-    /// none was.)
-    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub rejected: BTreeMap<String, u64>,
-    /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
-    /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
-    /// run against another).
-    #[serde(default)]
-    pub state_digest: String,
-}
-
-impl Metrics {
-    /// XXH3-64 (hex) of every figure but `mode` (which names the kind of run): equal for
-    /// an in-process and a multi-process run of the same scenario.
-    pub fn digest(&self) -> String {
-        let mut m = self.clone();
-        m.mode.clear();
-        let json = serde_json::to_vec(&m).unwrap_or_default();
-        format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
-    }
-}
-
-fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
-    Ok(v.unwrap_or(f64::INFINITY))
-}
-
-/// What one vehicle looks like in trajectory.csv.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrajectoryRow {
-    pub t_s: f64,
-    pub id: VehicleId,
-    pub pos: Vector3<f64>,
-    pub heading_rad: f64,
-    pub speed_mps: f64,
-    pub turn_radps: f64,
-    pub phase: Option<Phase>,
-    pub alive: bool,
-}
-
-pub const TRAJECTORY_HEADER: &str = "time_s,vehicle,x_m,y_m,z_m,heading_rad,speed_mps,turn_radps,phase,alive";
-
-impl TrajectoryRow {
-    pub fn to_csv(&self) -> String {
-        let phase = self
-            .phase
-            .map(|p| format!("{p:?}").to_lowercase())
-            .unwrap_or_else(|| "-".into());
-        format!(
-            "{:.3},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
-            self.t_s,
-            self.id,
-            self.pos.x,
-            self.pos.y,
-            self.pos.z,
-            self.heading_rad,
-            self.speed_mps,
-            self.turn_radps,
-            phase,
-            u8::from(self.alive)
-        )
-    }
 }
 
 /// From this many UGVs on, contacts are checked by sort-and-sweep instead of every pair.
@@ -179,20 +62,6 @@ pub struct World {
     digest_buf: Vec<u8>,
     /// This tick's inputs, gathered once per tick ([`World::gather`]).
     inputs: Inputs,
-}
-
-/// Counts of the radio frames of a run (see [`World::gather`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
-#[serde(default)]
-pub struct FrameStats {
-    /// Ticks with at least one message due (one frame each).
-    pub frames: u64,
-    /// Messages written into frames (each once per frame).
-    pub messages: u64,
-    /// Copies handed to recipients (references into a frame).
-    pub copies: u64,
-    /// The largest frame (messages).
-    pub max_messages: u64,
 }
 
 /// The inputs of one tick: each due message once in `frame`, each vehicle's inbox as
@@ -688,7 +557,7 @@ impl World {
         let success = held && self.overlaps == 0;
         Metrics {
             scenario: self.s.name.clone(),
-            model: format!("{:?}", self.s.model).to_lowercase(),
+            model: self.s.model.name().to_string(),
             seed: self.s.seed,
             mode: mode.to_string(),
             success,

@@ -1,0 +1,361 @@
+//! The sweep file: TOML path editing of the scenario tree, the UGV starts of `n_ugvs`,
+//! seeds, and the plan of every run (each resolved and validated before the first runs).
+
+use super::*;
+
+pub(super) fn show(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Integer(i) => i.to_string(),
+        Value::Float(f) => format!("{f}"),
+        Value::Boolean(b) => b.to_string(),
+        other => other.to_string(),
+    }
+}
+
+pub(super) fn number(v: &Value) -> Option<f64> {
+    match v {
+        Value::Integer(i) => Some(*i as f64),
+        Value::Float(f) => Some(*f),
+        _ => None,
+    }
+}
+
+/// A short label of a path: its last segment (with the one before when that is an index).
+pub(super) fn label(path: &str) -> String {
+    let segs: Vec<&str> = path.split('.').collect();
+    match segs.as_slice() {
+        [.., a, b] if b.parse::<usize>().is_ok() => format!("{a}.{b}"),
+        [.., b] => b.to_string(),
+        [] => path.to_string(),
+    }
+}
+
+pub(super) fn sanitise(s: &str, max: usize) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | '+' | '_') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(max)
+        .collect()
+}
+
+pub(super) fn value_kind(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a float",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
+    }
+}
+
+/// Sets `v` at the dotted `path` of `root`, creating missing tables.
+pub fn set_path(root: &mut toml::Table, path: &str, v: Value) -> Result<(), String> {
+    let segs: Vec<&str> = path.split('.').collect();
+    if segs.iter().any(|s| s.trim().is_empty()) {
+        return Err(format!("`{path}` has an empty segment"));
+    }
+    let Some((first, rest)) = segs.split_first() else {
+        return Err("empty path".into());
+    };
+    if rest.is_empty() {
+        root.insert((*first).to_string(), v);
+        return Ok(());
+    }
+    let child = child_or_table(root, first, first, rest)?;
+    set_in(child, rest, first, v)
+}
+
+/// The value at `key` of `t`, a new table where there is none (but not where the path goes
+/// on with an index: an array the scenario lacks has no entries to set).
+pub(super) fn child_or_table<'a>(
+    t: &'a mut toml::Table,
+    key: &str,
+    here: &str,
+    rest: &[&str],
+) -> Result<&'a mut Value, String> {
+    if !t.contains_key(key) {
+        if let Some(i) = rest.first().and_then(|s| s.parse::<usize>().ok()) {
+            return Err(format!("`{here}` is not in the scenario, so it has no entry {i}"));
+        }
+    }
+    Ok(t.entry(key.to_string())
+        .or_insert_with(|| Value::Table(toml::Table::new())))
+}
+
+pub(super) fn set_in(node: &mut Value, segs: &[&str], at: &str, v: Value) -> Result<(), String> {
+    let Some((head, rest)) = segs.split_first() else {
+        *node = v;
+        return Ok(());
+    };
+    let here = format!("{at}.{head}");
+    match node {
+        Value::Table(t) => {
+            if rest.is_empty() {
+                t.insert((*head).to_string(), v);
+                return Ok(());
+            }
+            let child = child_or_table(t, head, &here, rest)?;
+            set_in(child, rest, &here, v)
+        }
+        Value::Array(a) => {
+            let n = a.len();
+            let i: usize = head
+                .parse()
+                .map_err(|_| format!("`{at}` is an array: `{head}` must be an index (0..{n})"))?;
+            let Some(slot) = a.get_mut(i) else {
+                return Err(format!("index {i} is out of range: `{at}` has {n} entries"));
+            };
+            set_in(slot, rest, &here, v)
+        }
+        other => Err(format!(
+            "`{at}` is {} in the scenario, not a table: cannot set `{here}`",
+            value_kind(other)
+        )),
+    }
+}
+
+pub(super) fn get_path<'a>(root: &'a toml::Table, path: &str) -> Option<&'a Value> {
+    let mut segs = path.split('.');
+    let mut node = root.get(segs.next()?)?;
+    for s in segs {
+        node = match node {
+            Value::Table(t) => t.get(s)?,
+            Value::Array(a) => a.get(s.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(node)
+}
+
+/// Replaces the UGV starts with `random_starts(model, n, seed)`'s (see the module docs).
+pub(super) fn place_ugvs(tree: &mut toml::Table, n: usize, seed: u64, keep_d_t: bool) -> Result<(), String> {
+    let model: ModelKind = tree
+        .get("model")
+        .cloned()
+        .ok_or_else(|| "the scenario has no `model`".to_string())?
+        .try_into()
+        .map_err(|e: toml::de::Error| format!("model: {}", e.message()))?;
+    let r = swarm_scenario::random_starts(model, n, seed);
+    let coord = |k: &str| get_path(tree, k).and_then(number).unwrap_or(0.0);
+    let (tx, ty) = (coord("target.x_m"), coord("target.y_m"));
+    let z = get_path(tree, "uav.start_m.2")
+        .and_then(number)
+        .unwrap_or(r.uav.start_m[2]);
+    let ugvs: Vec<Value> = r
+        .ugvs
+        .iter()
+        .map(|u| {
+            let mut t = toml::Table::new();
+            t.insert("x_m".into(), Value::Float(u.x_m + tx));
+            t.insert("y_m".into(), Value::Float(u.y_m + ty));
+            t.insert("heading_deg".into(), Value::Float(u.heading_deg));
+            Value::Table(t)
+        })
+        .collect();
+    tree.insert("ugvs".into(), Value::Array(ugvs));
+    let start = Value::Array(vec![
+        Value::Float(r.uav.start_m[0] + tx),
+        Value::Float(r.uav.start_m[1] + ty),
+        Value::Float(z),
+    ]);
+    set_path(tree, "uav.start_m", start)?;
+    if !keep_d_t {
+        set_path(tree, "target.d_t_m", Value::Float(r.target.d_t_m))?;
+    }
+    Ok(())
+}
+
+/// The scenario of one run: `base` with `assignment` (parameter index → value) applied.
+pub(super) fn resolve(
+    base: &toml::Table,
+    params: &[Parameter],
+    assignment: &[(usize, &Value)],
+    seed: u64,
+    origin: &str,
+) -> Result<Scenario, String> {
+    let mut tree = base.clone();
+    let mut n_ugvs = None;
+    for &(p, v) in assignment {
+        let path = &params[p].path;
+        if path == N_UGVS {
+            n_ugvs = Some(v);
+        } else {
+            set_path(&mut tree, path, v.clone())?;
+        }
+    }
+    if let Some(v) = n_ugvs {
+        let n = v
+            .as_integer()
+            .and_then(|n| usize::try_from(n).ok())
+            .ok_or_else(|| format!("n_ugvs must be a positive integer, got {v}"))?;
+        let keep_d_t = params.iter().any(|p| p.path == "target.d_t_m");
+        place_ugvs(&mut tree, n, seed, keep_d_t)?;
+    }
+    let mut s: Scenario = Value::Table(tree)
+        .try_into()
+        .map_err(|e: toml::de::Error| format!("{origin}: {}", e.message().trim_end()))?;
+    s.seed = seed;
+    s.validate(origin).map_err(|e| e.to_string())?;
+    Ok(s)
+}
+
+pub(super) fn seeds_of(v: &Value, at: &str) -> Result<Vec<u64>, String> {
+    let bad = |m: String| Err(format!("{at}: field `seeds`: {m}"));
+    match v {
+        Value::Integer(n) if (1..=100_000).contains(n) => Ok((1..=*n as u64).collect()),
+        Value::Integer(n) => bad(format!("a count must be 1..=100000, got {n}")),
+        Value::Array(a) if a.is_empty() => bad("needs at least one seed".into()),
+        Value::Array(a) => {
+            let mut out = Vec::with_capacity(a.len());
+            for (i, x) in a.iter().enumerate() {
+                let Some(s) = x.as_integer().and_then(|s| u64::try_from(s).ok()) else {
+                    return bad(format!("seeds[{i}] must be an integer ≥ 0, got {x}"));
+                };
+                if let Some(j) = out.iter().position(|&o| o == s) {
+                    return bad(format!("seeds[{i}] repeats seeds[{j}] ({s})"));
+                }
+                out.push(s);
+            }
+            Ok(out)
+        }
+        other => bad(format!("must be a list of seeds or a count, got {}", value_kind(other))),
+    }
+}
+
+/// Reads and checks a sweep file and resolves every run (nothing runs yet).
+pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
+    let at = sweep_path.display().to_string();
+    let text =
+        std::fs::read_to_string(sweep_path).map_err(|e| SweepError::Invalid(format!("{at}: cannot read: {e}")))?;
+    let file: SweepFile =
+        toml::from_str(&text).map_err(|e| SweepError::Invalid(format!("{at}: {}", e.to_string().trim_end())))?;
+    let invalid = |m: String| SweepError::Invalid(m);
+    if file.name.trim().is_empty() {
+        return Err(invalid(format!("{at}: field `name`: must not be empty")));
+    }
+    let seeds = seeds_of(&file.seeds, &at).map_err(invalid)?;
+    let scenario_path = sweep_path
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(&file.scenario);
+    // The scenario file itself first (located errors).
+    swarm_scenario::load(&scenario_path).map_err(|e| invalid(format!("{at}: field `scenario`: {e}")))?;
+    let origin = scenario_path.display().to_string();
+    let scenario_text = std::fs::read_to_string(&scenario_path)
+        .map_err(|e| invalid(format!("{at}: field `scenario`: {origin}: {e}")))?;
+    let base: toml::Table = toml::from_str(&scenario_text).map_err(|e| {
+        invalid(format!(
+            "{at}: field `scenario`: {origin}: {}",
+            e.to_string().trim_end()
+        ))
+    })?;
+    let params = &file.parameters;
+    // Each parameter on its own: the path, the values, then the scenario with that value.
+    for (i, p) in params.iter().enumerate() {
+        let field = format!("{at}: parameters[{i}] (path `{}`)", p.path);
+        if p.path.trim().is_empty() || p.path.split('.').any(|s| s.trim().is_empty()) {
+            return Err(invalid(format!("{field}: the path must be dotted keys, none empty")));
+        }
+        if p.path == "seed" {
+            return Err(invalid(format!("{field}: sweep seeds with the `seeds` field")));
+        }
+        if let Some(j) = params[..i].iter().position(|q| q.path == p.path) {
+            return Err(invalid(format!("{field}: the same path as parameters[{j}]")));
+        }
+        if p.path == N_UGVS && params.iter().any(|q| q.path == "ugvs" || q.path.starts_with("ugvs.")) {
+            return Err(invalid(format!(
+                "{field}: cannot be combined with a parameter under `ugvs` (n_ugvs regenerates them)"
+            )));
+        }
+        if p.values.is_empty() {
+            return Err(invalid(format!("{field}: `values` needs at least one value")));
+        }
+        for (k, v) in p.values.iter().enumerate() {
+            if let Some(j) = p.values[..k].iter().position(|w| w == v) {
+                return Err(invalid(format!("{field}: values[{k}] repeats values[{j}] ({v})")));
+            }
+            let ok = match p.path.as_str() {
+                N_UGVS => v.as_integer().is_some_and(|n| (1..=1024).contains(&n)),
+                "model" => matches!(v.as_str(), Some("kinematic" | "dynamic")),
+                _ => true,
+            };
+            if !ok {
+                let want = if p.path == N_UGVS {
+                    "an integer in 1..=1024"
+                } else {
+                    "\"kinematic\" or \"dynamic\""
+                };
+                return Err(invalid(format!("{field}: values[{k}] = {v}: must be {want}")));
+            }
+            resolve(&base, params, &[(i, v)], seeds[0], &origin)
+                .map_err(|m| invalid(format!("{field}: value {v}: {m}")))?;
+        }
+    }
+    // The grid: the first parameter varies slowest.
+    let n_cells: usize = params.iter().map(|p| p.values.len()).product();
+    let width = n_cells.saturating_sub(1).to_string().len().max(2);
+    let mut cells = Vec::with_capacity(n_cells);
+    for c in 0..n_cells {
+        let mut rem = c;
+        let mut values = vec![0; params.len()];
+        for (i, p) in params.iter().enumerate().rev() {
+            values[i] = rem % p.values.len();
+            rem /= p.values.len();
+        }
+        let mut name = format!("{c:0width$}");
+        for (p, &k) in params.iter().zip(&values) {
+            let _ = write!(
+                name,
+                "_{}={}",
+                sanitise(&label(&p.path), 24),
+                sanitise(&show(&p.values[k]), 24)
+            );
+        }
+        cells.push(Cell { values, name });
+    }
+    let mut runs = Vec::with_capacity(n_cells * seeds.len());
+    for (ci, cell) in cells.iter().enumerate() {
+        let assignment: Vec<(usize, &Value)> = cell
+            .values
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| (i, &params[i].values[k]))
+            .collect();
+        for &seed in &seeds {
+            let dir_name = format!("{}-s{seed}", cell.name);
+            let s = resolve(&base, params, &assignment, seed, &origin).map_err(|m| {
+                let what: Vec<String> = assignment
+                    .iter()
+                    .map(|(i, v)| format!("{} = {}", params[*i].path, show(v)))
+                    .collect();
+                invalid(format!("{at}: run {dir_name} ({}): {m}", what.join(", ")))
+            })?;
+            let toml = s.to_toml();
+            runs.push(RunSpec {
+                cell: ci,
+                seed,
+                dir_name,
+                scenario: s,
+                toml,
+            });
+        }
+    }
+    let mode = file.mode;
+    Ok(Plan {
+        file,
+        sweep_path: sweep_path.to_path_buf(),
+        sweep_text: text,
+        mode,
+        seeds,
+        cells,
+        runs,
+    })
+}

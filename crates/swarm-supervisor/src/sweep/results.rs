@@ -1,0 +1,227 @@
+//! A sweep's results: `results.csv` (one row per run), the statistics of each cell and
+//! `summary.md`.
+
+use super::*;
+
+pub(super) fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+pub(super) fn end_reason(e: EndReason) -> String {
+    // Its snake_case name, as metrics.json writes it.
+    match serde_json::to_value(e) {
+        Ok(serde_json::Value::String(s)) => s,
+        _ => format!("{e:?}"),
+    }
+}
+
+/// results.csv: one row per run, in grid order then by seed. (`done` is in plan order.)
+pub fn results_csv(plan: &Plan, done: &[RunResult]) -> String {
+    let params = &plan.file.parameters;
+    let mut classes: BTreeSet<String> = LinkClass::ALL.iter().map(|c| c.name().to_string()).collect();
+    for m in done.iter().flatten() {
+        classes.extend(m.links.keys().cloned());
+    }
+    let mut head: Vec<String> = vec!["cell".into()];
+    head.extend(params.iter().map(|p| p.path.clone()));
+    head.extend(
+        [
+            "seed",
+            "status",
+            "success",
+            "time_to_formation_s",
+            "radius_error_max_m",
+            "spacing_error_max_deg",
+            "heading_error_max_deg",
+            "min_separation_m",
+            "sent",
+            "delivered",
+            "dropped",
+        ]
+        .map(String::from),
+    );
+    for c in &classes {
+        for k in ["sent", "delivered", "dropped"] {
+            head.push(format!("{c}.{k}"));
+        }
+    }
+    head.extend(["end_reason", "sim_time_s", "n_ugvs_alive", "overlaps"].map(String::from));
+    let mut out = head.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",") + "\n";
+    for (spec, r) in plan.runs.iter().zip(done) {
+        let cell = &plan.cells[spec.cell];
+        let mut row: Vec<String> = vec![cell.name.clone()];
+        row.extend(params.iter().zip(&cell.values).map(|(p, &k)| show(&p.values[k])));
+        row.push(spec.seed.to_string());
+        match r {
+            Ok(m) => {
+                let sum = |f: fn(&swarm_world::radio::LinkStats) -> u64| m.links.values().map(f).sum::<u64>();
+                row.extend([
+                    "ok".to_string(),
+                    m.success.to_string(),
+                    m.time_to_formation_s.map(|t| format!("{t}")).unwrap_or_default(),
+                    format!("{}", m.radius_error_max_m),
+                    format!("{}", m.spacing_error_max_deg),
+                    format!("{}", m.heading_error_max_deg),
+                    format!("{}", m.min_separation_m),
+                    sum(|l| l.sent).to_string(),
+                    sum(|l| l.delivered).to_string(),
+                    sum(|l| l.dropped).to_string(),
+                ]);
+                for c in &classes {
+                    let l = m.links.get(c).copied().unwrap_or_default();
+                    row.extend([l.sent, l.delivered, l.dropped].map(|n| n.to_string()));
+                }
+                row.extend([
+                    end_reason(m.end_reason),
+                    format!("{}", m.sim_time_s),
+                    m.n_ugvs_alive.to_string(),
+                    m.overlaps.to_string(),
+                ]);
+            }
+            Err(_) => {
+                row.push("failed".into());
+                row.resize(head.len(), String::new());
+            }
+        }
+        out += &(row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",") + "\n");
+    }
+    out
+}
+
+/// The figures of one grid cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellStats {
+    pub runs: usize,
+    pub failed: usize,
+    pub successes: usize,
+    /// Median over the successful runs.
+    pub median_ttf_s: Option<f64>,
+}
+
+impl CellStats {
+    /// Successes over runs that completed (failed runs do not count either way).
+    pub fn success_rate(&self) -> Option<f64> {
+        let n = self.runs - self.failed;
+        (n > 0).then(|| self.successes as f64 / n as f64)
+    }
+}
+
+pub(super) fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+pub fn cell_stats(plan: &Plan, done: &[RunResult]) -> Vec<CellStats> {
+    (0..plan.cells.len())
+        .map(|c| {
+            let rs: Vec<&RunResult> = plan
+                .runs
+                .iter()
+                .zip(done)
+                .filter(|(s, _)| s.cell == c)
+                .map(|(_, r)| r)
+                .collect();
+            let ok: Vec<&Metrics> = rs.iter().filter_map(|r| r.as_ref().ok()).collect();
+            CellStats {
+                runs: rs.len(),
+                failed: rs.len() - ok.len(),
+                successes: ok.iter().filter(|m| m.success).count(),
+                median_ttf_s: median(ok.iter().filter_map(|m| m.time_to_formation_s).collect()),
+            }
+        })
+        .collect()
+}
+
+pub(super) fn rate_text(c: &CellStats) -> String {
+    let n = c.runs - c.failed;
+    match c.success_rate() {
+        Some(r) => format!("{}/{n} ({:.0} %)", c.successes, r * 100.0),
+        None => "-".into(),
+    }
+}
+
+pub(super) fn ttf_text(c: &CellStats) -> String {
+    c.median_ttf_s
+        .map(|t| format!("{t:.1} s"))
+        .unwrap_or_else(|| "-".into())
+}
+
+/// summary.md: success rate and median time to formation per cell.
+pub fn summary_md(plan: &Plan, stats: &[CellStats]) -> String {
+    let params = &plan.file.parameters;
+    let mut s = format!("# Sweep `{}`\n\n", plan.file.name);
+    if !plan.file.description.trim().is_empty() {
+        s += &format!("{}\n\n", plan.file.description.trim());
+    }
+    let seeds = if plan.seeds.len() == 1 {
+        format!("seed {}", plan.seeds[0])
+    } else {
+        format!("{} seeds", plan.seeds.len())
+    };
+    let cells = match plan.cells.len() {
+        1 => "1 cell".to_string(),
+        n => format!("{n} cells"),
+    };
+    s += &format!(
+        "Scenario `{}`, {cells} × {seeds} = {} runs, {} mode. Success: runs that succeeded \
+         out of those that completed; time to formation: the median over the successful runs.\n\n",
+        plan.file.scenario,
+        plan.runs.len(),
+        plan.mode.name()
+    );
+    let any_failed = stats.iter().any(|c| c.failed > 0);
+    let mut head: Vec<String> = params.iter().map(|p| format!("`{}`", p.path)).collect();
+    head.extend(["success", "median time to formation"].map(String::from));
+    if any_failed {
+        head.push("failed runs".into());
+    }
+    s += &format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
+    for (cell, c) in plan.cells.iter().zip(stats) {
+        let mut row: Vec<String> = params
+            .iter()
+            .zip(&cell.values)
+            .map(|(p, &k)| show(&p.values[k]))
+            .collect();
+        row.push(rate_text(c));
+        row.push(ttf_text(c));
+        if any_failed {
+            row.push(c.failed.to_string());
+        }
+        s += &format!("| {} |\n", row.join(" | "));
+    }
+    if let [p0, p1] = params.as_slice() {
+        s += &format!(
+            "\nSuccess and median time to formation, `{}` down, `{}` across:\n\n| `{}` \\ `{}` |",
+            p0.path,
+            p1.path,
+            label(&p0.path),
+            label(&p1.path)
+        );
+        for v in &p1.values {
+            s += &format!(" {} |", show(v));
+        }
+        s += &format!("\n|{}\n", "---|".repeat(p1.values.len() + 1));
+        for (i, v0) in p0.values.iter().enumerate() {
+            s += &format!("| {} |", show(v0));
+            for j in 0..p1.values.len() {
+                let c = &stats[i * p1.values.len() + j];
+                let n = c.runs - c.failed;
+                s += &format!(" {}/{n}, {} |", c.successes, ttf_text(c));
+            }
+            s += "\n";
+        }
+    }
+    s
+}

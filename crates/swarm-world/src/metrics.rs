@@ -1,0 +1,101 @@
+//! The outcome figures of a run (metrics.json) and their digest.
+
+use crate::faults::EventRecord;
+use crate::radio::LinkStats;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndReason {
+    /// The formation held for `hold_s`.
+    Formation,
+    TimeLimit,
+    /// Stopped from outside (signal).
+    Interrupted,
+    /// A fault the run cannot go on from (a restart limit exceeded): see `failure`.
+    Failed,
+}
+
+/// The outcome figures of SPEC "Success".
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Metrics {
+    pub scenario: String,
+    pub model: String,
+    pub seed: u64,
+    pub mode: String,
+    pub success: bool,
+    pub end_reason: EndReason,
+    pub sim_time_s: f64,
+    pub ticks: u64,
+    pub time_to_formation_s: Option<f64>,
+    pub n_ugvs: usize,
+    pub n_ugvs_alive: usize,
+    pub radius_error_max_m: f64,
+    pub spacing_error_max_deg: f64,
+    pub heading_error_max_deg: f64,
+    pub uav_hover_error_m: f64,
+    pub uav_speed_mps: f64,
+    pub all_parked: bool,
+    /// Smallest surface-to-surface gap seen between two bodies (or a body and an obstacle);
+    /// `null` in JSON (infinite) when there is no pair (one UGV, no obstacle).
+    #[serde(deserialize_with = "null_is_infinite")]
+    pub min_separation_m: f64,
+    /// Number of contacts that began (a pair of bodies starting to overlap).
+    pub overlaps: u64,
+    pub links: BTreeMap<String, LinkStats>,
+    /// Messages lost because a receive queue was full (after a long freeze).
+    #[serde(default)]
+    pub inbox_overflow: u64,
+    /// How the radio handed messages out: each due message written once per tick into
+    /// that tick's frame, each recipient's copy a reference to it.
+    #[serde(default)]
+    pub radio_frames: FrameStats,
+    /// Faults applied and deadlines missed, in order.
+    #[serde(default)]
+    pub events: Vec<EventRecord>,
+    /// Why the run failed, when it did (end_reason `failed`).
+    #[serde(default)]
+    pub failure: Option<String>,
+    /// Samples from vehicles that were rejected (they did not decode), by kind of error;
+    /// the first of each kind per vehicle is an event too. (Left out of metrics.json when
+    /// none was.)
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub rejected: BTreeMap<String, u64>,
+    /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
+    /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
+    /// run against another).
+    #[serde(default)]
+    pub state_digest: String,
+}
+
+impl Metrics {
+    /// XXH3-64 (hex) of every figure but `mode` (which names the kind of run): equal for
+    /// an in-process and a multi-process run of the same scenario.
+    pub fn digest(&self) -> String {
+        let mut m = self.clone();
+        m.mode.clear();
+        let json = serde_json::to_vec(&m).unwrap_or_default();
+        format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
+    }
+}
+
+fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
+    Ok(v.unwrap_or(f64::INFINITY))
+}
+
+/// Counts of the radio frames of a run (see `World::begin_tick`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct FrameStats {
+    /// Ticks with at least one message due (one frame each).
+    pub frames: u64,
+    /// Messages written into frames (each once per frame).
+    pub messages: u64,
+    /// Copies handed to recipients (references into a frame).
+    pub copies: u64,
+    /// The largest frame (messages).
+    pub max_messages: u64,
+}
