@@ -120,10 +120,12 @@ fn a_vehicle_stopped_by_hand_is_noticed_within_two_periods_and_recovers() {
         ugv.is_some() && trajectory_rows(&dir) > 0
     }));
     let pid = ugv.unwrap();
-    std::thread::sleep(Duration::from_secs(2));
+    // well into the run: about 2.7 s of trajectory (10 rows/s for each of 3 vehicles)
+    assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&dir) > 80));
     unsafe {
         libc::kill(pid, libc::SIGSTOP);
     }
+    // the fault itself: a stop of 0.6 s wall (not a wait for anything)
     std::thread::sleep(Duration::from_millis(600));
     unsafe {
         libc::kill(pid, libc::SIGCONT);

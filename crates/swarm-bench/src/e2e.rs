@@ -150,17 +150,8 @@ fn children_cpu_s() -> f64 {
     t(ru.ru_utime) + t(ru.ru_stime)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
+fn median(v: Vec<f64>) -> f64 {
+    swarm_profile::median(v).unwrap_or(f64::NAN)
 }
 
 pub fn profile_cost(file: &Path, out: &Path, pairs: usize) -> Result<ProfileCost> {

@@ -277,7 +277,9 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
         }
         match f {
             Fault::Kill { .. } | Fault::Crash { .. } => {}
-            Fault::Freeze { duration_s, .. } => within(field("duration_s"), *duration_s, f64::MIN_POSITIVE, 1e6, "a time (s)")?,
+            Fault::Freeze { duration_s, .. } => {
+                within(field("duration_s"), *duration_s, f64::MIN_POSITIVE, 1e6, "a time (s)")?
+            }
             Fault::SensorNoise {
                 duration_s,
                 sigma_m,
@@ -354,4 +356,77 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(f: Fault) -> Result<(), FieldError> {
+        validate(&[f], &RestartConfig::default(), 5, 180.0)
+    }
+
+    #[test]
+    fn every_number_of_a_fault_is_finite_and_in_range() {
+        // (regression: NaN, inf and 1e9 in fault parameters were accepted)
+        let bias = |x_m: f64| Fault::SensorBias {
+            vehicle: "ugv-1".into(),
+            at_s: 1.0,
+            duration_s: 5.0,
+            x_m,
+            y_m: 0.0,
+            heading_rad: 0.0,
+        };
+        assert!(check(bias(0.3)).is_ok());
+        for bad in [f64::NAN, f64::INFINITY, 1e9] {
+            let e = check(bias(bad)).unwrap_err();
+            assert_eq!(e.field, "faults[0].x_m", "{e}");
+            assert!(e.message.contains("100"), "the limit is named: {e}");
+        }
+        let stuck = |speed_mps: f64| Fault::StuckWheel {
+            vehicle: "ugv-0".into(),
+            at_s: 1.0,
+            duration_s: f64::INFINITY,
+            wheel: Wheel::Left,
+            speed_mps,
+        };
+        assert!(check(stuck(0.0)).is_ok(), "inf duration = to the end of the run");
+        for bad in [f64::NAN, f64::NEG_INFINITY, 1e9] {
+            assert_eq!(check(stuck(bad)).unwrap_err().field, "faults[0].speed_mps");
+        }
+        let noise = |sigma_m: f64, duration_s: f64| Fault::SensorNoise {
+            vehicle: "uav-0".into(),
+            at_s: 0.0,
+            duration_s,
+            sigma_m,
+            sigma_rad: 0.0,
+        };
+        assert_eq!(check(noise(f64::NAN, 1.0)).unwrap_err().field, "faults[0].sigma_m");
+        assert_eq!(check(noise(0.1, f64::NAN)).unwrap_err().field, "faults[0].duration_s");
+        assert_eq!(check(noise(0.1, -1.0)).unwrap_err().field, "faults[0].duration_s");
+        for backoff_s in [f64::INFINITY, f64::NAN, -1.0, 1e9] {
+            let r = RestartConfig {
+                backoff_s,
+                ..RestartConfig::default()
+            };
+            let e = validate(&[], &r, 5, 180.0).unwrap_err();
+            assert_eq!(e.field, "restart.backoff_s", "{e}");
+        }
+    }
+
+    #[test]
+    fn a_fault_after_the_time_limit_is_refused() {
+        // (regression: a kill at 59 s of a run that ended at 56.8 s was silently never applied;
+        // one past the time limit cannot ever be)
+        let kill = |at_s: f64| Fault::Kill {
+            vehicle: "ugv-2".into(),
+            at_s,
+        };
+        assert!(check(kill(179.0)).is_ok());
+        for at_s in [180.0, 200.0, f64::INFINITY, f64::NAN, -1.0] {
+            let e = check(kill(at_s)).unwrap_err();
+            assert_eq!(e.field, "faults[0].at_s");
+            assert!(e.message.contains("180"), "{e}");
+        }
+    }
 }

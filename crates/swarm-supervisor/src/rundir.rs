@@ -38,7 +38,8 @@ pub fn choose(out: Option<&Path>, name: &str) -> Result<PathBuf, RunDirError> {
         Some(o) => o.to_path_buf(),
         None => {
             let stamp = chrono::Local::now().format("%Y%m%d-%H%M%S");
-            let base = PathBuf::from("runs").join(format!("{}-{stamp}", sanitise(name)));
+            let base =
+                PathBuf::from("runs").join(format!("{}-{stamp}", sanitise(name, swarm_scenario::MAX_NAME_BYTES)));
             let mut p = base.clone();
             let mut k = 1;
             while p.exists() {
@@ -52,16 +53,20 @@ pub fn choose(out: Option<&Path>, name: &str) -> Result<PathBuf, RunDirError> {
     Ok(dir)
 }
 
-/// A scenario name as a file name: ASCII letters, digits, `-` and `_`; anything else `_`.
-pub fn sanitise(name: &str) -> String {
+/// A name as (part of) a file name of at most `max` characters: ASCII letters, digits,
+/// `.`, `-`, `+` and `_`; anything else, and a leading `.`, becomes `_` (so that no name
+/// is hidden, `.` or `..`).
+pub fn sanitise(name: &str, max: usize) -> String {
     name.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+        .enumerate()
+        .map(|(i, c)| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '+' | '_') || (c == '.' && i > 0) {
                 c
             } else {
                 '_'
             }
         })
+        .take(max)
         .collect()
 }
 
@@ -155,6 +160,14 @@ mod tests {
         assert!(check(&d.join("new/run")).is_ok());
         assert!(!d.join("new").exists(), "check creates nothing");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn names_become_safe_file_names() {
+        assert_eq!(sanitise("kinematic-5", 80), "kinematic-5");
+        assert_eq!(sanitise("a/b c", 80), "a_b_c");
+        assert_eq!(sanitise("..", 80), "_.", "never `..`");
+        assert_eq!(sanitise(".hidden", 3), "_hi");
     }
 
     #[test]

@@ -31,18 +31,7 @@ pub(super) fn label(path: &str) -> String {
     }
 }
 
-pub(super) fn sanitise(s: &str, max: usize) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | '+' | '_') {
-                c
-            } else {
-                '_'
-            }
-        })
-        .take(max)
-        .collect()
-}
+pub(super) use crate::rundir::sanitise;
 
 pub(super) fn value_kind(v: &Value) -> &'static str {
     match v {

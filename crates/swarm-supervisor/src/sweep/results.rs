@@ -110,18 +110,7 @@ impl CellStats {
     }
 }
 
-pub(super) fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
+pub(super) use swarm_profile::median;
 
 pub fn cell_stats(plan: &Plan, done: &[RunResult]) -> Vec<CellStats> {
     (0..plan.cells.len())

@@ -1,0 +1,79 @@
+//! The crates are layered by what they know (docs/ARCHITECTURE.md, "Crates"): the
+//! vehicle/world boundary (`swarm-seam`) sits below the wire types, and nothing a vehicle
+//! process runs on (`swarm-seam`, `swarm-wire`, `swarm-ipc`) depends on the world's
+//! physics, radio medium or result writing (`swarm-world`) — as `cargo tree -p swarm-ipc`
+//! shows. This test reads the manifests, so a dependency added the wrong way fails here.
+
+mod common;
+
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Each workspace crate's swarm-* dependencies (normal ones, not dev-dependencies).
+fn graph() -> BTreeMap<String, Vec<String>> {
+    let mut g = BTreeMap::new();
+    for e in std::fs::read_dir(common::repo().join("crates")).unwrap().flatten() {
+        let text = std::fs::read_to_string(e.path().join("Cargo.toml")).unwrap();
+        let t: toml::Table = toml::from_str(&text).unwrap();
+        let name = t["package"]["name"].as_str().unwrap().to_string();
+        let deps = t
+            .get("dependencies")
+            .and_then(|d| d.as_table())
+            .map(|d| d.keys().filter(|k| k.starts_with("swarm")).cloned().collect())
+            .unwrap_or_default();
+        g.insert(name, deps);
+    }
+    g
+}
+
+fn closure(g: &BTreeMap<String, Vec<String>>, of: &str) -> BTreeSet<String> {
+    let mut seen = BTreeSet::new();
+    let mut stack = vec![of.to_string()];
+    while let Some(c) = stack.pop() {
+        for d in g.get(&c).into_iter().flatten() {
+            if seen.insert(d.clone()) {
+                stack.push(d.clone());
+            }
+        }
+    }
+    seen
+}
+
+#[test]
+fn a_vehicle_links_nothing_of_the_world() {
+    let g = graph();
+    for vehicle_side in ["swarm-seam", "swarm-wire", "swarm-ipc"] {
+        let deps = closure(&g, vehicle_side);
+        for world_side in ["swarm-world", "swarm-ipc-world", "swarm-supervisor"] {
+            assert!(
+                !deps.contains(world_side),
+                "{vehicle_side} depends on {world_side}: {deps:?}"
+            );
+        }
+    }
+    let wire = closure(&g, "swarm-wire");
+    assert_eq!(
+        wire,
+        ["swarm-model", "swarm-scenario", "swarm-seam"].map(String::from).into(),
+        "swarm-wire depends on nothing above the seam"
+    );
+}
+
+#[test]
+fn the_world_is_below_its_transports_and_the_supervisor() {
+    let g = graph();
+    let world = closure(&g, "swarm-world");
+    for above in [
+        "swarm-wire",
+        "swarm-ipc",
+        "swarm-ipc-world",
+        "swarm-supervisor",
+        "swarm-profile",
+    ] {
+        assert!(!world.contains(above), "swarm-world depends on {above}");
+    }
+    assert!(closure(&g, "swarm-ipc-world").contains("swarm-world"));
+    // no cycles
+    for c in g.keys() {
+        assert!(!closure(&g, c).contains(c), "{c} depends on itself");
+    }
+}
