@@ -52,6 +52,8 @@ pub struct World {
     /// Tick of each vehicle's last command (the motor watchdog).
     last_cmd_tick: Vec<u64>,
     inbox_overflow: u64,
+    /// The most radio messages a vehicle may send in one control step.
+    outbox_cap: usize,
     /// Rejected samples by kind ([`Metrics::rejected`]), and the (vehicle, kind) pairs
     /// already recorded as an event.
     rejected: BTreeMap<String, u64>,
@@ -75,6 +77,18 @@ struct Inputs {
     inbox: Vec<Vec<InboxRef>>,
     due: Vec<Due>,
     stats: FrameStats,
+}
+
+/// The most radio messages a vehicle may send in one control step: what the scenario's
+/// broadcast rates give per step, plus a margin of 3.
+pub fn outbox_cap(s: &Scenario) -> usize {
+    let rate = s.uav.agent.beacon_rate_hz.max(s.ugv.agent.status_rate_hz);
+    let per_step = (rate / s.time.control_rate_hz).ceil();
+    if per_step.is_finite() && per_step >= 0.0 {
+        (per_step as usize).max(1) + 3
+    } else {
+        4
+    }
 }
 
 impl World {
@@ -120,6 +134,7 @@ impl World {
             faults: Faults::new(s),
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
+            outbox_cap: outbox_cap(s),
             rejected: BTreeMap::new(),
             rejected_seen: Default::default(),
             digest: xxhash_rust::xxh3::Xxh3::new(),
@@ -276,11 +291,21 @@ impl World {
         if !self.is_alive(id) {
             return;
         }
+        // Every number from a vehicle is checked before it reaches the physics or the
+        // radio: a rogue vehicle can ruin only its own body.
+        if let Err((kind, detail)) = self.check_command(id, &out.command) {
+            // (no answer: the last command stays in force until the motor watchdog)
+            self.record_rejected(id, kind, &detail);
+            return;
+        }
         if let Some(t) = self.last_cmd_tick.get_mut(id.index() as usize) {
             *t = self.tick;
         }
         match (id, out.command) {
-            (VehicleId::Uav, Command::Uav(r)) => self.uav_rotors = r,
+            (VehicleId::Uav, Command::Uav(r)) => {
+                let max = self.s.uav.body.max_rotor_speed_radps;
+                self.uav_rotors = r.map(|w| w.clamp(0.0, max));
+            }
             (VehicleId::Ugv(k), Command::Ugv(c)) => {
                 if let Some(u) = self.ugvs.get_mut(k as usize) {
                     u.cmd = c.saturate(&self.s.ugv.body);
@@ -288,8 +313,63 @@ impl World {
             }
             _ => {}
         }
-        for p in &out.outbox {
-            self.broadcast(id, *p);
+        let cap = self.outbox_cap;
+        if out.outbox.len() > cap {
+            let excess = out.outbox.len() - cap;
+            let detail = format!(
+                "{} radio messages in one step, more than the {cap} the scenario's rates allow; {excess} dropped",
+                out.outbox.len()
+            );
+            *self.rejected.entry("outbox_cap".to_string()).or_default() += excess as u64 - 1;
+            self.record_rejected(id, "outbox_cap", &detail);
+        }
+        for p in out.outbox.iter().take(cap) {
+            match self.check_payload(id, p) {
+                Ok(()) => self.broadcast(id, *p),
+                Err((kind, detail)) => self.record_rejected(id, kind, &detail),
+            }
+        }
+    }
+
+    /// A command of the vehicle's own kind, every number finite.
+    fn check_command(&self, id: VehicleId, c: &Command) -> Result<(), (&'static str, String)> {
+        match (id, c) {
+            (VehicleId::Uav, Command::Uav(r)) if r.iter().all(|w| w.is_finite()) => Ok(()),
+            (VehicleId::Ugv(_), Command::Ugv(u)) if u.u1_mps.is_finite() && u.u2_radps.is_finite() => Ok(()),
+            (VehicleId::Uav, Command::Uav(r)) => Err(("nonfinite_command", format!("rotor speeds {r:?}"))),
+            (VehicleId::Ugv(_), Command::Ugv(u)) => Err((
+                "nonfinite_command",
+                format!("u1 = {} m/s, u2 = {} rad/s", u.u1_mps, u.u2_radps),
+            )),
+            _ => Err(("command_kind", format!("a command for another kind of body than {id}"))),
+        }
+    }
+
+    /// A message of the sender's own kind (the UAV beacons, UGVs send statuses) whose
+    /// figures are finite and within the arena (with a margin) and the UGV's top speed.
+    fn check_payload(&self, id: VehicleId, p: &Payload) -> Result<(), (&'static str, String)> {
+        let (lo, hi) = (self.s.arena.min_m, self.s.arena.max_m);
+        let margin = 10.0 + 0.1 * (hi[0] - lo[0]).max(hi[1] - lo[1]);
+        let inside = |x: f64, y: f64| {
+            x.is_finite()
+                && y.is_finite()
+                && (lo[0] - margin..=hi[0] + margin).contains(&x)
+                && (lo[1] - margin..=hi[1] + margin).contains(&y)
+        };
+        match (id, p) {
+            (VehicleId::Uav, Payload::UavBeacon { vl, .. }) if inside(vl.x, vl.y) => Ok(()),
+            (VehicleId::Ugv(_), Payload::UgvStatus { pos, vel, .. })
+                if inside(pos.x, pos.y)
+                    && vel.x.is_finite()
+                    && vel.y.is_finite()
+                    && vel.norm() <= 2.0 * self.s.ugv.body.max_speed_mps =>
+            {
+                Ok(())
+            }
+            (VehicleId::Uav, Payload::UavBeacon { .. }) | (VehicleId::Ugv(_), Payload::UgvStatus { .. }) => {
+                Err(("implausible_message", format!("{p:?} is not finite or outside the arena")))
+            }
+            _ => Err(("message_kind", format!("{id} may not send {p:?}"))),
         }
     }
 
