@@ -120,19 +120,21 @@ pub fn comm(pid: i32) -> String {
         .to_string()
 }
 
-/// Files of a supervisor's runs (prefix `swarm_<pid>_`) in /dev/shm and the iceoryx2 root.
+/// Files of a supervisor's runs (prefix `swarm_<pid>_`) in /dev/shm and in this user's
+/// root of runs (`/dev/shm/swarm-<uid>/`), links not followed.
 pub fn shm_of_supervisor(pid: u32) -> Vec<PathBuf> {
     let prefix = format!("swarm_{pid}_");
     let mut out = Vec::new();
-    // (swarm's iceoryx2 root, /dev/shm/iceoryx2, is under /dev/shm; /tmp/iceoryx2 is
-    // iceoryx2's default, which no run should use)
-    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
-    while let Some(d) = stack.pop() {
+    // SAFETY: getuid has no preconditions.
+    let root = PathBuf::from(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() }));
+    let mut stack = vec![(PathBuf::from("/dev/shm"), 0), (root, 4)];
+    while let Some((d, depth)) = stack.pop() {
         let Ok(rd) = std::fs::read_dir(&d) else { continue };
         for e in rd.flatten() {
-            if e.path().is_dir() {
-                stack.push(e.path());
-            } else if e.file_name().to_string_lossy().starts_with(&prefix) {
+            let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
+            if is_dir && depth > 0 {
+                stack.push((e.path(), depth - 1));
+            } else if !is_dir && e.file_name().to_string_lossy().starts_with(&prefix) {
                 out.push(e.path());
             }
         }

@@ -13,6 +13,7 @@
 //! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
 //!   sent last (a late command leaves the last one in force), and publishes each tick.
 
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -86,8 +87,16 @@ pub struct WorldPorts {
     frame_service: FrameFactory,
     frame_pub: FramePub,
     capacity: usize,
-    /// Vehicles that sent their hello since the last look (restarts).
+    /// Vehicles that sent their hello since the last look (start-up, restarts).
     hello: Vec<bool>,
+    /// The publisher (port) each vehicle registered with its hello: a sample that claims
+    /// to come from vehicle v through any other port is rejected.
+    owner: Vec<Option<UniquePublisherId>>,
+    /// Vehicles whose answer to the tick being drained for came but was rejected: they
+    /// answered (nobody waits for them), with nothing to apply.
+    rejected_answer: Vec<bool>,
+    /// Rejected samples not yet recorded: (the vehicle to blame, kind, detail).
+    rejections: Vec<(VehicleId, &'static str, String)>,
     /// Vehicles that answered (any tick) since the last look.
     heard: Vec<bool>,
 }
@@ -199,6 +208,8 @@ impl WorldPorts {
     pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
         let cfg = swarm_ipc::config(prefix)?;
         let node = swarm_ipc::node(&cfg, "world")?;
+        // (the node created the prefix's global_mgmt counter, mode 0666)
+        swarm_ipc::cleanup::restrict_modes(prefix);
         let capacity = radio_capacity(n_vehicles);
         let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;
         let mut ports = Vec::with_capacity(n_vehicles);
@@ -222,20 +233,33 @@ impl WorldPorts {
             frame_pub,
             capacity,
             hello: vec![false; n_vehicles],
+            owner: vec![None; n_vehicles],
+            rejections: Vec::new(),
+            rejected_answer: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
         })
     }
 
     /// Waits until every vehicle has connected (subscribed to its input, publishing on
-    /// the output), or names the ones missing.
-    pub fn wait_for_vehicles(&self, timeout: Duration, shutdown: &AtomicBool) -> Result<(), IpcError> {
+    /// the output, registered its port with its hello), or names the ones missing. Two
+    /// processes that claim the same vehicle fail the start.
+    pub fn wait_for_vehicles(&mut self, timeout: Duration, shutdown: &AtomicBool) -> Result<(), IpcError> {
         let start = Instant::now();
+        let mut scratch: Vec<Option<VehicleOutput>> = vec![None; self.ports.len()];
         loop {
+            self.drain_raw(Some(u64::MAX - 1), &mut scratch, &mut Probe::off())?;
+            if let Some((who, _, detail)) = self.rejections.first() {
+                return Err(IpcError::Vehicle {
+                    vehicle: who.name(),
+                    message: format!("start-up: {detail}"),
+                });
+            }
             let missing: Vec<String> = self
                 .ports
                 .iter()
-                .filter(|p| p.service.dynamic_config().number_of_subscribers() < 1)
-                .map(|p| p.id.name())
+                .enumerate()
+                .filter(|(i, p)| p.service.dynamic_config().number_of_subscribers() < 1 || !self.hello[*i])
+                .map(|(_, p)| p.id.name())
                 .collect();
             let publishers = self.out_service.dynamic_config().number_of_publishers();
             let frames = self.frame_service.dynamic_config().number_of_subscribers();
@@ -321,29 +345,91 @@ impl WorldPorts {
         replies: &mut [Option<VehicleOutput>],
         probe: &mut Probe,
     ) -> Result<(), IpcError> {
+        let r = self.drain_raw(tick, replies, probe);
+        for (id, kind, detail) in self.rejections.drain(..) {
+            world.record_rejected(id, kind, &detail);
+        }
+        r
+    }
+
+    /// The vehicle whose registered port is `origin`, if any.
+    fn owner_of(&self, origin: UniquePublisherId) -> Option<usize> {
+        self.owner.iter().position(|o| *o == Some(origin))
+    }
+
+    /// [`WorldPorts::drain`] without a tick: rejected samples wait in `self.rejections`.
+    /// The sender of a sample is the port it came through (`Sample::origin`, which the
+    /// receiving side knows), never what its header claims.
+    fn drain_raw(
+        &mut self,
+        tick: Option<u64>,
+        replies: &mut [Option<VehicleOutput>],
+        probe: &mut Probe,
+    ) -> Result<(), IpcError> {
+        let n = self.ports.len();
         while let Some(sample) = self.out_sub.receive().map_err(iox("receive reply"))? {
             let h = *sample.user_header();
-            if probe.on() && h.tick != swarm_wire::TICK_HELLO {
-                probe.record(H::IpcReply, probe.now().saturating_sub(h.sent_mono_ns));
-            }
+            let origin = sample.origin();
             let v = h.vehicle as usize;
+            let by = self.owner_of(origin);
+            if v >= n {
+                let blame = VehicleId::from_index(by.unwrap_or(0) as u16);
+                let detail = format!("a sample for vehicle index {v}, of {n}");
+                self.rejections.push((blame, "unknown_vehicle", detail));
+                continue;
+            }
+            let id = VehicleId::from_index(v as u16);
             if h.tick == swarm_wire::TICK_HELLO {
-                if let Some(x) = self.hello.get_mut(v) {
-                    *x = true;
+                match (self.owner[v], by) {
+                    (None, None) => {
+                        self.owner[v] = Some(origin);
+                        self.hello[v] = true;
+                    }
+                    (Some(o), _) if o == origin => self.hello[v] = true,
+                    (_, Some(w)) => {
+                        let detail = format!("claimed to be {id} as well");
+                        self.rejections
+                            .push((VehicleId::from_index(w as u16), "spoofed_sender", detail));
+                    }
+                    (Some(_), None) => {
+                        let detail = format!("a second process claims to be {id}");
+                        self.rejections.push((id, "spoofed_sender", detail));
+                    }
                 }
                 continue;
             }
-            if let Some(x) = self.heard.get_mut(v) {
-                *x = true;
+            if by != Some(v) {
+                let (blame, detail) = match by {
+                    Some(w) => (VehicleId::from_index(w as u16), format!("sent a sample as {id}")),
+                    None => (id, format!("a sample as {id} from a port that is not its own")),
+                };
+                self.rejections.push((blame, "spoofed_sender", detail));
+                continue;
             }
+            if probe.on() {
+                probe.record(H::IpcReply, probe.now().saturating_sub(h.sent_mono_ns));
+            }
+            self.heard[v] = true;
             if tick.is_some_and(|t| h.tick != t) {
                 continue;
             }
-            if let Some(slot) = replies.get_mut(v) {
-                match swarm_wire::decode_output(&h, sample.payload()) {
-                    Ok(out) => *slot = Some(out),
-                    // rejected, counted and recorded: never read as some default
-                    Err(e) => world.record_rejected(VehicleId::from_index(v as u16), e.kind(), &e.to_string()),
+            if sample.payload().len() > self.capacity {
+                // not even decoded: more than any vehicle's outbox may hold
+                let detail = format!(
+                    "{} radio messages in one sample, more than the {} an outbox holds; the answer is dropped",
+                    sample.payload().len(),
+                    self.capacity
+                );
+                self.rejections.push((id, "outbox_cap", detail));
+                self.rejected_answer[v] = true;
+                continue;
+            }
+            match swarm_wire::decode_output(&h, sample.payload()) {
+                Ok(out) => replies[v] = Some(out),
+                // rejected, counted and recorded: never read as some default
+                Err(e) => {
+                    self.rejections.push((id, e.kind(), e.to_string()));
+                    self.rejected_answer[v] = true;
                 }
             }
         }
@@ -459,6 +545,7 @@ impl<'a> IoxTransport<'a> {
         self.t[1] = self.probe.now();
         let deadline = Instant::now() + self.opts.reply_timeout;
         let spin_until = Instant::now() + self.opts.spin;
+        self.ports.rejected_answer.iter_mut().for_each(|r| *r = false);
         loop {
             self.ports.drain(tick, Some(tick.tick()), replies, self.probe)?;
             for (i, (quiet, heard)) in self.silent.iter_mut().zip(self.ports.heard.iter_mut()).enumerate() {
@@ -469,8 +556,13 @@ impl<'a> IoxTransport<'a> {
                 *heard = false;
             }
             let silent = &self.silent;
-            let waits_for =
-                |i: usize| replies[i].is_none() && !silent[i] && tick.expects_answer(VehicleId::from_index(i as u16));
+            let rejected = &self.ports.rejected_answer;
+            let waits_for = |i: usize| {
+                replies[i].is_none()
+                    && !rejected[i]
+                    && !silent[i]
+                    && tick.expects_answer(VehicleId::from_index(i as u16))
+            };
             if !(0..n).any(waits_for) || self.shutdown.load(Ordering::Relaxed) {
                 break;
             }
@@ -584,6 +676,8 @@ impl Transport for IoxTransport<'_> {
                 let i = id.index() as usize;
                 self.rejoining[i] = true;
                 self.ports.hello[i] = false;
+                // the restarted process registers its own port with its hello
+                self.ports.owner[i] = None;
                 self.last_heard[i] = world.tick();
             }
         }

@@ -1,17 +1,176 @@
-//! Removing what a run leaves in shared memory and in the iceoryx2 root: the resources
-//! of dead nodes, and the per-prefix `global_mgmt` file iceoryx2 never removes. Also the
-//! leftovers of earlier runs whose supervisor died without cleaning up.
+//! Where a run's files live, who may touch them, and removing what a run leaves behind.
+//!
+//! * **The root** of every run of a user is `/dev/shm/swarm-<uid>/` ([`root_path`]): a
+//!   directory of that user, mode 0700, checked for owner, type and mode before every use
+//!   ([`ensure_root`]) and refused with a message otherwise. iceoryx2's own files (service
+//!   and node descriptions, event sockets) go there; its shared-memory segments are
+//!   `/dev/shm/<prefix>…`, mode 0600, except the `…global_mgmt` counter that iceoryx2
+//!   creates 0666 whatever it is told (`enable_global_access(true)` in 0.10), which
+//!   [`restrict_modes`] sets to 0600 right after the world creates it. The prefix holds 64
+//!   random bits, so no other user can create a run's files before it does.
+//! * **Liveness** of a run is a lock ([`RunLock`]: `flock` on `<root>/<prefix>.lock`) that
+//!   its supervisor holds while it lives. A supervisor that dies releases it with its last
+//!   file descriptor, whatever PID namespace it ran in and whatever pid comes next, so the
+//!   clean-up of orphans ([`remove_orphaned_runs`]) never touches a live run and always
+//!   finds a dead one.
+//! * **The scans** look at `/dev/shm` itself (no descent) and below the root (no symlink
+//!   followed, at most [`SCAN_DEPTH`] levels and [`SCAN_ENTRIES`] entries, at most
+//!   [`SCAN_TIME`]), and take only names that start with the exact prefix: nothing another
+//!   user plants there can make them loop, block or reach elsewhere.
 
+use crate::IpcError;
 use iceoryx2::prelude::*;
+use std::fs::File;
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::os::unix::io::AsRawFd;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
-/// Where swarm's runs keep iceoryx2's non-shm files (`global.root_path` of
-/// [`crate::config`]; iceoryx2's default is /tmp/iceoryx2/).
-pub const ROOT_PATH: &str = "/dev/shm/iceoryx2/";
+/// Where the shared-memory segments of every run are (iceoryx2's fixed place for them).
+pub const SHM: &str = "/dev/shm";
+/// How deep a scan of the root descends.
+pub const SCAN_DEPTH: usize = 4;
+/// How many directory entries a scan reads at most.
+pub const SCAN_ENTRIES: usize = 200_000;
+/// How long a scan may take at most.
+pub const SCAN_TIME: Duration = Duration::from_secs(1);
 
-/// [`ROOT_PATH`] as a path.
+fn uid() -> u32 {
+    // SAFETY: getuid has no preconditions and cannot fail.
+    unsafe { libc::getuid() }
+}
+
+/// This user's root of every run: `/dev/shm/swarm-<uid>/`.
 pub fn root_path() -> PathBuf {
-    PathBuf::from(ROOT_PATH)
+    PathBuf::from(SHM).join(format!("swarm-{}", uid()))
+}
+
+/// Why the root cannot be used.
+fn unsafe_root(path: &Path, why: String) -> IpcError {
+    IpcError::UnsafeRoot {
+        path: path.to_path_buf(),
+        why,
+    }
+}
+
+/// Creates the root (mode 0700) if it is not there, and checks that it is a directory
+/// (not a link) of this user that nobody else may enter. Returns it.
+pub fn ensure_root() -> Result<PathBuf, IpcError> {
+    let root = root_path();
+    match std::fs::symlink_metadata(&root) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            use std::os::unix::fs::DirBuilderExt;
+            match std::fs::DirBuilder::new().mode(0o700).create(&root) {
+                Ok(()) => {}
+                // created by someone else meanwhile: checked below
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                Err(e) => return Err(unsafe_root(&root, format!("cannot create it: {e}"))),
+            }
+        }
+        Err(e) => return Err(unsafe_root(&root, format!("cannot look at it: {e}"))),
+        Ok(_) => {}
+    }
+    let m = std::fs::symlink_metadata(&root).map_err(|e| unsafe_root(&root, format!("cannot look at it: {e}")))?;
+    if !m.file_type().is_dir() {
+        return Err(unsafe_root(
+            &root,
+            "it is not a directory (a link or a file someone else put there); remove it".into(),
+        ));
+    }
+    if m.uid() != uid() {
+        return Err(unsafe_root(
+            &root,
+            format!(
+                "it belongs to uid {}, not to you (uid {}); someone else created it first: remove it",
+                m.uid(),
+                uid()
+            ),
+        ));
+    }
+    if m.mode() & 0o077 != 0 {
+        // ours, but open to others: close it (nothing of a run may be reachable by them)
+        std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).map_err(|e| {
+            unsafe_root(
+                &root,
+                format!("mode {:o} and cannot be set to 0700: {e}", m.mode() & 0o777),
+            )
+        })?;
+    }
+    Ok(root)
+}
+
+/// The lock a run's supervisor holds while it lives (`<root>/<prefix>.lock`).
+pub struct RunLock {
+    _file: File,
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// Creates and locks the lock file of `prefix`.
+    pub fn acquire(prefix: &str) -> Result<Self, IpcError> {
+        let root = ensure_root()?;
+        let path = root.join(format!("{prefix}.lock"));
+        let file = open_lock(&path)?;
+        // SAFETY: flock on a descriptor we own.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            return Err(IpcError::Io(std::io::Error::other(format!(
+                "{} is locked by another run",
+                path.display()
+            ))));
+        }
+        Ok(Self { _file: file, path })
+    }
+}
+
+impl Drop for RunLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+fn open_lock(path: &Path) -> Result<File, IpcError> {
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+        .map_err(IpcError::Io)
+}
+
+/// Whether the run of `prefix` is dead: its lock file exists and nobody holds it.
+fn lock_is_free(path: &Path) -> bool {
+    use std::os::unix::fs::OpenOptionsExt;
+    let Ok(file) = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+    else {
+        return false;
+    };
+    // SAFETY: flock on a descriptor we own; it is released when `file` closes.
+    unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) == 0 }
+}
+
+/// Sets every shared-memory file of `prefix` that this user owns and that others could
+/// read or write to mode 0600 (iceoryx2 creates its `global_mgmt` counter 0666).
+pub fn restrict_modes(prefix: &str) {
+    let Ok(rd) = std::fs::read_dir(SHM) else {
+        return;
+    };
+    for e in rd.flatten().take(SCAN_ENTRIES) {
+        if !e.file_name().to_string_lossy().starts_with(prefix) {
+            continue;
+        }
+        if let Ok(m) = e.metadata() {
+            if m.file_type().is_file() && m.uid() == uid() && m.mode() & 0o077 != 0 {
+                let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
+            }
+        }
+    }
 }
 
 /// Removes the stale resources of every dead node of `prefix`. Returns how many.
@@ -35,27 +194,39 @@ pub fn cleanup_dead_nodes(prefix: &str) -> usize {
     n
 }
 
-/// Every file of `prefix` still in /dev/shm or under the iceoryx2 root.
+/// Files (not directories, not followed links) below `dir` whose name starts with
+/// `prefix`, at most `depth` levels down, within the scan's budget.
+fn scan(dir: &Path, prefix: &str, depth: usize, budget: &mut (usize, Instant), out: &mut Vec<PathBuf>) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        budget.0 += 1;
+        if budget.0 > SCAN_ENTRIES || budget.1.elapsed() > SCAN_TIME {
+            return;
+        }
+        // (DirEntry::file_type does not follow links)
+        let Ok(t) = e.file_type() else { continue };
+        if t.is_dir() {
+            if depth > 0 {
+                scan(&e.path(), prefix, depth - 1, budget, out);
+            }
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            out.push(e.path());
+        }
+    }
+}
+
+/// Every file of `prefix` still in /dev/shm (itself, no descent) or below the root.
 pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     let mut out = Vec::new();
-    let scan = |dir: &Path, out: &mut Vec<PathBuf>| {
-        let mut stack = vec![dir.to_path_buf()];
-        while let Some(d) = stack.pop() {
-            let Ok(rd) = std::fs::read_dir(&d) else {
-                continue;
-            };
-            for e in rd.flatten() {
-                let p = e.path();
-                if p.is_dir() {
-                    stack.push(p);
-                } else if e.file_name().to_string_lossy().starts_with(prefix) {
-                    out.push(p);
-                }
-            }
-        }
-    };
-    scan(Path::new("/dev/shm"), &mut out);
-    scan(&root_path(), &mut out);
+    let mut budget = (0usize, Instant::now());
+    scan(Path::new(SHM), prefix, 0, &mut budget, &mut out);
+    let root = root_path();
+    // (only a root that is ours is looked into)
+    if std::fs::symlink_metadata(&root).is_ok_and(|m| m.file_type().is_dir() && m.uid() == uid()) {
+        scan(&root, prefix, SCAN_DEPTH, &mut budget, &mut out);
+    }
     out.sort();
     out.dedup();
     out
@@ -86,35 +257,28 @@ pub fn remove_prefix_settled(prefix: &str) {
     }
 }
 
-fn pid_alive(pid: i32) -> bool {
-    // SAFETY: kill with signal 0 only checks for existence.
-    unsafe { libc::kill(pid, 0) == 0 || *libc::__errno_location() == libc::EPERM }
-}
-
-/// Finds swarm prefixes in /dev/shm whose supervisor pid is gone and removes them: the
-/// dead-node clean-up a run does before it starts. Returns the prefixes removed.
+/// Finds this user's runs whose supervisor is gone (their lock is free) and removes what
+/// they left: the clean-up a run does before it starts. Returns the prefixes removed.
 pub fn remove_orphaned_runs() -> Vec<String> {
-    let mut prefixes = std::collections::BTreeSet::new();
-    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
-        for e in rd.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let Some(rest) = name.strip_prefix("swarm_") else {
-                continue;
-            };
-            let mut parts = rest.splitn(3, '_');
-            let (Some(pid), Some(nonce)) = (parts.next(), parts.next()) else {
-                continue;
-            };
-            let Ok(pid) = pid.parse::<i32>() else {
-                continue;
-            };
-            if !pid_alive(pid) {
-                prefixes.insert(format!("swarm_{pid}_{nonce}_"));
-            }
+    let root = root_path();
+    if !std::fs::symlink_metadata(&root).is_ok_and(|m| m.file_type().is_dir() && m.uid() == uid()) {
+        return Vec::new();
+    }
+    let Ok(rd) = std::fs::read_dir(&root) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for e in rd.flatten().take(SCAN_ENTRIES) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(prefix) = name.strip_suffix(".lock") else {
+            continue;
+        };
+        if !e.file_type().is_ok_and(|t| t.is_file()) || !lock_is_free(&e.path()) {
+            continue;
         }
+        remove_prefix(prefix);
+        let _ = std::fs::remove_file(e.path());
+        removed.push(prefix.to_string());
     }
-    for p in &prefixes {
-        remove_prefix(p);
-    }
-    prefixes.into_iter().collect()
+    removed
 }

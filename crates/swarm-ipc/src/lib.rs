@@ -43,6 +43,8 @@ pub enum IpcError {
     Interrupted,
     #[error("{vehicle}: {message}")]
     Vehicle { vehicle: String, message: String },
+    #[error("the run's directory {}: {why}", .path.display())]
+    UnsafeRoot { path: std::path::PathBuf, why: String },
 }
 
 /// Maps an iceoryx2 error of operation `op` (create a service, loan a sample, …).
@@ -67,8 +69,11 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     // iceoryx2's own files (node and service descriptions) go to tmpfs next to the
     // shared memory rather than to /tmp, which may be a disk: starting 256 vehicles took
     // 4.7 s with the default root on this machine's ext4 /tmp and 3.5 s on tmpfs.
+    let root = cleanup::ensure_root()?;
+    let mut root = root.into_os_string().into_encoded_bytes();
+    root.push(b'/');
     cfg.global
-        .set_root_path(&Path::new(cleanup::ROOT_PATH.as_bytes()).map_err(iox("iceoryx2 root"))?);
+        .set_root_path(&Path::new(&root).map_err(iox("iceoryx2 root"))?);
     Ok(cfg)
 }
 
@@ -86,10 +91,15 @@ pub fn write_cli_config(prefix: &str, dir: &std::path::Path) -> Result<(), IpcEr
     Ok(())
 }
 
-/// A fresh prefix for a run started by process `pid`: `swarm_<pid>_<nonce>_`. The pid
-/// lets a later run recognise the leftovers of a supervisor that was SIGKILLed.
+/// A fresh prefix for a run started by process `pid`: `swarm_<pid>_<nonce>_`, the nonce
+/// holding 64 random bits (so that nobody can create a run's files before it does) mixed
+/// with `nonce` (unique within this process).
 pub fn new_prefix(pid: u32, nonce: u64) -> String {
-    format!("swarm_{pid}_{nonce:x}_")
+    let mut r = [0u8; 8];
+    // SAFETY: getrandom writes at most 8 bytes into the buffer we own.
+    let got = unsafe { libc::getrandom(r.as_mut_ptr().cast(), r.len(), 0) };
+    let random = if got == 8 { u64::from_le_bytes(r) } else { 0 };
+    format!("swarm_{pid}_{:x}_", nonce ^ random.rotate_left(17))
 }
 
 /// Creates a node of this process.

@@ -120,7 +120,9 @@ pub fn run_profiled(
         .create()
         .map_err(iox("output publisher"))?;
     let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
-    if opts.rejoin {
+    // Hello: registers this process's output port as this vehicle's (the world takes the
+    // sender of every later sample from the port, never from its header).
+    {
         let mut sample = publisher.loan_slice_uninit(0).map_err(iox("loan hello"))?;
         *sample.user_header_mut() = OutHeader {
             tick: swarm_wire::TICK_HELLO,

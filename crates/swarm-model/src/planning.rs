@@ -222,6 +222,7 @@ pub fn lift_to_altitude(points: &[Vector2<f64>], altitude_m: f64) -> Vec<Vector3
 
 /// A vertical circular (cylindrical) obstacle in the ground plane.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CircleObstacle {
     /// Centre x (m).
     pub x_m: f64,

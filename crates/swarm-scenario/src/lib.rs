@@ -15,6 +15,7 @@ use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
 pub mod faults;
+pub mod locate;
 mod radio;
 pub use radio::*;
 
@@ -28,13 +29,20 @@ pub enum ScenarioError {
     Io { path: String, err: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
-    #[error("{path}: invalid scenario: field `{field}`: {message}")]
+    #[error("{path}{}: invalid scenario: field `{field}`: {message}", at.map(|(l, c)| format!(":{l}:{c}")).unwrap_or_default())]
     Invalid {
         path: String,
+        /// Line and column of the field (or of the nearest table the file has).
+        at: Option<(usize, usize)>,
         field: String,
         message: String,
     },
+    #[error("{path}: cannot read: {why}")]
+    NotAFile { path: String, why: String },
 }
+
+/// The largest scenario file read (bytes).
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
 
 /// Timing of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -164,28 +172,88 @@ fn default_ugv() -> UgvConfig {
     }
 }
 
+/// The most PRM samples the UAV may plan with (20 000 plan in about a second here).
+pub const MAX_PRM_SAMPLES: usize = 20_000;
+
 /// The longest scenario name (bytes): `runs/<name>-<time>-<k>/` stays within a file
 /// name's 255 bytes.
 pub const MAX_NAME_BYTES: usize = 200;
 
-/// Parses scenario text; `origin` names the file in errors.
+/// Parses scenario text; `origin` names the file in errors, which give the line and
+/// column of the field.
 pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-    let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+    let parse_err = |e: toml::de::Error| ScenarioError::Parse {
         path: origin.to_string(),
         message: e.to_string().trim_end().to_string(),
+    };
+    let tree: toml::Table = toml::from_str(text).map_err(parse_err)?;
+    if let Some((field, message)) = locate::bad_number(&tree) {
+        return Err(ScenarioError::Invalid {
+            path: origin.to_string(),
+            at: locate::locate(text, &field),
+            field,
+            message,
+        });
+    }
+    let s: Scenario = toml::from_str(text).map_err(parse_err)?;
+    s.validate(origin).map_err(|e| match e {
+        ScenarioError::Invalid {
+            path, field, message, ..
+        } => ScenarioError::Invalid {
+            at: locate::locate(text, &field),
+            path,
+            field,
+            message,
+        },
+        e => e,
     })?;
-    s.validate(origin)?;
     Ok(s)
 }
 
-/// Reads, parses and validates a scenario file.
+/// Reads, parses and validates a scenario file. Only a regular file of at most
+/// [`MAX_FILE_BYTES`] is read (a FIFO would block, /dev/zero never end).
 pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
     let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|err| ScenarioError::Io {
-        path: origin.clone(),
-        err,
+    let text = read_text(path, MAX_FILE_BYTES).map_err(|e| match e {
+        ReadError::Io(err) => ScenarioError::Io {
+            path: origin.clone(),
+            err,
+        },
+        ReadError::Not(why) => ScenarioError::NotAFile {
+            path: origin.clone(),
+            why,
+        },
     })?;
     parse(&text, &origin)
+}
+
+/// Why a text file was not read.
+#[derive(Debug)]
+pub enum ReadError {
+    Io(std::io::Error),
+    Not(String),
+}
+
+/// Reads `path` as UTF-8 text if it is a regular file of at most `max` bytes.
+pub fn read_text(path: &Path, max: u64) -> Result<String, ReadError> {
+    use std::io::Read;
+    let m = std::fs::metadata(path).map_err(ReadError::Io)?;
+    if !m.file_type().is_file() {
+        return Err(ReadError::Not("it is not a regular file".into()));
+    }
+    if m.len() > max {
+        return Err(ReadError::Not(format!(
+            "{} bytes is more than the {max} bytes allowed",
+            m.len()
+        )));
+    }
+    let f = std::fs::File::open(path).map_err(ReadError::Io)?;
+    let mut text = String::new();
+    f.take(max + 1).read_to_string(&mut text).map_err(ReadError::Io)?;
+    if text.len() as u64 > max {
+        return Err(ReadError::Not(format!("more than the {max} bytes allowed")));
+    }
+    Ok(text)
 }
 
 /// The embedded default scenario (kinematic-5).
@@ -218,6 +286,7 @@ impl Scenario {
     pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
         let bad = |field: &str, message: String| ScenarioError::Invalid {
             path: origin.to_string(),
+            at: None,
             field: field.to_string(),
             message,
         };
@@ -281,6 +350,7 @@ impl Scenario {
         pos("ugv.body.max_turn_radps", b.max_turn_radps)?;
         pos("ugv.body.half_axle_m", b.half_axle_m)?;
         pos("ugv.body.radius_m", b.radius_m)?;
+        pos("ugv.body.command_timeout_s", b.command_timeout_s)?;
         let n = self.ugvs.len();
         let dn = d_near(self.target.d_t_m, n);
         if n >= 2 && dn < 2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m {
@@ -323,8 +393,14 @@ impl Scenario {
         pos("uav.agent.beacon_rate_hz", u.agent.beacon_rate_hz)?;
         if u.agent.via_points {
             pos("uav.agent.via_speed_mps", u.agent.via_speed_mps)?;
-            if u.agent.prm_samples == 0 {
-                return Err(bad("uav.agent.prm_samples", "must be at least 1".into()));
+            if !(1..=MAX_PRM_SAMPLES).contains(&u.agent.prm_samples) {
+                return Err(bad(
+                    "uav.agent.prm_samples",
+                    format!(
+                        "must be 1 to {MAX_PRM_SAMPLES} (more takes longer to plan than a vehicle gets to start), got {}",
+                        u.agent.prm_samples
+                    ),
+                ));
             }
         }
         if !u.start_m.iter().all(|v| v.is_finite()) || u.start_m[2] < 0.0 {
@@ -341,6 +417,17 @@ impl Scenario {
             return Err(bad(
                 "arena",
                 format!("min_m {:?} must be below max_m {:?}", ar.min_m, ar.max_m),
+            ));
+        }
+        let inside =
+            |x: f64, y: f64| (ar.min_m[0]..=ar.max_m[0]).contains(&x) && (ar.min_m[1]..=ar.max_m[1]).contains(&y);
+        if !inside(self.target.x_m, self.target.y_m) {
+            return Err(bad(
+                "target",
+                format!(
+                    "({}, {}) lies outside the arena [{}, {}] × [{}, {}] m, where the UAV plans its path",
+                    self.target.x_m, self.target.y_m, ar.min_m[0], ar.max_m[0], ar.min_m[1], ar.max_m[1]
+                ),
             ));
         }
         for (i, o) in self.obstacles.iter().enumerate() {

@@ -192,6 +192,9 @@ pub fn run_processes_with(
         .unwrap_or(0)
         .wrapping_add(RUNS.fetch_add(1, Ordering::Relaxed) << 48);
     let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
+    // held while this supervisor lives: the run is live for every other supervisor, in
+    // whatever PID namespace (released with the last descriptor when it dies)
+    let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix).map_err(|e| SwarmError::Runtime(e.into()))?;
     // `cd <run dir> && iox2 service list` shows this run's services
     swarm_ipc::write_cli_config(&prefix, dir).map_err(|e| SwarmError::Runtime(e.into()))?;
     let exe = swarm_exe()?;
@@ -209,6 +212,7 @@ pub fn run_processes_with(
         }
     }
     let leftovers = swarm_ipc::cleanup::remove_prefix(&prefix);
+    drop(lock);
     let processes: Vec<ProcessRecord> = procs.iter().map(Proc::record).collect();
     let _ = swarm_world::output::write_atomic(
         &dir.join("processes.json"),

@@ -366,9 +366,10 @@ impl World {
             {
                 Ok(())
             }
-            (VehicleId::Uav, Payload::UavBeacon { .. }) | (VehicleId::Ugv(_), Payload::UgvStatus { .. }) => {
-                Err(("implausible_message", format!("{p:?} is not finite or outside the arena")))
-            }
+            (VehicleId::Uav, Payload::UavBeacon { .. }) | (VehicleId::Ugv(_), Payload::UgvStatus { .. }) => Err((
+                "implausible_message",
+                format!("{p:?} is not finite or outside the arena"),
+            )),
             _ => Err(("message_kind", format!("{id} may not send {p:?}"))),
         }
     }

@@ -1,0 +1,165 @@
+//! Where a field of a scenario stands in its file (line and column, for messages), and
+//! the check every number of a file passes before it is deserialised: finite (except the
+//! few figures whose "none" is `inf`) and of a plausible size.
+
+use toml::Value;
+
+/// The figures that may be `inf` ("no cap", "unlimited", "to the end of the run"): the
+/// last key of their path.
+const MAY_BE_INFINITE: &[&str] = &["rate_msgs_per_s", "range_m", "duration_s", "end_s"];
+
+/// The largest magnitude of any number in a scenario (the physical figures of this
+/// simulator are all far below it; beyond it lie typos and attacks).
+pub const MAX_MAGNITUDE: f64 = 1e6;
+
+/// The first number of `tree` that is NaN, infinite where it may not be, or larger in
+/// magnitude than [`MAX_MAGNITUDE`]: (field path, message).
+pub fn bad_number(tree: &toml::Table) -> Option<(String, String)> {
+    fn walk(v: &Value, path: &str, last_key: &str) -> Option<(String, String)> {
+        match v {
+            Value::Float(x) => {
+                let inf_ok = MAY_BE_INFINITE.contains(&last_key) && *x == f64::INFINITY;
+                if x.is_nan() || (x.is_infinite() && !inf_ok) || (x.is_finite() && x.abs() > MAX_MAGNITUDE) {
+                    let allowed = if MAY_BE_INFINITE.contains(&last_key) {
+                        " (or inf)"
+                    } else {
+                        ""
+                    };
+                    return Some((
+                        path.to_string(),
+                        format!("must be a finite number of magnitude at most {MAX_MAGNITUDE:e}{allowed}, got {x}"),
+                    ));
+                }
+                None
+            }
+            Value::Integer(i) if (*i as f64).abs() > MAX_MAGNITUDE && last_key != "seed" => Some((
+                path.to_string(),
+                format!("must be at most {MAX_MAGNITUDE:e} in magnitude, got {i}"),
+            )),
+            Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| walk(x, &format!("{path}[{i}]"), last_key)),
+            Value::Table(t) => t.iter().find_map(|(k, x)| {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                walk(x, &p, k)
+            }),
+            _ => None,
+        }
+    }
+    tree.iter().find_map(|(k, v)| walk(v, k, k))
+}
+
+/// The segments of a field path: `faults[0].at_s` → `faults`, 0, `at_s`.
+fn segments(field: &str) -> Vec<Result<&str, usize>> {
+    let mut out = Vec::new();
+    for part in field.split('.') {
+        let (key, rest) = part.split_once('[').map_or((part, ""), |(k, r)| (k, r));
+        if !key.is_empty() {
+            out.push(Ok(key));
+        }
+        for idx in rest.split('[') {
+            if let Some(n) = idx.trim_end_matches(']').parse().ok().filter(|_| !idx.is_empty()) {
+                out.push(Err(n));
+            }
+        }
+    }
+    out
+}
+
+/// A place in a parsed TOML document.
+#[derive(Clone, Copy)]
+enum Node<'a> {
+    Table(&'a toml_edit::Table),
+    Item(&'a toml_edit::Item),
+    Value(&'a toml_edit::Value),
+}
+
+type Span = Option<std::ops::Range<usize>>;
+
+/// The child `seg` of `n`, and the span of its key (or of itself).
+fn child<'a>(n: Node<'a>, seg: Result<&str, usize>) -> Option<(Node<'a>, Span)> {
+    use toml_edit::Item;
+    match (n, seg) {
+        (Node::Table(t), Ok(k)) => t.get_key_value(k).map(|(key, it)| (Node::Item(it), key.span())),
+        (Node::Table(_), Err(_)) => None,
+        (Node::Item(Item::Table(t)), seg) => child(Node::Table(t), seg),
+        (Node::Item(Item::Value(v)), seg) => child(Node::Value(v), seg),
+        (Node::Item(Item::ArrayOfTables(a)), Err(i)) => a.get(i).map(|t| (Node::Table(t), t.span())),
+        (Node::Item(_), _) => None,
+        (Node::Value(v), Ok(k)) => v
+            .as_inline_table()?
+            .get_key_value(k)
+            .map(|(key, x)| (Node::Item(x), key.span())),
+        (Node::Value(v), Err(i)) => v.as_array()?.get(i).map(|x| (Node::Value(x), x.span())),
+    }
+}
+
+/// Line and column (1-based) of `field` in the TOML `text`: of the field itself, or of
+/// the nearest table above it that the file has (a field left to its default). None when
+/// the text does not parse or holds nothing of the path.
+pub fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
+    let mut node = Node::Table(doc.as_table());
+    let mut span: Span = None;
+    for seg in segments(field) {
+        let Some((next, s)) = child(node, seg) else { break };
+        node = next;
+        span = s.or(span);
+    }
+    let at = span?.start;
+    let before = text.get(..at)?;
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    Some((line, col))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TEXT: &str = "name = \"x\"\n[radio.ugv_to_ugv]\nloss = 0.5\n\n[[faults]]\nkind = \"kill\"\nat_s = 3.0\n\n[[faults]]\nkind = \"crash\"\nat_s = 4.0\n[uav]\nstart_m = [1.0, nan, 3.0]\n";
+
+    #[test]
+    fn fields_are_found_at_their_line_and_column() {
+        assert_eq!(locate(TEXT, "radio.ugv_to_ugv.loss"), Some((3, 1)));
+        assert_eq!(locate(TEXT, "faults[1].at_s"), Some((11, 1)));
+        assert_eq!(locate(TEXT, "faults[0].kind"), Some((6, 1)));
+        assert_eq!(locate(TEXT, "uav.start_m"), Some((13, 1)));
+        // a field left to its default: the nearest table the file has
+        assert_eq!(
+            locate(TEXT, "radio.ugv_to_ugv.delay_s"),
+            locate(TEXT, "radio.ugv_to_ugv")
+        );
+        assert!(locate(TEXT, "radio.ugv_to_ugv").is_some());
+        assert_eq!(locate(TEXT, "thresholds.x"), None);
+    }
+
+    #[test]
+    fn every_number_is_finite_and_plausible() {
+        let t: toml::Table = toml::from_str(TEXT).unwrap();
+        let (field, msg) = bad_number(&t).unwrap();
+        assert_eq!(field, "uav.start_m[1]");
+        assert!(msg.contains("NaN") && msg.contains("1e6"), "{msg}");
+        let ok: toml::Table =
+            toml::from_str("[radio.ugv_to_ugv]\nrange_m = inf\n[[faults]]\nduration_s = inf\n").unwrap();
+        assert_eq!(bad_number(&ok), None);
+        for bad in [
+            "x = -inf",
+            "range_m = -inf",
+            "a = 1e9",
+            "[t]\nb = inf",
+            "n = 1000000000000",
+            "[a]\nb = [[nan]]",
+        ] {
+            let t: toml::Table = toml::from_str(bad).unwrap();
+            assert!(bad_number(&t).is_some(), "{bad}");
+        }
+        let seed: toml::Table = toml::from_str("seed = 123456789012").unwrap();
+        assert_eq!(bad_number(&seed), None, "a seed is any u64");
+    }
+}

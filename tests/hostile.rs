@@ -1,0 +1,320 @@
+//! Hostile input and hostile neighbours (regression tests of the issue "Hostile input and
+//! hostile neighbours"): a rogue vehicle process, invalid and odd scenario files, other
+//! users' files in /dev/shm, a second supervisor in another PID namespace. Nothing hangs,
+//! nothing is silently corrupted.
+
+mod common;
+
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn rogue_exe() -> PathBuf {
+    // (cargo test builds the examples next to the binaries)
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_swarm"));
+    exe.parent().unwrap().join("examples/rogue-vehicle")
+}
+
+fn rows_of(dir: &Path, vehicle: &str) -> Vec<String> {
+    std::fs::read_to_string(dir.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some(vehicle))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn a_rogue_vehicle_can_ruin_only_its_own_body() {
+    let rogue = rogue_exe();
+    assert!(rogue.exists(), "{} is built by cargo test", rogue.display());
+    let honest = out_dir("honest");
+    run_ok(&["run", "tests/data/short.toml", "-q", "--out", honest.to_str().unwrap()]);
+    let dir = out_dir("rogue");
+    let mut child = swarm()
+        .args(["run", "tests/data/short.toml", "-q", "--out", dir.to_str().unwrap()])
+        .env("SWARM_VEHICLE_WRAPPER", format!("ugv-1:{}", rogue.display()))
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let sup = child.id();
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(120));
+    println!("rogue run: {took:?}");
+    assert!(status.success(), "{status}");
+    let m = metrics(&dir);
+    let rejected = &m["rejected"];
+    println!("rejected: {rejected}");
+    // it spoke for the UAV, sent NaN commands, a flood and NaN statuses: each is rejected,
+    // counted and recorded
+    for kind in [
+        "spoofed_sender",
+        "nonfinite_command",
+        "outbox_cap",
+        "implausible_message",
+    ] {
+        assert!(rejected[kind].as_u64().unwrap_or(0) > 0, "no {kind} in {rejected}");
+    }
+    let events: Vec<String> = m["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["vehicle"] == "ugv-1")
+        .map(|e| e["event"].as_str().unwrap().to_string())
+        .collect();
+    assert!(
+        events.iter().any(|e| e.contains("sent a sample as uav-0")),
+        "{events:?}"
+    );
+    // the UAV flew exactly as in a run without the rogue (it listens to no UGV): rotors at
+    // 10⁴ rad/s from ugv-1's process never reached it
+    let (a, b) = (rows_of(&dir, "uav-0"), rows_of(&honest, "uav-0"));
+    let n = a.len().min(b.len());
+    assert!(n > 100);
+    assert_eq!(a[..n], b[..n], "the UAV was affected");
+    // nothing of the run is left
+    assert!(shm_of_supervisor(sup).is_empty());
+}
+
+/// Writes `text` as a scenario in a fresh directory and runs it; returns (exit code,
+/// stderr, whether the run directory was created).
+fn run_scenario(name: &str, text: &str) -> (Option<i32>, String, bool) {
+    let d = out_dir(&format!("bad-{name}"));
+    std::fs::create_dir_all(&d).unwrap();
+    let f = d.join(format!("{name}.toml"));
+    std::fs::write(&f, text).unwrap();
+    let out_path = d.join("out");
+    let mut child = swarm()
+        .args(["run", f.to_str().unwrap(), "-q", "--out", out_path.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (st, _) = wait_exit(&mut child, Duration::from_secs(30));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (st.code(), err, out_path.exists())
+}
+
+#[test]
+fn invalid_numbers_are_refused_before_any_process_starts_naming_line_and_field() {
+    let base = std::fs::read_to_string(thesis("kinematic-3")).unwrap();
+    let with = |table: &str, line: &str| base.replace(&format!("[{table}]\n"), &format!("[{table}]\n{line}\n"));
+    let faults = |body: &str| format!("{base}\n[[faults]]\n{body}\n");
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "target-nan",
+            base.replace("x_m = 1.0\ny_m = -1.0", "x_m = nan\ny_m = -1.0"),
+            "target.x_m",
+        ),
+        (
+            "target-outside",
+            base.replace("x_m = 1.0\ny_m = -1.0", "x_m = 500.0\ny_m = -1.0"),
+            "target",
+        ),
+        (
+            "timeout-negative",
+            base.clone() + "\n[ugv.body]\ncommand_timeout_s = -1.0\n",
+            "ugv.body.command_timeout_s",
+        ),
+        (
+            "prm-huge",
+            with("uav.agent", "via_points = true\nprm_samples = 200000"),
+            "prm_samples",
+        ),
+        (
+            "prm-absurd",
+            with("uav.agent", "via_points = true\nprm_samples = 1000000000000"),
+            "prm_samples",
+        ),
+        (
+            "stuck-nan",
+            faults("kind = \"stuck_wheel\"\nvehicle = \"ugv-0\"\nat_s = 1.0\nwheel = \"left\"\nspeed_mps = nan"),
+            "faults[0].speed_mps",
+        ),
+        (
+            "noise-inf",
+            faults("kind = \"sensor_noise\"\nvehicle = \"ugv-0\"\nat_s = 1.0\nsigma_m = inf"),
+            "faults[0].sigma_m",
+        ),
+        (
+            "bias-huge",
+            faults("kind = \"sensor_bias\"\nvehicle = \"ugv-0\"\nat_s = 1.0\nx_m = 1e9"),
+            "faults[0].x_m",
+        ),
+        (
+            "backoff-inf",
+            base.clone() + "\n[restart]\npolicy = \"on-failure\"\nbackoff_s = inf\n",
+            "restart.backoff_s",
+        ),
+        (
+            "fault-after-limit",
+            faults("kind = \"kill\"\nvehicle = \"ugv-0\"\nat_s = 1000.0"),
+            "faults[0].at_s",
+        ),
+        (
+            "obstacle-unknown-key",
+            base.clone() + "\n[[obstacles]]\nx_m = 8.0\ny_m = 8.0\nradius_m = 0.5\nheight_m = 2.0\n",
+            "height_m",
+        ),
+    ];
+    for (name, text, field) in cases {
+        let (code, err, wrote) = run_scenario(name, &text);
+        assert_eq!(code, Some(2), "{name}: {err}");
+        assert!(
+            err.contains(field),
+            "{name}: the message does not name `{field}`: {err}"
+        );
+        assert!(err.contains(&format!("{name}.toml:")), "{name}: no file:line in {err}");
+        assert!(!wrote, "{name}: a run directory was written");
+    }
+}
+
+#[test]
+fn only_a_regular_file_of_bounded_size_is_read_as_a_scenario() {
+    let d = out_dir("not-a-file");
+    std::fs::create_dir_all(&d).unwrap();
+    let fifo = d.join("fifo.toml");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo reads the NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let big = d.join("big.toml");
+    std::fs::write(&big, "#".repeat(2 << 20)).unwrap();
+    for f in [fifo.to_str().unwrap(), "/dev/zero", big.to_str().unwrap()] {
+        let mut child = swarm()
+            .args(["run", f, "-q", "--out", d.join("out").to_str().unwrap()])
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (st, _) = wait_exit(&mut child, Duration::from_secs(30));
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+        assert_eq!(st.code(), Some(2), "{f}: {err}");
+        assert!(err.contains(f), "{err}");
+        assert!(!d.join("out").exists());
+    }
+}
+
+/// Runs `script` with `sh` in a private mount namespace whose /dev/shm is a tmpfs of its
+/// own (root only: skipped, and said so, elsewhere).
+fn in_private_shm(script: &str) -> Option<std::process::Output> {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a private mount namespace");
+        return None;
+    }
+    let full = format!("mount -t tmpfs -o size=256m tmpfs /dev/shm && {script}");
+    let out = Command::new("unshare")
+        .args(["-m", "--propagation", "private", "sh", "-c", &full])
+        .env("SWARM", env!("CARGO_BIN_EXE_swarm"))
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .output()
+        .expect("unshare");
+    Some(out)
+}
+
+#[test]
+fn symlink_loops_in_dev_shm_do_not_hang_a_run() {
+    let out = out_dir("symlink-loop");
+    let script = format!(
+        "ln -s /dev/shm /dev/shm/loop-a && ln -s /dev/shm /dev/shm/loop-b && \
+         timeout 60 \"$SWARM\" run tests/data/short.toml -q --out {0} && \
+         ls /dev/shm",
+        out.display()
+    );
+    let Some(o) = in_private_shm(&script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("processes.json").exists());
+    assert!(!stdout.contains("swarm_"), "left behind: {stdout}");
+}
+
+#[test]
+fn a_root_directory_that_another_user_planted_is_refused() {
+    for (name, plant) in [
+        ("owned", "mkdir /dev/shm/swarm-0 && chown 4242 /dev/shm/swarm-0"),
+        (
+            "link",
+            "mkdir /tmp/elsewhere-$$ && ln -s /tmp/elsewhere-$$ /dev/shm/swarm-0",
+        ),
+    ] {
+        let out = out_dir(&format!("planted-{name}"));
+        let script = format!(
+            "{plant} && timeout 60 \"$SWARM\" run tests/data/short.toml -q --out {0}; echo \"exit=$?\"",
+            out.display()
+        );
+        let Some(o) = in_private_shm(&script) else { return };
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(stdout.contains("exit=1"), "{name}: {stdout} {stderr}");
+        assert!(stderr.contains("/dev/shm/swarm-0"), "{name}: {stderr}");
+    }
+}
+
+#[test]
+fn every_file_of_a_run_is_private() {
+    let dir = out_dir("modes");
+    let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime"], &dir);
+    let sup = child.id();
+    assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&dir) > 3));
+    use std::os::unix::fs::MetadataExt;
+    // looked at while the run goes
+    let files: Vec<(PathBuf, u32)> = shm_of_supervisor(sup)
+        .into_iter()
+        .filter_map(|f| std::fs::symlink_metadata(&f).ok().map(|m| (f, m.mode())))
+        .collect();
+    signal(&child, libc::SIGINT);
+    let _ = wait_exit(&mut child, Duration::from_secs(20));
+    assert!(files.len() > 10, "{files:?}");
+    let mut seen_mgmt = false;
+    for (f, mode) in &files {
+        seen_mgmt |= f.to_string_lossy().ends_with("global_mgmt");
+        assert_eq!(mode & 0o077, 0, "{} is mode {:o}", f.display(), mode & 0o777);
+    }
+    assert!(seen_mgmt, "the global_mgmt counter was looked at");
+    // SAFETY: getuid has no preconditions.
+    let root = std::fs::metadata(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() })).unwrap();
+    assert_eq!(root.mode() & 0o777, 0o700);
+}
+
+#[test]
+fn a_second_supervisor_in_another_pid_namespace_leaves_a_live_run_alone() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root for a PID namespace");
+        return;
+    }
+    let a = out_dir("pidns-a");
+    let mut run_a = spawn_run(&["tests/data/short.toml", "--mode", "realtime"], &a);
+    assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&a) > 3));
+    let before = shm_of_supervisor(run_a.id()).len();
+    // the second supervisor cannot see the first one's pid: kill(pid, 0) said "gone"
+    let b = out_dir("pidns-b");
+    let o = Command::new("unshare")
+        .args([
+            "-p",
+            "-f",
+            env!("CARGO_BIN_EXE_swarm"),
+            "run",
+            "tests/data/short.toml",
+            "-q",
+            "--out",
+        ])
+        .arg(&b)
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let after = shm_of_supervisor(run_a.id()).len();
+    assert_eq!(before, after, "the second supervisor removed files of the live run");
+    // the first run is untouched: it goes on and stops cleanly on SIGINT
+    assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&a) > 30));
+    signal(&run_a, libc::SIGINT);
+    let (st, _) = wait_exit(&mut run_a, Duration::from_secs(20));
+    assert_eq!(st.code(), Some(130), "{st}");
+    assert_eq!(metrics(&a)["end_reason"], "interrupted");
+}
