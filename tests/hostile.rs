@@ -318,3 +318,36 @@ fn a_second_supervisor_in_another_pid_namespace_leaves_a_live_run_alone() {
     assert_eq!(st.code(), Some(130), "{st}");
     assert_eq!(metrics(&a)["end_reason"], "interrupted");
 }
+
+#[test]
+fn a_dev_shm_too_small_for_the_run_is_said_before_the_vehicles_start() {
+    let out = out_dir("small-shm");
+    let script = format!(
+        "mount -o remount,size=128k /dev/shm && \"$SWARM\" run -q --out {0}; echo \"exit=$?\"",
+        out.display()
+    );
+    let Some(o) = in_private_shm(&script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stdout.contains("exit=1"), "{stdout} {stderr}");
+    assert!(
+        stderr.contains("/dev/shm has 128 KiB free") && stderr.contains("needs about"),
+        "both figures: {stderr}"
+    );
+}
+
+#[test]
+fn a_full_disk_names_the_file_and_leaves_no_temporary_file() {
+    let script = "mkdir -p /tmp/swarm-full-$$ && mount -t tmpfs -o size=64k tmpfs /tmp/swarm-full-$$ && \
+         \"$SWARM\" run -q --in-process --out /tmp/swarm-full-$$/run; echo \"exit=$?\"; ls /tmp/swarm-full-$$/run; \
+         umount /tmp/swarm-full-$$; rmdir /tmp/swarm-full-$$";
+    let Some(o) = in_private_shm(script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stdout.contains("exit=1"), "{stdout} {stderr}");
+    assert!(
+        stderr.contains("run/trajectory.csv: No space left on device"),
+        "{stderr}"
+    );
+    assert!(!stdout.contains(".tmp"), "{stdout}");
+}

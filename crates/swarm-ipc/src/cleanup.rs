@@ -173,6 +173,39 @@ pub fn restrict_modes(prefix: &str) {
     }
 }
 
+/// Bytes of shared memory a run of `n_vehicles` touches, with a margin: measured on this
+/// kind of machine at 188 KiB for 3 vehicles and 344 KiB for 6 (pages touched, `du`),
+/// about 52 KiB per vehicle plus 30 KiB; twice that is asked for.
+pub fn shm_need_bytes(n_vehicles: usize) -> u64 {
+    2 * (30 * 1024 + 52 * 1024 * n_vehicles as u64)
+}
+
+/// Free and total bytes of the file system under /dev/shm.
+pub fn shm_free_bytes() -> Option<(u64, u64)> {
+    let c = std::ffi::CString::new(SHM).ok()?;
+    // SAFETY: statvfs writes into the zeroed struct we own; `c` is NUL-terminated.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    let f = st.f_frsize as u64;
+    Some((st.f_bavail as u64 * f, st.f_blocks as u64 * f))
+}
+
+/// Refuses a run of `n_vehicles` that /dev/shm has no room for (a vehicle would die of
+/// SIGBUS at start-up), naming both figures.
+pub fn check_shm_room(n_vehicles: usize) -> Result<(), IpcError> {
+    let need = shm_need_bytes(n_vehicles);
+    match shm_free_bytes() {
+        Some((free, total)) if free < need => Err(IpcError::NoRoom {
+            need_kib: need / 1024,
+            free_kib: free / 1024,
+            total_kib: total / 1024,
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Removes the stale resources of every dead node of `prefix`. Returns how many.
 pub fn cleanup_dead_nodes(prefix: &str) -> usize {
     let Ok(cfg) = crate::config(prefix) else {

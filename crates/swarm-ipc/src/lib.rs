@@ -43,9 +43,17 @@ pub enum IpcError {
     Interrupted,
     #[error("{vehicle}: {message}")]
     Vehicle { vehicle: String, message: String },
+    #[error("{SHM_TEXT} has {free_kib} KiB free of {total_kib} KiB; a run of this size needs about {need_kib} KiB (mount it larger, e.g. a container's --shm-size, or run fewer vehicles)")]
+    NoRoom {
+        need_kib: u64,
+        free_kib: u64,
+        total_kib: u64,
+    },
     #[error("the run's directory {}: {why}", .path.display())]
     UnsafeRoot { path: std::path::PathBuf, why: String },
 }
+
+const SHM_TEXT: &str = "/dev/shm";
 
 /// Maps an iceoryx2 error of operation `op` (create a service, loan a sample, …).
 pub fn iox<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> IpcError {

@@ -58,6 +58,9 @@ pub struct TimeConfig {
     pub stop_on_formation: bool,
     /// Rows per second and vehicle in trajectory.csv.
     pub trajectory_rate_hz: f64,
+    /// The run ends `stalled` when no live vehicle that is not done (a UGV not parked, the
+    /// UAV before it hovers on T) has moved for this long.
+    pub stall_timeout_s: f64,
 }
 
 impl Default for TimeConfig {
@@ -69,6 +72,7 @@ impl Default for TimeConfig {
             hold_s: 2.0,
             stop_on_formation: true,
             trajectory_rate_hz: 10.0,
+            stall_timeout_s: 60.0,
         }
     }
 }
@@ -335,6 +339,7 @@ impl Scenario {
             return Err(bad("time.hold_s", format!("must be ≥ 0, got {}", t.hold_s)));
         }
         pos("time.trajectory_rate_hz", t.trajectory_rate_hz)?;
+        pos("time.stall_timeout_s", t.stall_timeout_s)?;
         pos("target.d_t_m", self.target.d_t_m)?;
         if self.ugvs.is_empty() {
             return Err(bad("ugvs", "a scenario needs at least one UGV".into()));
@@ -441,7 +446,13 @@ impl Scenario {
             if dt < o.radius_m + self.target.d_t_m + b.radius_m {
                 return Err(bad(
                     &format!("obstacles[{i}]"),
-                    format!("overlaps the formation circle around the target (centre {dt:.2} m from T)"),
+                    format!(
+                        "overlaps the formation circle around the target: its centre is {dt:.2} m from T, it must be at least {:.2} m (radius {} + d_T {} + a UGV's radius {})",
+                        o.radius_m + self.target.d_t_m + b.radius_m,
+                        o.radius_m,
+                        self.target.d_t_m,
+                        b.radius_m
+                    ),
                 ));
             }
         }

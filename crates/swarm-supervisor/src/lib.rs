@@ -259,7 +259,13 @@ fn check_failed(m: Metrics, dir: PathBuf) -> Result<(Metrics, PathBuf), SwarmErr
 
 /// A short summary of a run for the terminal.
 pub fn summary(m: &Metrics, dir: &Path) -> String {
-    let verdict = if m.success { "SUCCESS" } else { "NO FORMATION" };
+    let verdict = if m.success {
+        "SUCCESS"
+    } else if m.end_reason == swarm_world::EndReason::Stalled {
+        "FAILED: STALLED"
+    } else {
+        "NO FORMATION"
+    };
     let ttf = m
         .time_to_formation_s
         .map(|t| format!("{t:.1} s"))
@@ -283,6 +289,23 @@ pub fn summary(m: &Metrics, dir: &Path) -> String {
         s += &format!(
             "  {k}: sent {}, delivered {}, dropped {}\n",
             l.sent, l.delivered, l.dropped
+        );
+    }
+    for st in &m.stalled {
+        s += &format!(
+            "  stuck: {} made no progress since {:.1} s{}\n",
+            st.vehicle,
+            st.since_s,
+            st.phase.as_ref().map(|p| format!(" (phase {p})")).unwrap_or_default()
+        );
+    }
+    for e in m.events.iter().filter(|e| e.event.contains("not applied")) {
+        s += &format!("  fault {}: {} (scheduled at {:.1} s)\n", e.vehicle, e.event, e.t_s);
+    }
+    if !m.rejected.is_empty() {
+        s += &format!(
+            "  rejected from vehicles: {:?} (see events in metrics.json)\n",
+            m.rejected
         );
     }
     s += &format!("  results in {}\n", dir.display());

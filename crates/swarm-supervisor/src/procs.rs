@@ -184,6 +184,8 @@ pub fn run_processes_with(
     });
     let t_start = probe.now();
     swarm_ipc::cleanup::remove_orphaned_runs();
+    // (a sweep's parallel runs each check for their own)
+    swarm_ipc::cleanup::check_shm_room(s.ugvs.len() + 1).map_err(|e| SwarmError::Runtime(e.into()))?;
     // Unique per run, also for runs started from threads of one process (sweeps).
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let nonce = std::time::SystemTime::now()
@@ -474,6 +476,12 @@ fn inject(
 fn describe(st: ExitStatus) -> String {
     match (st.code(), st.signal()) {
         (Some(c), _) => format!("exit status {c}"),
+        (None, Some(libc::SIGBUS)) => {
+            let room = swarm_ipc::cleanup::shm_free_bytes()
+                .map(|(free, total)| format!("{} KiB free of {} KiB", free / 1024, total / 1024))
+                .unwrap_or_else(|| "its free space unknown".into());
+            format!("killed by SIGBUS: shared memory ran out, /dev/shm has {room}")
+        }
         (None, Some(s)) => format!("killed by signal {s}"),
         _ => "unknown status".into(),
     }

@@ -119,6 +119,15 @@ impl Faults {
         self.status.get(id.index() as usize).copied().unwrap_or(Status::Dead)
     }
 
+    /// The faults whose time had not come when the run ended.
+    pub fn not_applied(&self) -> impl Iterator<Item = &(VehicleId, Fault)> {
+        self.list
+            .iter()
+            .zip(&self.started)
+            .filter(|(_, s)| !**s)
+            .map(|(f, _)| f)
+    }
+
     pub fn record(&mut self, t_s: f64, id: VehicleId, event: &str) {
         self.events.push(EventRecord {
             t_s,

@@ -16,6 +16,18 @@ pub enum EndReason {
     Interrupted,
     /// A fault the run cannot go on from (a restart limit exceeded): see `failure`.
     Failed,
+    /// No vehicle that is not done has moved for `time.stall_timeout_s`: see `stalled`.
+    Stalled,
+}
+
+/// A vehicle that made no progress, and since when.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Stuck {
+    pub vehicle: String,
+    /// Sim time of its last progress (a move of at least 5 cm).
+    pub since_s: f64,
+    /// Its mission phase then (UGVs).
+    pub phase: Option<String>,
 }
 
 /// The outcome figures of SPEC "Success".
@@ -58,8 +70,16 @@ pub struct Metrics {
     /// Why the run failed, when it did (end_reason `failed`).
     #[serde(default)]
     pub failure: Option<String>,
-    /// Samples from vehicles that were rejected (they did not decode), by kind of error;
-    /// the first of each kind per vehicle is an event too. (Left out of metrics.json when
+    /// The vehicles that were stuck when the run ended `stalled`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stalled: Vec<Stuck>,
+    /// Faults the run ended before (each is an event too: "… not applied: the run ended at
+    /// t s").
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub faults_not_applied: usize,
+    /// Samples from vehicles that were rejected (they did not decode, or their figures
+    /// were not finite, not plausible or not theirs), by kind; the first of each kind per
+    /// vehicle is an event too. (Left out of metrics.json when
     /// none was.)
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub rejected: BTreeMap<String, u64>,
@@ -79,6 +99,10 @@ impl Metrics {
         let json = serde_json::to_vec(&m).unwrap_or_default();
         format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
     }
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn null_is_infinite<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {

@@ -13,12 +13,22 @@ use swarm_scenario::Scenario;
 /// Writes `contents` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
     let tmp = path.with_extension("tmp");
-    {
+    let r = (|| {
         let mut f = File::create(&tmp)?;
         f.write_all(contents)?;
         f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, path)
+    })();
+    r.map_err(|e| {
+        // nothing half-written is left
+        let _ = std::fs::remove_file(&tmp);
+        named(path, e)
+    })
+}
+
+/// `e`, saying which file it is about (`No space left on device` alone names nothing).
+pub fn named(path: &Path, e: std::io::Error) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 /// An open run directory.
@@ -30,10 +40,11 @@ pub struct RunDir {
 impl RunDir {
     /// Creates the directory and writes the resolved scenario.
     pub fn create(path: &Path, s: &Scenario) -> std::io::Result<Self> {
-        std::fs::create_dir_all(path)?;
+        std::fs::create_dir_all(path).map_err(|e| named(path, e))?;
         write_atomic(&path.join("scenario.toml"), s.to_toml().as_bytes())?;
-        let mut trajectory = BufWriter::new(File::create(path.join("trajectory.csv"))?);
-        writeln!(trajectory, "{TRAJECTORY_HEADER}")?;
+        let traj = path.join("trajectory.csv");
+        let mut trajectory = BufWriter::new(File::create(&traj).map_err(|e| named(&traj, e))?);
+        writeln!(trajectory, "{TRAJECTORY_HEADER}").map_err(|e| named(&traj, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             trajectory,
@@ -43,8 +54,9 @@ impl RunDir {
     /// Opens a run directory the supervisor created (scenario.toml already written):
     /// starts trajectory.csv.
     pub fn open_existing(path: &Path) -> std::io::Result<Self> {
-        let mut trajectory = BufWriter::new(File::create(path.join("trajectory.csv"))?);
-        writeln!(trajectory, "{TRAJECTORY_HEADER}")?;
+        let traj = path.join("trajectory.csv");
+        let mut trajectory = BufWriter::new(File::create(&traj).map_err(|e| named(&traj, e))?);
+        writeln!(trajectory, "{TRAJECTORY_HEADER}").map_err(|e| named(&traj, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             trajectory,
@@ -52,7 +64,9 @@ impl RunDir {
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
-        self.trajectory.flush()
+        self.trajectory
+            .flush()
+            .map_err(|e| named(&self.path.join("trajectory.csv"), e))
     }
 
     pub fn write_metrics(&mut self, m: &Metrics) -> std::io::Result<()> {
@@ -70,7 +84,9 @@ impl RunDir {
 impl Observer for RunDir {
     fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()> {
         for r in rows {
-            writeln!(self.trajectory, "{}", r.to_csv())?;
+            if let Err(e) = writeln!(self.trajectory, "{}", r.to_csv()) {
+                return Err(named(&self.path.join("trajectory.csv"), e));
+            }
         }
         Ok(())
     }

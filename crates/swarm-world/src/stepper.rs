@@ -75,7 +75,7 @@ impl Observer for Collect {
 pub enum StepError<E: std::error::Error + 'static> {
     #[error(transparent)]
     Transport(E),
-    #[error("writing results: {0}")]
+    #[error("writing results")]
     Io(#[from] std::io::Error),
 }
 
@@ -214,6 +214,6 @@ pub fn run_in_process(s: &Scenario, shutdown: &AtomicBool, obs: &mut dyn Observe
 pub enum RunError {
     #[error(transparent)]
     Build(#[from] BuildError),
-    #[error("writing results: {0}")]
+    #[error("writing results")]
     Io(#[from] std::io::Error),
 }

@@ -54,6 +54,12 @@ pub struct World {
     inbox_overflow: u64,
     /// The most radio messages a vehicle may send in one control step.
     outbox_cap: usize,
+    /// Per vehicle (dense index): where it was when it last made progress, and when.
+    progress: Vec<(Vector3<f64>, f64)>,
+    /// Whether the UAV has said it hovers on T (its beacons).
+    uav_on_target: bool,
+    /// The vehicles stuck when the run ended `stalled`.
+    stalled: Vec<crate::metrics::Stuck>,
     /// Rejected samples by kind ([`Metrics::rejected`]), and the (vehicle, kind) pairs
     /// already recorded as an event.
     rejected: BTreeMap<String, u64>,
@@ -78,6 +84,9 @@ struct Inputs {
     due: Vec<Due>,
     stats: FrameStats,
 }
+
+/// How far a vehicle that is not done must move to count as making progress (m).
+pub const STALL_PROGRESS_M: f64 = 0.05;
 
 /// The most radio messages a vehicle may send in one control step: what the scenario's
 /// broadcast rates give per step, plus a margin of 3.
@@ -135,6 +144,9 @@ impl World {
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
             outbox_cap: outbox_cap(s),
+            progress: Vec::new(),
+            uav_on_target: false,
+            stalled: Vec::new(),
             rejected: BTreeMap::new(),
             rejected_seen: Default::default(),
             digest: xxhash_rust::xxh3::Xxh3::new(),
@@ -150,6 +162,7 @@ impl World {
         w.apply_schedule();
         w.check_contacts();
         w.evaluate();
+        w.progress = (0..w.n_vehicles()).map(|i| (w.position(i), 0.0)).collect();
         w
     }
 
@@ -375,6 +388,9 @@ impl World {
     }
 
     fn broadcast(&mut self, from: VehicleId, p: Payload) {
+        if let (VehicleId::Uav, Payload::UavBeacon { on_target, .. }) = (from, p) {
+            self.uav_on_target = on_target;
+        }
         if let (VehicleId::Ugv(k), Payload::UgvStatus { phase, .. }) = (from, p) {
             if let Some(u) = self.ugvs.get_mut(k as usize) {
                 u.phase = phase;
@@ -455,7 +471,62 @@ impl World {
         if t >= self.s.time.time_limit_s - 1e-9 {
             return Some(EndReason::TimeLimit);
         }
+        if self.check_stall(t) {
+            return Some(EndReason::Stalled);
+        }
         None
+    }
+
+    /// Where vehicle `i` (dense index) is.
+    fn position(&self, i: usize) -> Vector3<f64> {
+        match i {
+            0 => self.uav.pos,
+            k => self
+                .ugvs
+                .get(k - 1)
+                .map_or(Vector3::zeros(), |u| Vector3::new(u.state.x_m, u.state.y_m, 0.0)),
+        }
+    }
+
+    /// Whether vehicle `i` is done: the UAV once it said it hovers on T, a UGV once it
+    /// parked; a dead vehicle is done too (it can make no progress).
+    fn done(&self, i: usize) -> bool {
+        match i {
+            0 => !self.uav_alive || self.uav_on_target,
+            k => self
+                .ugvs
+                .get(k - 1)
+                .is_none_or(|u| !u.alive || u.phase == Phase::Parked),
+        }
+    }
+
+    /// Stall detection: a vehicle that is not done makes progress when it moves at least
+    /// [`STALL_PROGRESS_M`] from where it last did. When none of them has for
+    /// `time.stall_timeout_s` (and there is one), the run is stalled: nothing will change
+    /// any more (a deadlock, a slot nobody reaches, every UGV halted).
+    fn check_stall(&mut self, t: f64) -> bool {
+        let mut waiting = Vec::new();
+        for i in 0..self.n_vehicles() {
+            let here = self.position(i);
+            if self.done(i) || (here - self.progress[i].0).norm() >= STALL_PROGRESS_M {
+                self.progress[i] = (here, t);
+            } else {
+                waiting.push(i);
+            }
+        }
+        let timeout = self.s.time.stall_timeout_s;
+        if waiting.is_empty() || waiting.iter().any(|&i| t - self.progress[i].1 < timeout - 1e-9) {
+            return false;
+        }
+        self.stalled = waiting
+            .iter()
+            .map(|&i| crate::metrics::Stuck {
+                vehicle: VehicleId::from_index(i as u16).name(),
+                since_s: self.progress[i].1,
+                phase: (i > 0).then(|| self.ugvs[i - 1].phase.name().to_string()),
+            })
+            .collect();
+        true
     }
 
     /// Adds the bits of every body's state and applied command to the run's digest.
@@ -630,6 +701,17 @@ impl World {
 
     /// The outcome figures now.
     pub fn metrics(&self, mode: &str, end: EndReason) -> Metrics {
+        // a fault the run ended before is said, never silently dropped
+        let mut events = self.faults.events().to_vec();
+        let mut not_applied = 0;
+        for (id, f) in self.faults.not_applied() {
+            not_applied += 1;
+            events.push(crate::faults::EventRecord {
+                t_s: f.at_s(),
+                vehicle: id.name(),
+                event: format!("{} not applied: the run ended at {:.2} s", f.name(), self.t_s()),
+            });
+        }
         let f = &self.formation;
         let t = self.t_s();
         let held = self
@@ -653,14 +735,17 @@ impl World {
             heading_error_max_deg: f.heading_error_max_deg,
             uav_hover_error_m: f.uav_hover_error_m,
             uav_speed_mps: f.uav_speed_mps,
-            all_parked: f.all_parked,
+            // (parked: standing still by the thresholds, and in the parked phase)
+            all_parked: f.all_parked && self.ugvs.iter().filter(|u| u.alive).all(|u| u.phase == Phase::Parked),
             min_separation_m: self.min_gap_m,
             overlaps: self.overlaps,
             links: self.radio.stats(),
             inbox_overflow: self.inbox_overflow,
             radio_frames: self.inputs.stats,
-            events: self.faults.events().to_vec(),
+            events,
             failure: self.faults.failure().map(str::to_string),
+            stalled: self.stalled.clone(),
+            faults_not_applied: not_applied,
             rejected: self.rejected.clone(),
             state_digest: format!("{:016x}", self.digest.digest()),
         }

@@ -166,3 +166,67 @@ fn regression_a_halted_ugv_resumes_when_the_uav_is_heard_again() {
     let d = a.step(6.5, 0.02, &own, &[beacon(6.0)], &mut out);
     assert_eq!(d.phase, Phase::Approach, "heard the UAV again");
 }
+
+fn load(name: &str) -> swarm_scenario::Scenario {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs/faults")
+        .join(format!("{name}.toml"));
+    swarm_scenario::load(&p).expect("scenario loads")
+}
+
+/// Regression: runs that could no longer change ended `time_limit` with `all_parked`
+/// true while UGVs were halted or stuck, and nothing said which or since when.
+#[test]
+fn a_run_that_can_no_longer_progress_ends_stalled_naming_the_stuck_vehicles() {
+    let mut s = load("kinematic-5-uav-dies");
+    s.time.time_limit_s = 180.0;
+    s.time.stall_timeout_s = 10.0;
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut Collect::default()).unwrap();
+    assert_eq!(m.end_reason, EndReason::Stalled, "{m:?}");
+    assert!(!m.success && !m.all_parked, "halted UGVs are not parked: {m:?}");
+    assert_eq!(m.stalled.len(), 5, "{:?}", m.stalled);
+    for st in &m.stalled {
+        assert!(st.vehicle.starts_with("ugv-"));
+        assert_eq!(st.phase.as_deref(), Some("halted"));
+        // the UAV died at 5 s; the UGVs halt after uav_timeout_s and stand still
+        assert!(
+            st.since_s > 5.0 && st.since_s < m.sim_time_s - 9.9,
+            "{st:?} at {}",
+            m.sim_time_s
+        );
+    }
+    assert!(
+        m.sim_time_s < 60.0,
+        "ended {} s after the stall began, not at the limit",
+        m.sim_time_s
+    );
+    // a run that progresses is never stalled, however short the timeout
+    let mut s = load("kinematic-5-kill-ugv2");
+    s.time.stall_timeout_s = 5.0;
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut Collect::default()).unwrap();
+    assert!(m.success && m.stalled.is_empty(), "{m:?}");
+}
+
+/// Regression: a kill scheduled after the run had ended at formation was never applied
+/// and nothing said so (success, every UGV alive, no event).
+#[test]
+fn a_fault_the_run_ended_before_is_said() {
+    let mut s = load("kinematic-5-kill-ugv2");
+    let swarm_scenario::faults::Fault::Kill { at_s, .. } = &mut s.faults[0] else {
+        panic!("the first fault is a kill");
+    };
+    *at_s = 170.0; // the run forms at about 60 s and stops
+    let m = run_in_process(&s, &AtomicBool::new(false), &mut Collect::default()).unwrap();
+    assert!(m.success);
+    assert_eq!(m.faults_not_applied, 1);
+    let e = m
+        .events
+        .iter()
+        .find(|e| e.event.contains("not applied"))
+        .expect("an event says so");
+    assert_eq!(e.vehicle, "ugv-2");
+    assert_eq!(e.t_s, 170.0);
+    assert!(e.event.starts_with("kill not applied: the run ended at"), "{e:?}");
+    let json = serde_json::to_string(&m).unwrap();
+    assert!(json.contains("\"faults_not_applied\":1"), "{json}");
+}

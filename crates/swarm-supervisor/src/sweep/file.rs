@@ -219,11 +219,18 @@ pub(super) fn seeds_of(v: &Value, at: &str) -> Result<Vec<u64>, String> {
     }
 }
 
+/// The most runs a sweep may have (every one is resolved and validated up front).
+pub const MAX_RUNS: usize = 100_000;
+
 /// Reads and checks a sweep file and resolves every run (nothing runs yet).
 pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
     let at = sweep_path.display().to_string();
-    let text =
-        std::fs::read_to_string(sweep_path).map_err(|e| SweepError::Invalid(format!("{at}: cannot read: {e}")))?;
+    let text = swarm_scenario::read_text(sweep_path, swarm_scenario::MAX_FILE_BYTES).map_err(|e| {
+        SweepError::Invalid(match e {
+            swarm_scenario::ReadError::Io(e) => format!("{at}: cannot read: {e}"),
+            swarm_scenario::ReadError::Not(why) => format!("{at}: cannot read: {why}"),
+        })
+    })?;
     let file: SweepFile =
         toml::from_str(&text).map_err(|e| SweepError::Invalid(format!("{at}: {}", e.to_string().trim_end())))?;
     let invalid = |m: String| SweepError::Invalid(m);
@@ -289,7 +296,18 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
         }
     }
     // The grid: the first parameter varies slowest.
-    let n_cells: usize = params.iter().map(|p| p.values.len()).product();
+    let n_cells =
+        params
+            .iter()
+            .try_fold(1usize, |n, p| n.checked_mul(p.values.len()))
+            .filter(|n| n.checked_mul(seeds.len()).is_some_and(|r| r <= MAX_RUNS))
+            .ok_or_else(|| {
+                invalid(format!(
+                "{at}: the grid of {} parameter values × {} seeds is more than the {MAX_RUNS} runs a sweep may have",
+                params.iter().map(|p| p.values.len().to_string()).collect::<Vec<_>>().join(" × "),
+                seeds.len()
+            ))
+            })?;
     let width = n_cells.saturating_sub(1).to_string().len().max(2);
     let mut cells = Vec::with_capacity(n_cells);
     for c in 0..n_cells {

@@ -49,7 +49,16 @@ pub fn results_csv(plan: &Plan, done: &[RunResult]) -> String {
             head.push(format!("{c}.{k}"));
         }
     }
-    head.extend(["end_reason", "sim_time_s", "n_ugvs_alive", "overlaps"].map(String::from));
+    head.extend(
+        [
+            "end_reason",
+            "sim_time_s",
+            "n_ugvs_alive",
+            "overlaps",
+            "faults_not_applied",
+        ]
+        .map(String::from),
+    );
     let mut out = head.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",") + "\n";
     for (spec, r) in plan.runs.iter().zip(done) {
         let cell = &plan.cells[spec.cell];
@@ -80,6 +89,7 @@ pub fn results_csv(plan: &Plan, done: &[RunResult]) -> String {
                     format!("{}", m.sim_time_s),
                     m.n_ugvs_alive.to_string(),
                     m.overlaps.to_string(),
+                    m.faults_not_applied.to_string(),
                 ]);
             }
             Err(_) => {
@@ -100,6 +110,8 @@ pub struct CellStats {
     pub successes: usize,
     /// Median over the successful runs.
     pub median_ttf_s: Option<f64>,
+    /// Runs that ended before one of their faults was due (they ran without it).
+    pub faults_missed: usize,
 }
 
 impl CellStats {
@@ -128,6 +140,7 @@ pub fn cell_stats(plan: &Plan, done: &[RunResult]) -> Vec<CellStats> {
                 failed: rs.len() - ok.len(),
                 successes: ok.iter().filter(|m| m.success).count(),
                 median_ttf_s: median(ok.iter().filter_map(|m| m.time_to_formation_s).collect()),
+                faults_missed: ok.iter().filter(|m| m.faults_not_applied > 0).count(),
             }
         })
         .collect()
@@ -171,10 +184,21 @@ pub fn summary_md(plan: &Plan, stats: &[CellStats]) -> String {
         plan.mode.name()
     );
     let any_failed = stats.iter().any(|c| c.failed > 0);
+    let missed: usize = stats.iter().map(|c| c.faults_missed).sum();
+    if missed > 0 {
+        s += &format!(
+            "**{missed} of {} runs ended before one of their faults was due: they ran without it** \
+             (column \"runs without their fault\"; `faults_not_applied` in results.csv).\n\n",
+            plan.runs.len()
+        );
+    }
     let mut head: Vec<String> = params.iter().map(|p| format!("`{}`", p.path)).collect();
     head.extend(["success", "median time to formation"].map(String::from));
     if any_failed {
         head.push("failed runs".into());
+    }
+    if missed > 0 {
+        head.push("runs without their fault".into());
     }
     s += &format!("| {} |\n|{}\n", head.join(" | "), "---|".repeat(head.len()));
     for (cell, c) in plan.cells.iter().zip(stats) {
@@ -187,6 +211,9 @@ pub fn summary_md(plan: &Plan, stats: &[CellStats]) -> String {
         row.push(ttf_text(c));
         if any_failed {
             row.push(c.failed.to_string());
+        }
+        if missed > 0 {
+            row.push(c.faults_missed.to_string());
         }
         s += &format!("| {} |\n", row.join(" | "));
     }
