@@ -153,3 +153,20 @@ fn the_child_processes_are_the_same_executable() {
     let top = String::from_utf8_lossy(&swarm().arg("--help").output().unwrap().stdout).into_owned();
     assert!(top.contains("run") && !top.contains("world"), "{top}");
 }
+
+#[test]
+fn swarm_top_refuses_an_interval_that_is_no_number_of_seconds() {
+    // (regression: `--interval-s nan` panicked)
+    for bad in ["nan", "inf", "-1", "0", "1e9"] {
+        let out = swarm()
+            .args(["top", "--once", &format!("--interval-s={bad}")])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(
+            err.contains("--interval-s") && !err.contains("panicked"),
+            "{bad}: {err}"
+        );
+    }
+}

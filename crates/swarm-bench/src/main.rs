@@ -1,5 +1,5 @@
-//! `swarm-bench`: the benchmarks of swarm, in one run on one machine (see the README's
-//! "Benchmarks" section; `scripts/bench.sh` builds everything and runs this).
+//! `swarm-bench`: the benchmarks of swarm, in one run on one machine (see docs/BENCHMARKS.md;
+//! `scripts/bench.sh` builds everything and runs this).
 //!
 //! 1. latency of swarm's world → vehicle → world path (lockstep, realtime) against a
 //!    real `swarm vehicle` with a trivial controller;
