@@ -105,18 +105,27 @@ fn a_scenario_name_too_long_for_a_directory_is_refused() {
     refused(&out, &["longer than"], &d, &before);
 }
 
+/// `swarm run -q --out DIR` with a vehicle wrapper, under a watchdog: (exit code, stderr).
+fn run_watched(d: &Path, wrapper: &str) -> (Option<i32>, String) {
+    let mut child = swarm()
+        .args(["run", "-q", "--out", d.to_str().unwrap()])
+        .env("SWARM_VEHICLE_WRAPPER", wrapper)
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (st, _) = wait_exit(&mut child, std::time::Duration::from_secs(60));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (st.code(), err)
+}
+
 #[test]
 fn a_failure_after_the_processes_started_is_said_in_error_txt() {
     // ugv-1's process is replaced by `false`: it exits 1 during start-up
     let d = out_dir("first-error-txt");
-    let out = swarm()
-        .args(["run", "-q", "--out", d.to_str().unwrap()])
-        .env("SWARM_VEHICLE_WRAPPER", "ugv-1:false")
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let (code, err) = run_watched(&d, "ugv-1:false");
+    assert_eq!(code, Some(1), "{err}");
     let said = std::fs::read_to_string(d.join("error.txt")).expect("error.txt says what happened");
     assert!(said.contains("ugv-1") && said.contains("start-up"), "{said}");
     assert!(err.contains("ugv-1"), "{err}");
@@ -128,13 +137,8 @@ fn a_rerun_into_the_same_out_does_not_keep_the_earlier_results() {
     let d = out_dir("first-rerun");
     std::fs::create_dir_all(&d).unwrap();
     std::fs::write(d.join("metrics.json"), "{\"success\": true}").unwrap();
-    let out = swarm()
-        .args(["run", "-q", "--out", d.to_str().unwrap()])
-        .env("SWARM_VEHICLE_WRAPPER", "ugv-0:false")
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    let (code, err) = run_watched(&d, "ugv-0:false");
+    assert_eq!(code, Some(1), "{err}");
     assert!(
         !d.join("metrics.json").exists(),
         "an earlier run's metrics.json passes for this run's"

@@ -281,7 +281,7 @@ impl WorldPorts {
                 }
                 return Err(IpcError::StartupTimeout(who, timeout.as_secs_f64()));
             }
-            std::thread::sleep(Duration::from_millis(2));
+            std::thread::sleep(swarm_ipc::timeouts::RETRY_FAST);
         }
     }
 

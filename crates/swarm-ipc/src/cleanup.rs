@@ -269,13 +269,37 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
 /// that remain (the `global_mgmt` counter, and whatever a SIGKILLed process left). Call
 /// only when no process of the prefix is alive.
 pub fn remove_prefix(prefix: &str) -> Vec<PathBuf> {
-    cleanup_dead_nodes(prefix);
+    // iceoryx2's own clean-up first, but bounded: it waits without a limit for a segment
+    // that a process killed while creating it never finished (seen once in a full test
+    // run, a supervisor asleep in it for 14 minutes); the files go below in any case.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let p = prefix.to_string();
+    let spawned = std::thread::Builder::new()
+        .name("iox2-cleanup".into())
+        .spawn(move || {
+            cleanup_dead_nodes(&p);
+            let _ = tx.send(());
+        })
+        .is_ok();
+    if spawned && rx.recv_timeout(crate::timeouts::IOX_CLEANUP).is_err() {
+        eprintln!("swarm: iceoryx2's clean-up of {prefix} did not finish; its files are removed directly");
+    }
     let files = leftovers(prefix);
+    let mut dirs = std::collections::BTreeSet::new();
     for f in &files {
         let _ = std::fs::remove_file(f);
+        if let Some(d) = f.parent() {
+            dirs.insert(d.to_path_buf());
+        }
     }
-    // (iceoryx2's own per-node directories are shared by every prefix and removed by
-    // iceoryx2; touching them could race another run's node creation.)
+    // The directories of this prefix's nodes (`<root>/nodes/<node id>/`, one per node),
+    // once empty; never the root, `nodes/` or `services/` themselves.
+    let nodes = root_path().join("nodes");
+    for d in dirs {
+        if d.parent() == Some(nodes.as_path()) {
+            let _ = std::fs::remove_dir(&d);
+        }
+    }
     files
 }
 

@@ -212,7 +212,7 @@ pub fn wait_until(
     listener: &iceoryx2::port::listener::Listener<ipc::Service>,
     left: std::time::Duration,
 ) -> Result<(), IpcError> {
-    let margin = std::time::Duration::from_millis(5);
+    let margin = timeouts::SLEEP_MARGIN;
     if left > margin {
         wait_at_most(listener, (left - margin).min(crate::timeouts::SHUTDOWN_POLL), |_| {})?;
     } else {

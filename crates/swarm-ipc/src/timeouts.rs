@@ -34,3 +34,20 @@ pub const ORPHAN_CLEANUP_PASSES: [Duration; 3] = [
     Duration::from_millis(300),
     Duration::from_millis(700),
 ];
+/// How often a process that waits for another to appear or go looks again (services being
+/// created, children exiting, the world's next line).
+pub const RETRY: Duration = Duration::from_millis(20);
+/// The same, where a few ms matter (a world waiting for its vehicles, a supervisor
+/// waiting for its children to exit).
+pub const RETRY_FAST: Duration = Duration::from_millis(5);
+/// Lockstep: the longest a vehicle blocks on its input event before it looks at its
+/// shutdown flag and at the world's pid again.
+pub const VEHICLE_WAIT: Duration = Duration::from_millis(200);
+/// The last part of a realtime vehicle's wait before its step is slept, not waited on an
+/// event (whose timeout counts in kernel ticks of 4 ms here).
+pub const SLEEP_MARGIN: Duration = Duration::from_millis(5);
+/// How long `swarm top` waits for live status to appear.
+pub const TOP_APPEAR: Duration = Duration::from_secs(10);
+/// The longest the clean-up waits for iceoryx2's own removal of a run's dead nodes before
+/// it removes their files directly.
+pub const IOX_CLEANUP: Duration = Duration::from_secs(1);

@@ -96,7 +96,7 @@ pub fn run_profiled(
                 waited_s: start.elapsed().as_secs_f64(),
             });
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(crate::timeouts::RETRY);
     };
     let n_vehicles = s.ugvs.len() + 1;
     let subscriber = in_service
@@ -149,7 +149,7 @@ pub fn run_profiled(
         let mut stop = false;
         // The listener's timeout counts in kernel ticks (4 ms here); the last few ms before
         // a realtime step are slept instead, with a high-resolution sleep.
-        let margin = Duration::from_millis(5);
+        let margin = crate::timeouts::SLEEP_MARGIN;
         let (wait, sleep) = if opts.mode == Mode::Realtime {
             let until = next_step.saturating_duration_since(Instant::now());
             if until.is_zero() && pending.is_none() {
@@ -167,7 +167,7 @@ pub fn run_profiled(
             if !opts.spin.is_zero() && crate::spin_until(opts.spin, || sub.has_samples().unwrap_or(true)) {
                 (Duration::ZERO, Duration::ZERO)
             } else {
-                (Duration::from_millis(200), Duration::ZERO)
+                (crate::timeouts::VEHICLE_WAIT, Duration::ZERO)
             }
         };
         let w0 = probe.now();

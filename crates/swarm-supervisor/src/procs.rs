@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use swarm_model::VehicleId;
 use swarm_profile::report::{self, ProcInfo, Profile};
 use swarm_profile::{Probe, ProbeConfig};
@@ -397,7 +397,7 @@ fn supervise(
             // The world is done: vehicles got their stop event; give them a moment.
             let until = Instant::now() + timeouts::STOP_GRACE;
             while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none()) {
-                std::thread::sleep(Duration::from_millis(5));
+                std::thread::sleep(timeouts::RETRY_FAST);
             }
             if !st.success() && !interrupted {
                 return Err(SwarmError::Runtime(anyhow!(
@@ -425,7 +425,7 @@ fn supervise(
                 // let the world flush its partial results
                 let until = Instant::now() + timeouts::STOP_GRACE;
                 while Instant::now() < until && procs[0].poll().is_none() {
-                    std::thread::sleep(Duration::from_millis(5));
+                    std::thread::sleep(timeouts::RETRY_FAST);
                 }
                 return Err(SwarmError::Runtime(anyhow!(
                     "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
@@ -495,7 +495,7 @@ fn wait_line(
     shutdown: &AtomicBool,
 ) -> anyhow::Result<()> {
     loop {
-        match rx.recv_timeout(Duration::from_millis(20)) {
+        match rx.recv_timeout(timeouts::RETRY) {
             Ok(line) if line == want => return Ok(()),
             Ok(_) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => {

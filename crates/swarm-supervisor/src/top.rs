@@ -27,7 +27,7 @@ pub fn top(dir: Option<&Path>, once: bool, interval: std::time::Duration) -> Res
                 println!("the run has ended; its results are in {}", dir.display());
                 return Ok(());
             }
-            if once || started.elapsed() > std::time::Duration::from_secs(10) {
+            if once || started.elapsed() > crate::timeouts::TOP_APPEAR {
                 return Err(SwarmError::Invalid(anyhow::anyhow!(
                     "no live status in {} (is the run going, started with --live or --profile?)",
                     dir.display()
