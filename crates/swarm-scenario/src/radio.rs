@@ -59,103 +59,142 @@ pub enum DelayDistribution {
     Pareto,
 }
 
-/// Delay and impairments of one link class (or of one ordered pair, after its overrides).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LinkConfig {
-    /// Fixed part of the delay (netem `delay TIME`).
-    pub delay_s: f64,
-    /// Random part of the delay (netem JITTER): the half-width of the uniform, the standard
-    /// deviation of the normal and the Pareto. The total delay is clipped at 0.
-    pub jitter_s: f64,
-    pub distribution: DelayDistribution,
-    /// Bernoulli loss probability in [0, 1] (netem `loss random`).
-    pub loss: f64,
-    /// Gilbert–Elliott burst loss (netem `loss gemodel p r 1-h 1-k`), one chain per link
-    /// class and ordered pair, starting in the good state: P(good → bad) per message.
-    pub burst_p: f64,
-    /// P(bad → good) per message (netem r); the mean bad run lasts 1/r messages.
-    pub burst_r: f64,
-    /// Loss probability in the bad state (netem 1-h).
-    pub burst_loss_bad: f64,
-    /// Loss probability in the good state (netem 1-k).
-    pub burst_loss_good: f64,
-    /// Probability that a delivered message is delivered twice (the copy draws its own delay).
-    pub duplicate: f64,
-    /// Probability that a message skips its delay (netem `reorder`): it arrives at its send
-    /// time, i.e. at the next control tick, overtaking what is still in flight.
-    pub reorder: f64,
-    /// Send-rate cap of the ordered pair in messages per second (token bucket); `inf` = none.
-    pub rate_msgs_per_s: f64,
-    /// Depth of the token bucket in messages (≥ 1): how many may go back to back.
-    pub rate_burst_msgs: f64,
-    /// Ground distance beyond which every message is lost; `inf` = unlimited.
-    pub range_m: f64,
-    /// Where the loss curve starts (0 < range_start_m ≤ range_m): the loss probability
-    /// rises smoothly from 0 here to 1 at `range_m`; unset = a hard cut-off at `range_m`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub range_start_m: Option<f64>,
+/// The figures of a link, declared once: each row gives the field, its type, its default
+/// (which means "no impairment", except `delay_s`) and its check. From this table come
+/// [`LinkConfig`] (a link class's figures), [`PairConfig`] (an ordered pair's overrides:
+/// every figure optional), [`LinkConfig::with`] and the per-figure part of
+/// [`LinkConfig::validate`]. A new impairment is one row here, its decision in
+/// `swarm_world::radio::Radio::send_copy` and its counter in `swarm_world::radio::LinkStats`.
+macro_rules! link_figures {
+    ($( $(#[$doc:meta])* $name:ident : $ty:ty = $default:expr, $check:ident; )*) => {
+        /// Delay and impairments of one link class (or of one ordered pair, after its
+        /// overrides).
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct LinkConfig {
+            $( $(#[$doc])* pub $name: $ty, )*
+            /// Where the loss curve starts (0 < range_start_m ≤ range_m): the loss
+            /// probability rises smoothly from 0 here to 1 at `range_m`; unset = a hard
+            /// cut-off at `range_m`.
+            #[serde(skip_serializing_if = "Option::is_none")]
+            pub range_start_m: Option<f64>,
+        }
+
+        impl Default for LinkConfig {
+            fn default() -> Self {
+                Self {
+                    $( $name: $default, )*
+                    range_start_m: None,
+                }
+            }
+        }
+
+        /// Overrides of the class figures for one ordered pair of vehicles (`from` →
+        /// `to`); every field left out keeps the class's figure. (`range_start_m` can be
+        /// set, not unset: set it to `range_m` for a hard cut-off.)
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+        #[serde(deny_unknown_fields)]
+        pub struct PairConfig {
+            /// Sender, e.g. "uav-0" or "ugv-3".
+            pub from: String,
+            /// Recipient.
+            pub to: String,
+            $(
+                #[serde(default, skip_serializing_if = "Option::is_none")]
+                pub $name: Option<$ty>,
+            )*
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            pub range_start_m: Option<f64>,
+        }
+
+        impl LinkConfig {
+            /// These figures with the overrides of `o` applied.
+            pub fn with(&self, o: &PairConfig) -> LinkConfig {
+                LinkConfig {
+                    $( $name: o.$name.unwrap_or(self.$name), )*
+                    range_start_m: o.range_start_m.or(self.range_start_m),
+                }
+            }
+
+            /// Each figure's own check (the table's last column).
+            fn check_figures(&self, prefix: &str) -> Result<(), RadioError> {
+                $( check::$check(format!("{prefix}.{}", stringify!($name)), self.$name)?; )*
+                Ok(())
+            }
+        }
+    };
 }
 
-impl Default for LinkConfig {
-    fn default() -> Self {
-        Self {
-            delay_s: 0.1,
-            jitter_s: 0.0,
-            distribution: DelayDistribution::Uniform,
-            loss: 0.0,
-            burst_p: 0.0,
-            burst_r: 1.0,
-            burst_loss_bad: 1.0,
-            burst_loss_good: 0.0,
-            duplicate: 0.0,
-            reorder: 0.0,
-            rate_msgs_per_s: f64::INFINITY,
-            rate_burst_msgs: 1.0,
-            range_m: f64::INFINITY,
-            range_start_m: None,
+/// The checks of the figure table.
+mod check {
+    use super::{err, DelayDistribution, RadioError};
+
+    pub fn non_negative(field: String, v: f64) -> Result<(), RadioError> {
+        if v >= 0.0 && v.is_finite() {
+            Ok(())
+        } else {
+            err(field, format!("must be a finite number ≥ 0, got {v}"))
         }
+    }
+
+    pub fn probability(field: String, v: f64) -> Result<(), RadioError> {
+        if (0.0..=1.0).contains(&v) {
+            Ok(())
+        } else {
+            err(field, format!("must be a probability in [0, 1], got {v}"))
+        }
+    }
+
+    pub fn positive_or_inf(field: String, v: f64) -> Result<(), RadioError> {
+        if v > 0.0 {
+            Ok(())
+        } else {
+            err(field, format!("must be > 0 (inf for none), got {v}"))
+        }
+    }
+
+    pub fn at_least_one(field: String, v: f64) -> Result<(), RadioError> {
+        if v >= 1.0 && v.is_finite() {
+            Ok(())
+        } else {
+            err(field, format!("must be a finite number ≥ 1, got {v}"))
+        }
+    }
+
+    pub fn any(_field: String, _v: DelayDistribution) -> Result<(), RadioError> {
+        Ok(())
     }
 }
 
-/// Overrides of the class figures for one ordered pair of vehicles (`from` → `to`); every
-/// field left out keeps the class's figure. (`range_start_m` can be set, not unset: set it
-/// to `range_m` for a hard cut-off.)
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct PairConfig {
-    /// Sender, e.g. "uav-0" or "ugv-3".
-    pub from: String,
-    /// Recipient.
-    pub to: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub delay_s: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub jitter_s: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub distribution: Option<DelayDistribution>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub loss: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub burst_p: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub burst_r: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub burst_loss_bad: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub burst_loss_good: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub duplicate: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reorder: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rate_msgs_per_s: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rate_burst_msgs: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub range_m: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub range_start_m: Option<f64>,
+link_figures! {
+    /// Fixed part of the delay (netem `delay TIME`).
+    delay_s: f64 = 0.1, non_negative;
+    /// Random part of the delay (netem JITTER): the half-width of the uniform, the standard
+    /// deviation of the normal and the Pareto. The total delay is clipped at 0.
+    jitter_s: f64 = 0.0, non_negative;
+    distribution: DelayDistribution = DelayDistribution::Uniform, any;
+    /// Bernoulli loss probability in [0, 1] (netem `loss random`).
+    loss: f64 = 0.0, probability;
+    /// Gilbert–Elliott burst loss (netem `loss gemodel p r 1-h 1-k`), one chain per link
+    /// class and ordered pair, starting in the good state: P(good → bad) per message.
+    burst_p: f64 = 0.0, probability;
+    /// P(bad → good) per message (netem r); the mean bad run lasts 1/r messages.
+    burst_r: f64 = 1.0, probability;
+    /// Loss probability in the bad state (netem 1-h).
+    burst_loss_bad: f64 = 1.0, probability;
+    /// Loss probability in the good state (netem 1-k).
+    burst_loss_good: f64 = 0.0, probability;
+    /// Probability that a delivered message is delivered twice (the copy draws its own delay).
+    duplicate: f64 = 0.0, probability;
+    /// Probability that a message skips its delay (netem `reorder`): it arrives at its send
+    /// time, i.e. at the next control tick, overtaking what is still in flight.
+    reorder: f64 = 0.0, probability;
+    /// Send-rate cap of the ordered pair in messages per second (token bucket); `inf` = none.
+    rate_msgs_per_s: f64 = f64::INFINITY, positive_or_inf;
+    /// Depth of the token bucket in messages (≥ 1): how many may go back to back.
+    rate_burst_msgs: f64 = 1.0, at_least_one;
+    /// Ground distance beyond which every message is lost; `inf` = unlimited.
+    range_m: f64 = f64::INFINITY, positive_or_inf;
 }
 
 /// A network partition: from `start_s` (inclusive) to `end_s` (exclusive), in send time,
@@ -200,65 +239,10 @@ fn err<T>(field: String, message: String) -> Result<T, RadioError> {
 }
 
 impl LinkConfig {
-    /// These figures with the overrides of `o` applied.
-    pub fn with(&self, o: &PairConfig) -> LinkConfig {
-        LinkConfig {
-            delay_s: o.delay_s.unwrap_or(self.delay_s),
-            jitter_s: o.jitter_s.unwrap_or(self.jitter_s),
-            distribution: o.distribution.unwrap_or(self.distribution),
-            loss: o.loss.unwrap_or(self.loss),
-            burst_p: o.burst_p.unwrap_or(self.burst_p),
-            burst_r: o.burst_r.unwrap_or(self.burst_r),
-            burst_loss_bad: o.burst_loss_bad.unwrap_or(self.burst_loss_bad),
-            burst_loss_good: o.burst_loss_good.unwrap_or(self.burst_loss_good),
-            duplicate: o.duplicate.unwrap_or(self.duplicate),
-            reorder: o.reorder.unwrap_or(self.reorder),
-            rate_msgs_per_s: o.rate_msgs_per_s.unwrap_or(self.rate_msgs_per_s),
-            rate_burst_msgs: o.rate_burst_msgs.unwrap_or(self.rate_burst_msgs),
-            range_m: o.range_m.unwrap_or(self.range_m),
-            range_start_m: o.range_start_m.or(self.range_start_m),
-        }
-    }
-
     /// Checks the figures; `prefix` names the table in errors (e.g. `radio.ugv_to_ugv`).
     pub fn validate(&self, prefix: &str) -> Result<(), RadioError> {
         let f = |name: &str| format!("{prefix}.{name}");
-        for (name, v) in [("delay_s", self.delay_s), ("jitter_s", self.jitter_s)] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return err(f(name), format!("must be a finite number ≥ 0, got {v}"));
-            }
-        }
-        for (name, v) in [
-            ("loss", self.loss),
-            ("burst_p", self.burst_p),
-            ("burst_r", self.burst_r),
-            ("burst_loss_bad", self.burst_loss_bad),
-            ("burst_loss_good", self.burst_loss_good),
-            ("duplicate", self.duplicate),
-            ("reorder", self.reorder),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return err(f(name), format!("must be a probability in [0, 1], got {v}"));
-            }
-        }
-        if self.rate_msgs_per_s.is_nan() || self.rate_msgs_per_s <= 0.0 {
-            return err(
-                f("rate_msgs_per_s"),
-                format!("must be > 0 (inf for no cap), got {}", self.rate_msgs_per_s),
-            );
-        }
-        if !(self.rate_burst_msgs >= 1.0 && self.rate_burst_msgs.is_finite()) {
-            return err(
-                f("rate_burst_msgs"),
-                format!("must be a finite number ≥ 1, got {}", self.rate_burst_msgs),
-            );
-        }
-        if self.range_m.is_nan() || self.range_m <= 0.0 {
-            return err(
-                f("range_m"),
-                format!("must be > 0 (inf for unlimited), got {}", self.range_m),
-            );
-        }
+        self.check_figures(prefix)?;
         if let Some(s) = self.range_start_m {
             if !(s > 0.0 && s <= self.range_m && self.range_m.is_finite()) {
                 return err(
