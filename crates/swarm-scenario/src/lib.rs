@@ -15,6 +15,7 @@ use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
 pub mod faults;
+pub mod fuzz;
 pub mod locate;
 mod radio;
 pub use radio::*;

@@ -20,24 +20,7 @@ fn dir(tag: &str) -> PathBuf {
     d
 }
 
-fn mutate(base: &str, edits: &[(usize, u8, u8)]) -> String {
-    let mut b = base.as_bytes().to_vec();
-    for &(at, op, byte) in edits {
-        if b.is_empty() {
-            break;
-        }
-        let i = at % b.len();
-        let c = b"0123456789.-+e\"[]=,\n #infa_xyz"[byte as usize % 30];
-        match op % 3 {
-            0 => b[i] = c,
-            1 => b.insert(i, c),
-            _ => {
-                b.remove(i);
-            }
-        }
-    }
-    String::from_utf8_lossy(&b).into_owned()
-}
+use swarm_scenario::fuzz::mutate;
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 200, .. ProptestConfig::default() })]
