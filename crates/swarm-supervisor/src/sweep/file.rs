@@ -196,8 +196,8 @@ pub(super) fn resolve(
     Ok(s)
 }
 
-pub(super) fn seeds_of(v: &Value, at: &str) -> Result<Vec<u64>, String> {
-    let bad = |m: String| Err(format!("{at}: field `seeds`: {m}"));
+pub(super) fn seeds_of(v: &Value) -> Result<Vec<u64>, String> {
+    let bad = |m: String| Err(format!("field `seeds`: {m}"));
     match v {
         Value::Integer(n) if (1..=100_000).contains(n) => Ok((1..=*n as u64).collect()),
         Value::Integer(n) => bad(format!("a count must be 1..=100000, got {n}")),
@@ -226,27 +226,36 @@ pub const MAX_RUNS: usize = 100_000;
 pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
     let at = sweep_path.display().to_string();
     let text = swarm_scenario::read_text(sweep_path, swarm_scenario::MAX_FILE_BYTES).map_err(|e| {
-        SweepError::Invalid(match e {
-            swarm_scenario::ReadError::Io(e) => format!("{at}: cannot read: {e}"),
-            swarm_scenario::ReadError::Not(why) => format!("{at}: cannot read: {why}"),
-        })
+        let message = match e {
+            swarm_scenario::ReadError::Io(e) => format!("cannot read: {e}"),
+            swarm_scenario::ReadError::Not(why) => format!("cannot read: {why}"),
+        };
+        SweepError::Invalid {
+            at: at.clone(),
+            message,
+        }
     })?;
-    let file: SweepFile =
-        toml::from_str(&text).map_err(|e| SweepError::Invalid(format!("{at}: {}", e.to_string().trim_end())))?;
-    let invalid = |m: String| SweepError::Invalid(m);
+    let file: SweepFile = toml::from_str(&text).map_err(|e| SweepError::Invalid {
+        at: at.clone(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    let invalid = |message: String| SweepError::Invalid {
+        at: at.clone(),
+        message,
+    };
     if file.name.trim().is_empty() {
-        return Err(invalid(format!("{at}: field `name`: must not be empty")));
+        return Err(invalid(format!("field `name`: must not be empty")));
     }
-    let seeds = seeds_of(&file.seeds, &at).map_err(invalid)?;
+    let seeds = seeds_of(&file.seeds).map_err(invalid)?;
     let scenario_path = sweep_path
         .parent()
         .unwrap_or_else(|| Path::new("."))
         .join(&file.scenario);
     // The scenario file itself first (located errors).
-    swarm_scenario::load(&scenario_path).map_err(|e| invalid(format!("{at}: field `scenario`: {e}")))?;
+    swarm_scenario::load(&scenario_path).map_err(|e| invalid(format!("field `scenario`: {e}")))?;
     let origin = scenario_path.display().to_string();
-    let scenario_text = std::fs::read_to_string(&scenario_path)
-        .map_err(|e| invalid(format!("{at}: field `scenario`: {origin}: {e}")))?;
+    let scenario_text =
+        std::fs::read_to_string(&scenario_path).map_err(|e| invalid(format!("field `scenario`: {origin}: {e}")))?;
     let base: toml::Table = toml::from_str(&scenario_text).map_err(|e| {
         invalid(format!(
             "{at}: field `scenario`: {origin}: {}",
@@ -256,7 +265,7 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
     let params = &file.parameters;
     // Each parameter on its own: the path, the values, then the scenario with that value.
     for (i, p) in params.iter().enumerate() {
-        let field = format!("{at}: parameters[{i}] (path `{}`)", p.path);
+        let field = format!("parameters[{i}] (path `{}`)", p.path);
         if p.path.trim().is_empty() || p.path.split('.').any(|s| s.trim().is_empty()) {
             return Err(invalid(format!("{field}: the path must be dotted keys, none empty")));
         }
@@ -343,7 +352,7 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
                     .iter()
                     .map(|(i, v)| format!("{} = {}", params[*i].path, show(v)))
                     .collect();
-                invalid(format!("{at}: run {dir_name} ({}): {m}", what.join(", ")))
+                invalid(format!("run {dir_name} ({}): {m}", what.join(", ")))
             })?;
             let toml = s.to_toml();
             runs.push(RunSpec {

@@ -67,9 +67,10 @@ pub const N_UGVS: &str = "n_ugvs";
 /// sweep: it is a row of results.csv, and the command exits 1 at the end).
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
-    /// The sweep file, its scenario or a parameter is invalid (exit 2).
-    #[error("{0}")]
-    Invalid(String),
+    /// The sweep file, its scenario or a parameter is invalid (exit 2): where (the file,
+    /// or the option) and what.
+    #[error("{at}: {message}")]
+    Invalid { at: String, message: String },
     /// Reading or writing a file (exit 1).
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
@@ -84,7 +85,7 @@ pub enum SweepError {
 impl SweepError {
     pub fn exit_code(&self) -> i32 {
         match self {
-            SweepError::Invalid(_) => crate::EXIT_INVALID,
+            SweepError::Invalid { .. } => crate::EXIT_INVALID,
             SweepError::Io { .. } | SweepError::Plot { .. } => crate::EXIT_RUNTIME,
             SweepError::Interrupted { .. } => crate::EXIT_INTERRUPTED,
         }
@@ -93,7 +94,7 @@ impl SweepError {
     /// A word for the terminal, like `swarm run`'s.
     pub fn kind(&self) -> &'static str {
         match self {
-            SweepError::Invalid(_) => "invalid input",
+            SweepError::Invalid { .. } => "invalid input",
             SweepError::Io { .. } | SweepError::Plot { .. } => "sweep failed",
             SweepError::Interrupted { .. } => "stopped",
         }
@@ -312,7 +313,12 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     let plan = plan(&req.sweep)?;
     let out = req.out.clone().unwrap_or_else(|| default_out(&plan.file.name));
     let jobs = match req.jobs {
-        Some(0) => return Err(SweepError::Invalid("--jobs must be at least 1".into())),
+        Some(0) => {
+            return Err(SweepError::Invalid {
+                at: "--jobs".into(),
+                message: "must be at least 1".into(),
+            })
+        }
         Some(j) => j,
         None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     };
