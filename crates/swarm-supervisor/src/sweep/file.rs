@@ -244,7 +244,7 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
         message,
     };
     if file.name.trim().is_empty() {
-        return Err(invalid(format!("field `name`: must not be empty")));
+        return Err(invalid("field `name`: must not be empty".to_string()));
     }
     let seeds = seeds_of(&file.seeds).map_err(invalid)?;
     let scenario_path = sweep_path
