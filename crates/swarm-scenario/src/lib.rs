@@ -443,13 +443,18 @@ impl Scenario {
                     format!("needs a finite centre and a positive radius, got {o:?}"),
                 ));
             }
+            // A slot anywhere on the circle must be reachable: a UGV on it stays the stop
+            // gap of collision avoidance away from the obstacle (closer, its governor stops
+            // it short of the slot — regression: an obstacle 0.05 m clear was accepted and
+            // the UGV beside it never parked).
+            let gap = self.ugv.agent.avoidance.stop_gap_m;
+            let need = o.radius_m + self.target.d_t_m + b.radius_m + gap;
             let dt = ((o.x_m - self.target.x_m).powi(2) + (o.y_m - self.target.y_m).powi(2)).sqrt();
-            if dt < o.radius_m + self.target.d_t_m + b.radius_m {
+            if dt < need {
                 return Err(bad(
                     &format!("obstacles[{i}]"),
                     format!(
-                        "overlaps the formation circle around the target: its centre is {dt:.2} m from T, it must be at least {:.2} m (radius {} + d_T {} + a UGV's radius {})",
-                        o.radius_m + self.target.d_t_m + b.radius_m,
+                        "too close to the formation circle around the target: its centre is {dt:.2} m from T, it must be at least {need:.2} m (radius {} + d_T {} + a UGV's radius {} + the avoidance stop gap {gap}), so that a UGV can reach every slot",
                         o.radius_m,
                         self.target.d_t_m,
                         b.radius_m
@@ -577,6 +582,30 @@ mod tests {
         let m = e.to_string();
         assert!(m.starts_with("x.toml:"), "{m}");
         assert!(m.contains("radius_typo") && m.contains("line"), "{m}");
+    }
+
+    #[test]
+    fn an_obstacle_must_leave_every_slot_reachable() {
+        // (regression: 0.05 m of clearance was accepted; the UGV beside it never parked)
+        let base = default_scenario();
+        let b = base.ugv.body.radius_m;
+        let gap = base.ugv.agent.avoidance.stop_gap_m;
+        let at = |clearance: f64| {
+            let mut s = base.clone();
+            let r = 0.5;
+            s.obstacles = vec![CircleObstacle {
+                x_m: s.target.x_m + s.target.d_t_m + b + r + clearance,
+                y_m: s.target.y_m,
+                radius_m: r,
+            }];
+            s.validate("f.toml")
+        };
+        let e = at(0.05).unwrap_err().to_string();
+        assert!(
+            e.contains("obstacles[0]") && e.contains("stop gap") && e.contains("at least"),
+            "{e}"
+        );
+        assert!(at(gap + 0.01).is_ok());
     }
 
     #[test]
