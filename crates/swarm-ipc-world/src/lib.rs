@@ -92,6 +92,9 @@ pub struct WorldPorts {
     /// The publisher (port) each vehicle registered with its hello: a sample that claims
     /// to come from vehicle v through any other port is rejected.
     owner: Vec<Option<UniquePublisherId>>,
+    /// The same, the other way round: the vehicle of each registered port (looked up for
+    /// every sample, so not a scan of `owner`).
+    by_origin: std::collections::HashMap<UniquePublisherId, usize>,
     /// Vehicles whose answer to the tick being drained for came but was rejected: they
     /// answered (nobody waits for them), with nothing to apply.
     rejected_answer: Vec<bool>,
@@ -234,6 +237,7 @@ impl WorldPorts {
             capacity,
             hello: vec![false; n_vehicles],
             owner: vec![None; n_vehicles],
+            by_origin: std::collections::HashMap::with_capacity(n_vehicles),
             rejections: Vec::new(),
             rejected_answer: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
@@ -354,7 +358,14 @@ impl WorldPorts {
 
     /// The vehicle whose registered port is `origin`, if any.
     fn owner_of(&self, origin: UniquePublisherId) -> Option<usize> {
-        self.owner.iter().position(|o| *o == Some(origin))
+        self.by_origin.get(&origin).copied()
+    }
+
+    /// Vehicle `v`'s process is gone (a restart): the next hello registers its successor.
+    fn forget_owner(&mut self, v: usize) {
+        if let Some(o) = self.owner[v].take() {
+            self.by_origin.remove(&o);
+        }
     }
 
     /// [`WorldPorts::drain`] without a tick: rejected samples wait in `self.rejections`.
@@ -383,6 +394,7 @@ impl WorldPorts {
                 match (self.owner[v], by) {
                     (None, None) => {
                         self.owner[v] = Some(origin);
+                        self.by_origin.insert(origin, v);
                         self.hello[v] = true;
                     }
                     (Some(o), _) if o == origin => self.hello[v] = true,
@@ -677,7 +689,7 @@ impl Transport for IoxTransport<'_> {
                 self.rejoining[i] = true;
                 self.ports.hello[i] = false;
                 // the restarted process registers its own port with its hello
-                self.ports.owner[i] = None;
+                self.ports.forget_owner(i);
                 self.last_heard[i] = world.tick();
             }
         }

@@ -269,6 +269,14 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
 /// that remain (the `global_mgmt` counter, and whatever a SIGKILLed process left). Call
 /// only when no process of the prefix is alive.
 pub fn remove_prefix(prefix: &str) -> Vec<PathBuf> {
+    // The directories of this prefix's nodes, looked at before iceoryx2 removes their
+    // files (after, an emptied one could no longer be told from another run's).
+    let nodes = root_path().join("nodes");
+    let mut dirs: std::collections::BTreeSet<PathBuf> = leftovers(prefix)
+        .iter()
+        .filter_map(|f| f.parent().filter(|d| d.parent() == Some(nodes.as_path())))
+        .map(Path::to_path_buf)
+        .collect();
     // iceoryx2's own clean-up first, but bounded: it waits without a limit for a segment
     // that a process killed while creating it never finished (seen once in a full test
     // run, a supervisor asleep in it for 14 minutes); the files go below in any case.
@@ -285,20 +293,16 @@ pub fn remove_prefix(prefix: &str) -> Vec<PathBuf> {
         eprintln!("swarm: iceoryx2's clean-up of {prefix} did not finish; its files are removed directly");
     }
     let files = leftovers(prefix);
-    let mut dirs = std::collections::BTreeSet::new();
     for f in &files {
         let _ = std::fs::remove_file(f);
-        if let Some(d) = f.parent() {
+        if let Some(d) = f.parent().filter(|d| d.parent() == Some(nodes.as_path())) {
             dirs.insert(d.to_path_buf());
         }
     }
     // The directories of this prefix's nodes (`<root>/nodes/<node id>/`, one per node),
     // once empty; never the root, `nodes/` or `services/` themselves.
-    let nodes = root_path().join("nodes");
     for d in dirs {
-        if d.parent() == Some(nodes.as_path()) {
-            let _ = std::fs::remove_dir(&d);
-        }
+        let _ = std::fs::remove_dir(&d);
     }
     files
 }
@@ -337,5 +341,56 @@ pub fn remove_orphaned_runs() -> Vec<String> {
         let _ = std::fs::remove_file(e.path());
         removed.push(prefix.to_string());
     }
+    remove_stale_node_dirs(&root.join("nodes"));
     removed
+}
+
+/// Removes the empty node directories below `nodes` that nobody has touched for
+/// [`crate::timeouts::STALE_NODE_DIR`]: what is left of a node whose files went while a
+/// run was killed (iceoryx2 creates a node's directory and its files at once, so no live
+/// node keeps an empty one that long).
+fn remove_stale_node_dirs(nodes: &Path) {
+    let Ok(rd) = std::fs::read_dir(nodes) else {
+        return;
+    };
+    for e in rd.flatten().take(SCAN_ENTRIES) {
+        let stale = e.metadata().is_ok_and(|m| {
+            m.file_type().is_dir()
+                && m.modified()
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > crate::timeouts::STALE_NODE_DIR)
+        });
+        if stale && e.file_type().is_ok_and(|t| t.is_dir()) {
+            // (fails, as it should, on a directory that is not empty)
+            let _ = std::fs::remove_dir(e.path());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_old_empty_node_directories_are_removed() {
+        let nodes = std::env::temp_dir().join(format!("swarm-nodes-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&nodes);
+        for d in ["old-empty", "old-full", "new-empty"] {
+            std::fs::create_dir_all(nodes.join(d)).unwrap();
+        }
+        std::fs::write(nodes.join("old-full/x"), "x").unwrap();
+        let old = std::time::SystemTime::now() - Duration::from_secs(600);
+        for d in ["old-empty", "old-full"] {
+            std::fs::File::open(nodes.join(d)).unwrap().set_modified(old).unwrap();
+        }
+        remove_stale_node_dirs(&nodes);
+        assert!(!nodes.join("old-empty").exists());
+        assert!(nodes.join("old-full/x").exists(), "a directory with files stays");
+        assert!(
+            nodes.join("new-empty").exists(),
+            "a node being created keeps its directory"
+        );
+        std::fs::remove_dir_all(&nodes).unwrap();
+    }
 }

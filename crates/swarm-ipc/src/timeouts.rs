@@ -51,3 +51,6 @@ pub const TOP_APPEAR: Duration = Duration::from_secs(10);
 /// The longest the clean-up waits for iceoryx2's own removal of a run's dead nodes before
 /// it removes their files directly.
 pub const IOX_CLEANUP: Duration = Duration::from_secs(1);
+/// How old an empty node directory of this user's root must be before a run's start-up
+/// removes it as a leftover.
+pub const STALE_NODE_DIR: Duration = Duration::from_secs(60);
