@@ -307,3 +307,53 @@ fn n_ugvs_and_model_are_swept() {
         assert_eq!(processes(&dir).len(), 2 + n.parse::<usize>().unwrap());
     }
 }
+
+/// CI's slice of the stress sweep (configs/sweeps/stress-short.toml): generated clustered,
+/// line and ring starts with seeded obstacles, 2 to 32 UGVs, in-process. Every run must
+/// form, none may overlap, stall or leave a fault unapplied; the layouts and obstacles
+/// really differ between cells.
+#[test]
+fn stress_short_sweep_always_forms() {
+    let out = out_dir("stress-short");
+    let f = repo().join("configs/sweeps/stress-short.toml");
+    sweep_ok(&[f.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
+    let csv = read(&out.join("results.csv"));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + 36, "{csv}");
+    let head: Vec<&str> = lines[0].split(',').collect();
+    let col = |name: &str| {
+        head.iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name}"))
+    };
+    let (success, reason, overlaps, alive, n) = (
+        col("success"),
+        col("end_reason"),
+        col("overlaps"),
+        col("n_ugvs_alive"),
+        col("n_ugvs"),
+    );
+    let mut layouts = std::collections::BTreeSet::new();
+    for l in &lines[1..] {
+        let r: Vec<&str> = l.split(',').collect();
+        assert_eq!((r[success], r[reason], r[overlaps]), ("true", "formation", "0"), "{l}");
+        assert_eq!(r[alive], r[n], "{l}");
+        let dir = run_dir(&out, &format!("{}-s{}", r[0], r[col("seed")]));
+        let scenario = read(&dir.join("scenario.toml"));
+        assert_eq!(
+            scenario.matches("[[obstacles]]").count(),
+            r[col("obstacles")].parse::<usize>().unwrap(),
+            "{l}"
+        );
+        assert_eq!(
+            scenario.matches("[[ugvs]]").count(),
+            r[n].parse::<usize>().unwrap(),
+            "{l}"
+        );
+        // the obstacles aside, a layout's starts differ with n and seed
+        let starts: Vec<&str> = scenario.lines().filter(|l| l.starts_with("x_m")).take(3).collect();
+        layouts.insert(starts.join(";"));
+    }
+    assert_eq!(layouts.len(), 18, "every (n, layout, seed) starts differently");
+    let _ = std::fs::remove_dir_all(&out);
+}

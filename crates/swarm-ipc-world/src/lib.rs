@@ -44,7 +44,13 @@ pub struct WorldOptions {
     /// Lockstep: how long to poll for the replies before blocking on the reply event
     /// (see [`swarm_ipc::auto_spin_us`]; zero: block at once).
     pub spin: Duration,
+    /// Where the supervisor's reports of vehicle processes that died with no fault
+    /// scheduled arrive (vehicle, exit status): the world applies the restart policy.
+    pub deaths: Option<DeathReports>,
 }
+
+/// The receiving end of the supervisor's death reports (read once per tick).
+pub type DeathReports = std::sync::Arc<std::sync::Mutex<std::sync::mpsc::Receiver<(VehicleId, String)>>>;
 
 impl Default for WorldOptions {
     fn default() -> Self {
@@ -54,6 +60,7 @@ impl Default for WorldOptions {
             reply_timeout: swarm_ipc::timeouts::REPLY_DEADLINE,
             rejoin_timeout: swarm_ipc::timeouts::REJOIN,
             spin: Duration::ZERO,
+            deaths: None,
         }
     }
 }
@@ -648,6 +655,16 @@ impl Transport for IoxTransport<'_> {
 
     fn mode(&self) -> &'static str {
         self.opts.mode.name()
+    }
+
+    fn deaths(&mut self) -> Vec<(VehicleId, String)> {
+        let Some(rx) = &self.opts.deaths else {
+            return Vec::new();
+        };
+        match rx.lock() {
+            Ok(rx) => rx.try_iter().collect(),
+            Err(_) => Vec::new(),
+        }
     }
 
     fn exchange(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {

@@ -12,7 +12,7 @@ use swarm_model::radio::{Payload, Phase};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
-use swarm_seam::{Mode, Vehicle, VehicleInput};
+use swarm_seam::{BoxedController, BuildContext, ControllerFactory, Mode, VehicleInput};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP};
 
 pub struct VehicleOptions {
@@ -33,16 +33,17 @@ fn alive(pid: i32) -> bool {
     unsafe { libc::kill(pid, 0) == 0 }
 }
 
-/// Runs one vehicle until the world stops it. `vehicle` is its onboard controller.
+/// Runs one vehicle until the world stops it. `factory` builds its onboard controller:
+/// at once, or (a rejoining vehicle) from its body's state on the first input.
 pub fn run(
     s: &Scenario,
     prefix: &str,
     id: VehicleId,
-    vehicle: Option<Vehicle>,
+    factory: &mut dyn ControllerFactory,
     opts: &VehicleOptions,
     shutdown: &AtomicBool,
 ) -> Result<u64, IpcError> {
-    run_profiled(s, prefix, id, vehicle, opts, shutdown, &mut Probe::off())
+    run_profiled(s, prefix, id, factory, opts, shutdown, &mut Probe::off())
 }
 
 /// [`run`], measured by `probe`: per control step its period, lag, compute (agent step +
@@ -60,11 +61,18 @@ pub fn run_profiled(
     s: &Scenario,
     prefix: &str,
     id: VehicleId,
-    mut vehicle: Option<Vehicle>,
+    factory: &mut dyn ControllerFactory,
     opts: &VehicleOptions,
     shutdown: &AtomicBool,
     probe: &mut Probe,
 ) -> Result<u64, IpcError> {
+    // built now, so that a controller that cannot be built fails before the world waits
+    // for it; a rejoining one waits for its body's state
+    let mut vehicle: Option<BoxedController> = if opts.rejoin {
+        None
+    } else {
+        Some(build(factory, s, id, 0.0, None)?)
+    };
     let cfg = crate::config(prefix)?;
     let node = crate::node(&cfg, &id.name())?;
     if opts.rejoin {
@@ -235,7 +243,7 @@ pub fn run_profiled(
                     None => input,
                 });
             } else {
-                let (s0, out) = answer(&mut vehicle, s, id, &input, &publisher, &notifier, probe)?;
+                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, &notifier, probe)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(issued_ns), 0);
@@ -249,7 +257,7 @@ pub fn run_profiled(
         }
         if opts.mode == Mode::Realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
-                let (s0, out) = answer(&mut vehicle, s, id, &input, &publisher, &notifier, probe)?;
+                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, &notifier, probe)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
@@ -346,12 +354,14 @@ fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_seam::V
         probe.record_sim_s(H::RadioWaitStep, input.t_s - d.delivered_s);
     }
     probe.span("step", s0, s1);
-    if let Some(p) = out.outbox.first() {
-        probe.set_phase(match *p {
-            Payload::UavBeacon { on_target: true, .. } => "on target",
-            Payload::UavBeacon { .. } => "flying",
-            Payload::UgvStatus { phase, .. } => phase_name(phase),
-        });
+    let phase = out.outbox.iter().find_map(|p| match *p {
+        Payload::UavBeacon { on_target: true, .. } => Some("on target"),
+        Payload::UavBeacon { .. } => Some("flying"),
+        Payload::UgvStatus { phase, .. } => Some(phase_name(phase)),
+        Payload::User { .. } => None,
+    });
+    if let Some(phase) = phase {
+        probe.set_phase(phase);
     }
     probe.step_done(s0, s1, input.t_s);
 }
@@ -367,19 +377,35 @@ fn phase_name(p: Phase) -> &'static str {
     }
 }
 
+fn build(
+    factory: &mut dyn ControllerFactory,
+    s: &Scenario,
+    id: VehicleId,
+    t0_s: f64,
+    own: Option<swarm_seam::OwnState>,
+) -> Result<BoxedController, IpcError> {
+    let ctx = BuildContext {
+        scenario: s,
+        id,
+        t0_s,
+        own,
+    };
+    factory.build(&ctx).map_err(|message| IpcError::Vehicle {
+        vehicle: id.name(),
+        message,
+    })
+}
+
 /// The controller, built on the first input when the vehicle rejoins.
 fn ensure_built<'a>(
-    v: &'a mut Option<Vehicle>,
+    v: &'a mut Option<BoxedController>,
+    factory: &mut dyn ControllerFactory,
     s: &Scenario,
     id: VehicleId,
     input: &VehicleInput,
-) -> Result<&'a mut Vehicle, IpcError> {
+) -> Result<&'a mut BoxedController, IpcError> {
     if v.is_none() {
-        let built = Vehicle::rejoin(s, id, input.t_s, Some(input.own)).map_err(|e| IpcError::Vehicle {
-            vehicle: id.name(),
-            message: e.to_string(),
-        })?;
-        *v = Some(built);
+        *v = Some(build(factory, s, id, input.t_s, Some(input.own))?);
     }
     v.as_mut().ok_or_else(|| IpcError::Vehicle {
         vehicle: id.name(),
@@ -389,8 +415,10 @@ fn ensure_built<'a>(
 
 /// One control step on `input` and its answer to the world; returns when the step began
 /// (probe clock) and what was sent.
+#[allow(clippy::too_many_arguments)]
 fn answer(
-    vehicle: &mut Option<Vehicle>,
+    vehicle: &mut Option<BoxedController>,
+    factory: &mut dyn ControllerFactory,
     s: &Scenario,
     id: VehicleId,
     input: &VehicleInput,
@@ -399,7 +427,7 @@ fn answer(
     probe: &Probe,
 ) -> Result<(u64, swarm_seam::VehicleOutput), IpcError> {
     let s0 = probe.now();
-    let v = ensure_built(vehicle, s, id, input)?;
+    let v = ensure_built(vehicle, factory, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
     send(publisher, notifier, id, input.tick, &out)?;
     Ok((s0, out))

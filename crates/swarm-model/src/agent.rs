@@ -22,15 +22,21 @@
 //! broadcast stops where it is (Halted; the governor keeps it from being hit); after the
 //! on-target broadcast T is known, so the UGVs finish the formation without the UAV.
 
-use crate::avoidance::{self, AvoidanceParams, Body};
+use crate::avoidance::{self, AvoidanceParams, Body, Yielding};
 use crate::coordination::{self, DynamicParams, KinematicParams, Neighbour};
+use crate::detour;
 use crate::planning::{self, CircleObstacle, PlanError, PrmConfig, Trajectory};
 use crate::quadrotor::{QuadController, QuadGains, QuadParams, QuadReference, QuadState};
 use crate::radio::{Delivery, Payload, Phase};
+use crate::slots;
 use crate::tracking::{self, ParkingGains, Reference, TrackingGains};
 use crate::unicycle::{self, UgvCommand, UgvParams, UgvState};
 use crate::{wrap_pi, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
+
+/// Extra clearance of a slot from an obstacle beyond the stop gap, where the layout has
+/// room: a slot exactly at the stop gap is reached only slowly (the governor's slow-down).
+const SLOT_MARGIN_M: f64 = 0.1;
 
 /// Which coordination model the UGVs run (chosen per scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -111,6 +117,17 @@ struct Heard {
     phase: Phase,
 }
 
+/// A UGV's way round the obstacles, as planned at `planned_s` for `goal`.
+#[derive(Debug, Clone, Copy)]
+struct Detour {
+    planned_s: f64,
+    goal: Vector2<f64>,
+    waypoint: Option<Vector2<f64>>,
+}
+
+/// How often a UGV replans its way round the obstacles.
+const DETOUR_REPLAN_S: f64 = 0.5;
+
 #[derive(Debug, Clone, Copy)]
 struct Leader {
     vl: Vector2<f64>,
@@ -140,7 +157,13 @@ pub struct UgvAgent {
     alive: Vec<Neighbour>,
     bodies: Vec<Body>,
     phase: Phase,
+    /// The time of the step being decided.
+    now_s: f64,
     parked_n: usize,
+    /// Rule 4 of collision avoidance: backing off when held back too long.
+    yielding: Yielding,
+    /// The way round the obstacles to the slot, as last planned.
+    detour: Option<Detour>,
     last_cmd: UgvCommand,
     next_status_s: f64,
 }
@@ -179,7 +202,10 @@ impl UgvAgent {
             alive: Vec::new(),
             bodies: Vec::new(),
             phase: Phase::Waiting,
+            now_s: 0.0,
             parked_n: 0,
+            yielding: Yielding::default(),
+            detour: None,
             last_cmd: UgvCommand::STOP,
             next_status_s: 0.0,
         }
@@ -218,6 +244,8 @@ impl UgvAgent {
                         });
                     }
                 }
+                // (the thesis's agents speak only the thesis's kinds)
+                Payload::User { .. } => {}
             }
         }
     }
@@ -233,6 +261,7 @@ impl UgvAgent {
         out: &mut Vec<Payload>,
     ) -> UgvDecision {
         self.ingest(t_s, inbox);
+        self.now_s = t_s;
         let me = Vector2::new(own.x_m, own.y_m);
         if !self.started {
             self.started = true;
@@ -249,6 +278,7 @@ impl UgvAgent {
             pos: Vector2::new(o.x_m, o.y_m),
             radius_m: o.radius_m,
             moving: false,
+            id: None,
         }));
         for (id, h) in self.neighbours.iter().enumerate() {
             let Some(h) = h else { continue };
@@ -261,12 +291,14 @@ impl UgvAgent {
                     pos,
                     radius_m: self.body.radius_m,
                     moving: h.phase != Phase::Parked,
+                    id: Some(id),
                 });
             } else {
                 bodies.push(Body {
                     pos: h.pos,
                     radius_m: self.body.radius_m,
                     moving: false,
+                    id: Some(id),
                 });
             }
         }
@@ -355,10 +387,19 @@ impl UgvAgent {
                 self.reference = *own;
                 return tracking::park(own, slot.x, slot.y, face, t_s, &self.p.parking);
             }
-            let to = slot - Vector2::new(self.reference.x_m, self.reference.y_m);
-            let dist = to.norm();
-            let v_des = if dist > 1e-9 {
-                to / dist * (self.p.slot_gain * dist).min(self.p.slot_speed_mps)
+            if (slot - Vector2::new(self.reference.x_m, self.reference.y_m)).norm() <= self.p.slot_capture_m {
+                // The reference robot is on the slot but this UGV is not: tracking a
+                // reference at rest cannot remove a sideways error (a unicycle), so the
+                // UGV would stand beside its slot for ever (regression: 1 of 2 700 stress
+                // runs stalled so, 0.05 m off). The reference starts again from where the
+                // UGV is.
+                self.reference = *own;
+            }
+            let pr = Vector2::new(self.reference.x_m, self.reference.y_m);
+            let dist = (slot - pr).norm();
+            let to = self.waypoint(t_s, me, slot) - pr;
+            let v_des = if to.norm() > 1e-9 {
+                to / to.norm() * (self.p.slot_gain * dist).min(self.p.slot_speed_mps)
             } else {
                 Vector2::zeros()
             };
@@ -406,8 +447,24 @@ impl UgvAgent {
                 rank = k;
             }
         }
-        let phi = s.atan2(c) + step * rank as f64;
+        let phi = self.slot_rotation(t, angles.len(), s.atan2(c)) + step * rank as f64;
         t + self.d_t_m * Vector2::new(phi.cos(), phi.sin())
+    }
+
+    /// The slots' rotation, moved off the obstacles ([`crate::slots`]): every slot keeps
+    /// a UGV's radius plus the stop gap (and a margin, where the layout leaves room) from
+    /// every obstacle, so that the governor never stops a UGV short of its slot.
+    fn slot_rotation(&self, t: Vector2<f64>, n: usize, phi0: f64) -> f64 {
+        if self.obstacles.is_empty() {
+            return phi0;
+        }
+        let need = self.body.radius_m + self.p.avoidance.stop_gap_m;
+        let roomy = slots::rotation(t, self.d_t_m, n, phi0, need + SLOT_MARGIN_M, &self.obstacles);
+        if slots::min_clearance(t, self.d_t_m, n, roomy, &self.obstacles).0 >= need + SLOT_MARGIN_M - 1e-9 {
+            roomy
+        } else {
+            slots::rotation(t, self.d_t_m, n, phi0, need, &self.obstacles)
+        }
     }
 
     fn limits(&self) -> (f64, f64) {
@@ -427,16 +484,28 @@ impl UgvAgent {
         bodies: &[Body],
     ) -> UgvCommand {
         let (vmax, wmax) = self.limits();
+        let t_s = self.now_s;
+        let v_des = self.back_off(t_s, me, v_des, bodies);
         let (u1, u2) = coordination::kinematic_reference_inputs(&self.p.kinematic, self.reference.heading_rad, v_des);
         let u1 = u1.clamp(-vmax, vmax);
         let u2 = u2.clamp(-wmax, wmax);
         let pr = Vector2::new(self.reference.x_m, self.reference.y_m);
-        let u1 = avoidance::govern_speed(
+        let asked = u1;
+        let (u1, by) = avoidance::govern_speed_by(
             pr,
             self.reference.heading_rad,
             u1,
             self.body.radius_m,
             bodies,
+            &self.p.avoidance,
+        );
+        self.yielding.observe(
+            t_s,
+            self.index,
+            me,
+            asked,
+            u1,
+            by.map(|i| &bodies[i]),
             &self.p.avoidance,
         );
         let r = Reference {
@@ -479,6 +548,8 @@ impl UgvAgent {
             v *= vmax / v.norm();
         }
         let v = avoidance::steer(me, self.body.radius_m, v, bodies, &self.p.avoidance);
+        let t_s = self.now_s;
+        let v = self.back_off(t_s, me, v, bodies);
         let speed = v.norm();
         // (3.4), driving backwards when the mass moves behind the robot (the thesis shows
         // a UGV backing up to avoid a collision, 5.1.2).
@@ -495,12 +566,22 @@ impl UgvAgent {
         };
         let u2 = (wrap_pi(heading - prev) / dt_s).clamp(-wmax, wmax);
         let heading = wrap_pi(prev + u2 * dt_s);
-        let signed = avoidance::govern_speed(
+        let asked = signed;
+        let (signed, by) = avoidance::govern_speed_by(
             self.mass_pos,
             heading,
             signed,
             self.body.radius_m,
             bodies,
+            &self.p.avoidance,
+        );
+        self.yielding.observe(
+            t_s,
+            self.index,
+            me,
+            asked,
+            signed,
+            by.map(|i| &bodies[i]),
             &self.p.avoidance,
         );
         let moved = if speed > 1e-9 { v / speed * signed.abs() } else { v };
@@ -522,6 +603,45 @@ impl UgvAgent {
         self.leash(me);
         self.mass_pos = Vector2::new(self.reference.x_m, self.reference.y_m);
         cmd
+    }
+
+    /// Where to head for on the way to `goal`: the goal itself when the straight way is
+    /// clear of the mapped obstacles, else the first point of the way round them
+    /// ([`crate::detour`]), replanned every [`DETOUR_REPLAN_S`], when the goal moves or when
+    /// the point is reached.
+    fn waypoint(&mut self, t_s: f64, me: Vector2<f64>, goal: Vector2<f64>) -> Vector2<f64> {
+        if self.obstacles.is_empty() {
+            return goal;
+        }
+        let fresh = self.detour.is_some_and(|d| {
+            t_s - d.planned_s < DETOUR_REPLAN_S
+                && (d.goal - goal).norm() < 0.2
+                && d.waypoint.is_none_or(|w| (w - me).norm() > 0.25)
+        });
+        if !fresh {
+            let clearance = self.body.radius_m + self.p.avoidance.stop_gap_m + 0.05;
+            self.detour = Some(Detour {
+                planned_s: t_s,
+                goal,
+                waypoint: detour::first_waypoint(me, goal, &self.obstacles, clearance),
+            });
+        }
+        self.detour.and_then(|d| d.waypoint).unwrap_or(goal)
+    }
+
+    /// Rule 4 of collision avoidance: while backing off, the desired velocity is the
+    /// back-off direction at the slot speed (steered, so that backing off avoids the rest).
+    fn back_off(&self, t_s: f64, me: Vector2<f64>, v_des: Vector2<f64>, bodies: &[Body]) -> Vector2<f64> {
+        match self.yielding.backing_off(t_s) {
+            Some(dir) => avoidance::steer(
+                me,
+                self.body.radius_m,
+                dir * self.p.slot_speed_mps,
+                bodies,
+                &self.p.avoidance,
+            ),
+            None => v_des,
+        }
     }
 
     fn leash(&mut self, me: Vector2<f64>) {

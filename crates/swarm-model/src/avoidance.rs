@@ -14,9 +14,26 @@
 //!    as ships do head-on), which breaks the symmetric deadlock of two robots meeting.
 //! 2. **Govern** (on every speed command, of the reference robot and of the wheels): forward
 //!    speed towards a body in the sector is scaled down linearly from `slow_gap_m` to
-//!    `stop_gap_m`, and any motion with a component towards a body closer than `stop_gap_m`
-//!    is stopped. Turning on the spot is always allowed: a disc that turns cannot hit
+//!    `stop_gap_m`; closer than `stop_gap_m`, the speed at which the gap closes is held to
+//!    1/s × (gap − stop_gap/2), so that a motion straight at the body stops and one along
+//!    its surface goes on, and no gap ever closes below half the stop gap. Turning on the spot is always allowed: a disc that turns cannot hit
 //!    anything. `stop_gap_m` covers the error of the neighbour estimate (radio delay × speed).
+//!
+//! Two more rules keep the governor from ever freezing a group (regression: two UGVs at
+//! the same bearing from T, 0.2 m apart, each wanting to move with a component towards
+//! the other, stood still from 78 s to the time limit):
+//!
+//! 3. **Slide**: after steering, the component of the desired velocity towards any body
+//!    closer than halfway between the stop and slow gaps is removed, fully at the stop
+//!    gap, and a little outward push added, so that the desired motion is always one the
+//!    governor lets through: along the other body's surface or away from it.
+//! 4. **Yield** ([`Yielding`]): a UGV whose forward motion the governor has held back for
+//!    `yield_after_s` because of a moving neighbour with a lower index (the priority: the
+//!    lower index has right of way, a total order every UGV knows) backs off: for
+//!    `back_off_s` it moves away from that neighbour, 30° to the right. Held back by
+//!    anything else (a neighbour of higher index, a parked or silent one, an obstacle) it
+//!    backs off after `stubborn_after_s`, so that a group blocked in any way always moves
+//!    within bounded time; the governor still applies to the back-off, so nothing is hit.
 
 use crate::unicycle::{UgvCommand, UgvState};
 use crate::Vector2;
@@ -29,6 +46,12 @@ pub struct AvoidanceParams {
     pub stop_gap_m: f64,
     pub slow_gap_m: f64,
     pub steer_range_m: f64,
+    /// Held back this long by a moving neighbour of lower index: back off.
+    pub yield_after_s: f64,
+    /// Held back this long by anything: back off.
+    pub stubborn_after_s: f64,
+    /// How long a back-off lasts.
+    pub back_off_s: f64,
 }
 
 impl Default for AvoidanceParams {
@@ -38,6 +61,9 @@ impl Default for AvoidanceParams {
             stop_gap_m: 0.2,
             slow_gap_m: 0.7,
             steer_range_m: 1.2,
+            yield_after_s: 1.0,
+            stubborn_after_s: 4.0,
+            back_off_s: 1.5,
         }
     }
 }
@@ -50,6 +76,9 @@ pub struct Body {
     /// Static bodies (obstacles, silent neighbours) are passed on the nearer side;
     /// moving ones by the keep-right rule.
     pub moving: bool,
+    /// The neighbour's dense vehicle index (its priority: lower goes first); `None` for
+    /// an obstacle.
+    pub id: Option<u16>,
 }
 
 fn rotate(v: Vector2<f64>, a: f64) -> Vector2<f64> {
@@ -90,11 +119,55 @@ pub fn steer(
             best = Some((w, side * w * std::f64::consts::FRAC_PI_2));
         }
     }
-    match best {
+    let v = match best {
         Some((_, rot)) => rotate(v_des, rot),
         None => v_des,
+    };
+    slide(p, radius_m, v, bodies, a)
+}
+
+/// Outward push added at the stop gap, as a fraction of the speed (≈ 8°): a heading that
+/// converges on the slide direction then never points towards the body.
+const SLIDE_OUTWARD: f64 = 0.15;
+
+/// Rule 3: removes the desired velocity's component towards close bodies (see the
+/// module doc). The speed is kept where the direction allows.
+fn slide(p: Vector2<f64>, radius_m: f64, v: Vector2<f64>, bodies: &[Body], a: &AvoidanceParams) -> Vector2<f64> {
+    let speed = v.norm();
+    if speed < 1e-9 {
+        return v;
+    }
+    let slide_gap = 0.5 * (a.stop_gap_m + a.slow_gap_m);
+    let mut out = v;
+    for b in bodies {
+        let r = b.pos - p;
+        let dist = r.norm();
+        if dist < 1e-9 {
+            continue;
+        }
+        let gap = dist - radius_m - b.radius_m;
+        if gap >= slide_gap {
+            continue;
+        }
+        let n = r / dist;
+        let towards = out.dot(&n);
+        if towards <= 0.0 {
+            continue;
+        }
+        let w = ((slide_gap - gap) / (slide_gap - a.stop_gap_m)).clamp(0.0, 1.0);
+        out -= n * (w * towards + w * SLIDE_OUTWARD * speed);
+    }
+    let left = out.norm();
+    if left > 1e-9 {
+        out * (speed / left).min(4.0)
+    } else {
+        out
     }
 }
+
+/// How fast the governor lets the gap to a body inside the stop gap close, per metre of
+/// gap above half the stop gap.
+const BARRIER_RATE_HZ: f64 = 1.0;
 
 /// Rule 2 for a motion of `speed` (signed) along heading `heading_rad` from `p`: the
 /// governed speed.
@@ -106,12 +179,25 @@ pub fn govern_speed(
     bodies: &[Body],
     a: &AvoidanceParams,
 ) -> f64 {
+    govern_speed_by(p, heading_rad, speed, radius_m, bodies, a).0
+}
+
+/// [`govern_speed`], and the index in `bodies` of the body that holds it back most.
+pub fn govern_speed_by(
+    p: Vector2<f64>,
+    heading_rad: f64,
+    speed: f64,
+    radius_m: f64,
+    bodies: &[Body],
+    a: &AvoidanceParams,
+) -> (f64, Option<usize>) {
     if speed == 0.0 {
-        return 0.0;
+        return (0.0, None);
     }
     let dir = Vector2::new(heading_rad.cos(), heading_rad.sin()) * speed.signum();
     let mut factor: f64 = 1.0;
-    for b in bodies {
+    let mut by = None;
+    for (i, b) in bodies.iter().enumerate() {
         let r = b.pos - p;
         let dist = r.norm();
         if dist < 1e-9 {
@@ -123,13 +209,98 @@ pub fn govern_speed(
             continue;
         }
         if gap <= a.stop_gap_m {
-            return 0.0;
+            // inside the stop gap the approach speed (speed × cos) is held to
+            // BARRIER_RATE × (gap − stop_gap / 2): head-on that is a stop short of half the
+            // stop gap, but a motion nearly along the other's surface goes on, so that a UGV
+            // squeezed between two bodies can still slide out (regression: one held
+            // 0.2 m from two obstacles at once, turning on the spot until the run stalled)
+            let allowed = (BARRIER_RATE_HZ * (gap - 0.5 * a.stop_gap_m)).max(0.0);
+            let f = (allowed / (speed.abs() * cos)).min(1.0);
+            if f < factor {
+                factor = f;
+                by = Some(i);
+            }
+            continue;
         }
         if cos >= a.sector_half_angle_rad.cos() && gap < a.slow_gap_m {
-            factor = factor.min((gap - a.stop_gap_m) / (a.slow_gap_m - a.stop_gap_m));
+            let f = (gap - a.stop_gap_m) / (a.slow_gap_m - a.stop_gap_m);
+            if f < factor {
+                factor = f;
+                by = Some(i);
+            }
         }
     }
-    speed * factor.clamp(0.0, 1.0)
+    (speed * factor.clamp(0.0, 1.0), by)
+}
+
+/// Rule 4: when a UGV held back by the governor backs off (see the module doc). Pure
+/// state, advanced once per control step with what the governor did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Yielding {
+    /// Since when the motion has been held back, and by which body (its id, or its
+    /// position for an obstacle: a different blocker restarts the count).
+    held: Option<(f64, Option<u16>)>,
+    /// Backing off until then, in this direction.
+    back_off: Option<(f64, Vector2<f64>)>,
+}
+
+/// A speed held back to below this fraction of the one asked for counts as held back.
+const HELD_FRACTION: f64 = 0.25;
+/// Speeds below this are not a wish to move.
+const MIN_SPEED_MPS: f64 = 0.02;
+
+impl Yielding {
+    /// The direction to move in while backing off at `t_s`.
+    pub fn backing_off(&self, t_s: f64) -> Option<Vector2<f64>> {
+        self.back_off.and_then(|(until, dir)| (t_s < until).then_some(dir))
+    }
+
+    /// Records one step: the speed asked for, the one the governor allowed and the body
+    /// that held it back; starts a back-off when the rule says so.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe(
+        &mut self,
+        t_s: f64,
+        my_id: u16,
+        me: Vector2<f64>,
+        asked: f64,
+        allowed: f64,
+        blocker: Option<&Body>,
+        a: &AvoidanceParams,
+    ) {
+        if self.backing_off(t_s).is_some() {
+            return;
+        }
+        self.back_off = None;
+        let held = asked.abs() >= MIN_SPEED_MPS && allowed.abs() < HELD_FRACTION * asked.abs();
+        let Some(b) = blocker.filter(|_| held) else {
+            self.held = None;
+            return;
+        };
+        let since = match self.held {
+            Some((since, id)) if id == b.id => since,
+            _ => {
+                self.held = Some((t_s, b.id));
+                t_s
+            }
+        };
+        let right_of_way = b.moving && b.id.is_some_and(|j| j < my_id);
+        let patience = if right_of_way {
+            a.yield_after_s
+        } else {
+            a.stubborn_after_s
+        };
+        if t_s - since >= patience {
+            let away = me - b.pos;
+            let away = if away.norm() > 1e-9 {
+                away / away.norm()
+            } else {
+                Vector2::new(1.0, 0.0)
+            };
+            self.back_off = Some((t_s + a.back_off_s, rotate(away, -std::f64::consts::FRAC_PI_6)));
+            self.held = None;
+        }
+    }
 }
 
 /// Rule 2 applied to a wheel command.
@@ -152,6 +323,7 @@ mod tests {
             pos: Vector2::new(1.0, 0.0),
             radius_m: 0.2,
             moving: false,
+            id: None,
         }];
         let p = UgvParams::default();
         let mut s = UgvState::default();
@@ -192,6 +364,7 @@ mod tests {
             pos: Vector2::new(0.9, y),
             radius_m: 0.2,
             moving,
+            id: Some(3),
         };
         let r = steer(Vector2::zeros(), 0.2, v, &[ahead(0.0, true)], &a);
         assert!(r.y < 0.0, "keep right: {r:?}");

@@ -11,10 +11,12 @@
 pub mod agent;
 pub mod avoidance;
 pub mod coordination;
+pub mod detour;
 pub mod metrics;
 pub mod planning;
 pub mod quadrotor;
 pub mod radio;
+pub mod slots;
 pub mod tracking;
 pub mod unicycle;
 

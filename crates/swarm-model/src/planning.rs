@@ -233,7 +233,7 @@ pub struct CircleObstacle {
 }
 
 impl CircleObstacle {
-    fn centre(&self) -> Vector2<f64> {
+    pub fn centre(&self) -> Vector2<f64> {
         Vector2::new(self.x_m, self.y_m)
     }
 }

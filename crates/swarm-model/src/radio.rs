@@ -16,7 +16,14 @@ pub enum Payload {
         vel: Vector2<f64>,
         phase: Phase,
     },
+    /// A message of a user's controller: a tag of its own and an opaque block, of which
+    /// the scenario's `radio.user_payload_bytes` count (the rest must be zero). Carried,
+    /// delayed, lost and counted like the others.
+    User { tag: u32, bytes: [u8; USER_PAYLOAD_MAX] },
 }
+
+/// The largest opaque block of a user radio message (bytes).
+pub const USER_PAYLOAD_MAX: usize = 32;
 
 /// The phases of a UGV (3.3, 4.2), plus parking and a safe stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]

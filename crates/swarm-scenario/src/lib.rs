@@ -14,8 +14,10 @@ use swarm_model::planning::CircleObstacle;
 use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
+pub mod controllers;
 pub mod faults;
 pub mod fuzz;
+pub mod layouts;
 pub mod locate;
 mod radio;
 pub use radio::*;
@@ -168,6 +170,9 @@ pub struct Scenario {
     pub faults: Vec<faults::Fault>,
     #[serde(default)]
     pub restart: faults::RestartConfig,
+    /// User controllers by class or vehicle ([`controllers`]); none: the built-in ones.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub controllers: controllers::Controllers,
 }
 
 fn default_ugv() -> UgvConfig {
@@ -282,6 +287,11 @@ impl Scenario {
         self.ugvs.len()
     }
 
+    /// The user controller of `id`, if the scenario names one ([`controllers`]).
+    pub fn controller_for(&self, id: swarm_model::VehicleId) -> Option<&controllers::ControllerConfig> {
+        controllers::controller_for(&self.controllers, id)
+    }
+
     /// The resolved scenario as TOML (every default filled in).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
@@ -371,6 +381,36 @@ impl Scenario {
             ));
         }
         let a = &self.ugv.agent;
+        let av = &a.avoidance;
+        pos("ugv.agent.avoidance.stop_gap_m", av.stop_gap_m)?;
+        pos("ugv.agent.avoidance.yield_after_s", av.yield_after_s)?;
+        pos("ugv.agent.avoidance.back_off_s", av.back_off_s)?;
+        if !(av.sector_half_angle_rad > 0.0 && av.sector_half_angle_rad < std::f64::consts::FRAC_PI_2) {
+            return Err(bad(
+                "ugv.agent.avoidance.sector_half_angle_rad",
+                format!("must be in (0, π/2), got {}", av.sector_half_angle_rad),
+            ));
+        }
+        for (field, v) in [
+            ("ugv.agent.avoidance.slow_gap_m", av.slow_gap_m),
+            ("ugv.agent.avoidance.steer_range_m", av.steer_range_m),
+        ] {
+            if v <= av.stop_gap_m {
+                return Err(bad(
+                    field,
+                    format!("must be above stop_gap_m ({}), got {v}", av.stop_gap_m),
+                ));
+            }
+        }
+        if av.stubborn_after_s < av.yield_after_s {
+            return Err(bad(
+                "ugv.agent.avoidance.stubborn_after_s",
+                format!(
+                    "must be at least yield_after_s ({}), got {}",
+                    av.yield_after_s, av.stubborn_after_s
+                ),
+            ));
+        }
         pos("ugv.agent.status_rate_hz", a.status_rate_hz)?;
         pos("ugv.agent.neighbour_timeout_s", a.neighbour_timeout_s)?;
         pos("ugv.agent.uav_timeout_s", a.uav_timeout_s)?;
@@ -443,21 +483,27 @@ impl Scenario {
                     format!("needs a finite centre and a positive radius, got {o:?}"),
                 ));
             }
-            // A slot anywhere on the circle must be reachable: a UGV on it stays the stop
-            // gap of collision avoidance away from the obstacle (closer, its governor stops
-            // it short of the slot — regression: an obstacle 0.05 m clear was accepted and
-            // the UGV beside it never parked).
+        }
+        // Every slot must be reachable: the slots rotate off the obstacles (see
+        // swarm_model::slots); a layout where no rotation leaves a UGV's radius plus the
+        // avoidance stop gap between every slot and every obstacle is refused (regression:
+        // an obstacle 0.05 m clear of the circle was accepted and the UGV beside it never
+        // parked).
+        if !self.obstacles.is_empty() && !self.ugvs.is_empty() {
             let gap = self.ugv.agent.avoidance.stop_gap_m;
-            let need = o.radius_m + self.target.d_t_m + b.radius_m + gap;
-            let dt = ((o.x_m - self.target.x_m).powi(2) + (o.y_m - self.target.y_m).powi(2)).sqrt();
-            if dt < need {
+            let need = b.radius_m + gap;
+            let t = swarm_model::Vector2::new(self.target.x_m, self.target.y_m);
+            let n = self.ugvs.len();
+            let best = swarm_model::slots::best_clearance(t, self.target.d_t_m, n, &self.obstacles);
+            if best.clearance_m < need {
+                let i = best.obstacle.unwrap_or(0);
                 return Err(bad(
                     &format!("obstacles[{i}]"),
                     format!(
-                        "too close to the formation circle around the target: its centre is {dt:.2} m from T, it must be at least {need:.2} m (radius {} + d_T {} + a UGV's radius {} + the avoidance stop gap {gap}), so that a UGV can reach every slot",
-                        o.radius_m,
+                        "leaves no room for {n} evenly spaced slots on the circle of d_T {} m around the target: every slot needs at least {need:.3} m of clearance from every obstacle (a UGV's radius {} + the avoidance stop gap {gap}), and the best rotation of the slots leaves only {:.3} m from this one",
                         self.target.d_t_m,
-                        b.radius_m
+                        b.radius_m,
+                        best.clearance_m
                     ),
                 ));
             }
@@ -487,6 +533,9 @@ impl Scenario {
         }
         if t.hold_s >= t.time_limit_s {
             return Err(bad("time.hold_s", "must be shorter than time.time_limit_s".into()));
+        }
+        if let Err((field, message)) = controllers::validate(&self.controllers, self.ugvs.len()) {
+            return Err(bad(&field, message));
         }
         let _ = ModelKind::Kinematic;
         Ok(())
@@ -585,27 +634,53 @@ mod tests {
     }
 
     #[test]
-    fn an_obstacle_must_leave_every_slot_reachable() {
-        // (regression: 0.05 m of clearance was accepted; the UGV beside it never parked)
+    fn an_obstacle_near_the_circle_is_accepted_when_the_slots_can_rotate_off_it() {
+        // (regression: 0.05 m of clearance from the circle was accepted but the slots
+        // never moved, and the UGV beside it never parked; now the slots rotate off it)
         let base = default_scenario();
         let b = base.ugv.body.radius_m;
-        let gap = base.ugv.agent.avoidance.stop_gap_m;
-        let at = |clearance: f64| {
-            let mut s = base.clone();
-            let r = 0.5;
-            s.obstacles = vec![CircleObstacle {
-                x_m: s.target.x_m + s.target.d_t_m + b + r + clearance,
-                y_m: s.target.y_m,
-                radius_m: r,
-            }];
-            s.validate("f.toml")
-        };
-        let e = at(0.05).unwrap_err().to_string();
-        assert!(
-            e.contains("obstacles[0]") && e.contains("stop gap") && e.contains("at least"),
-            "{e}"
+        let mut s = base.clone();
+        s.obstacles = vec![CircleObstacle {
+            x_m: s.target.x_m + s.target.d_t_m + b + 0.5 + 0.05,
+            y_m: s.target.y_m,
+            radius_m: 0.5,
+        }];
+        s.validate("f.toml")
+            .expect("one obstacle beside the circle leaves room");
+    }
+
+    #[test]
+    fn a_layout_where_no_slot_rotation_is_clear_is_refused_naming_the_obstacle_and_both_clearances() {
+        let mut s = default_scenario();
+        let (d, n) = (s.target.d_t_m, s.ugvs.len());
+        assert_eq!(n, 5);
+        // obstacles on the circle every 18° (a quarter of the 72° slot spacing): wherever
+        // the slots go, one lies about 9° from an obstacle
+        s.obstacles = (0..4)
+            .map(|k| {
+                let a = (18.0 * k as f64).to_radians();
+                CircleObstacle {
+                    x_m: s.target.x_m + d * a.cos(),
+                    y_m: s.target.y_m + d * a.sin(),
+                    radius_m: 0.15,
+                }
+            })
+            .collect();
+        let e = s.validate("f.toml").unwrap_err().to_string();
+        let need = s.ugv.body.radius_m + s.ugv.agent.avoidance.stop_gap_m;
+        assert!(e.contains("f.toml") && e.contains("obstacles["), "{e}");
+        assert!(e.contains(&format!("at least {need:.3} m")), "{e}");
+        let best = swarm_model::slots::best_clearance(
+            swarm_model::Vector2::new(s.target.x_m, s.target.y_m),
+            d,
+            n,
+            &s.obstacles,
         );
-        assert!(at(gap + 0.01).is_ok());
+        assert!(best.clearance_m < need);
+        assert!(e.contains(&format!("leaves only {:.3} m", best.clearance_m)), "{e}");
+        // two obstacles 18° apart leave a gap the slots fit in
+        s.obstacles.truncate(2);
+        s.validate("f.toml").expect("two obstacles leave room");
     }
 
     #[test]

@@ -224,6 +224,9 @@ pub struct RadioConfig {
     /// Per ordered pair overrides of the class figures (the class is the sender's).
     pub pairs: Vec<PairConfig>,
     pub partitions: Vec<Partition>,
+    /// The size of the opaque block of a user radio message (bytes, at most
+    /// [`swarm_model::radio::USER_PAYLOAD_MAX`]); 0: user messages are refused.
+    pub user_payload_bytes: usize,
 }
 
 /// A radio figure that does not validate: the field (e.g. `radio.ugv_to_ugv.jitter_s`)
@@ -278,6 +281,16 @@ impl RadioConfig {
 
     /// Checks every figure, the vehicle names (against `n_ugvs`) and the windows.
     pub fn validate(&self, n_ugvs: usize) -> Result<(), RadioError> {
+        if self.user_payload_bytes > swarm_model::radio::USER_PAYLOAD_MAX {
+            return err(
+                "radio.user_payload_bytes".into(),
+                format!(
+                    "must be at most {} bytes (the block a radio message carries), got {}",
+                    swarm_model::radio::USER_PAYLOAD_MAX,
+                    self.user_payload_bytes
+                ),
+            );
+        }
         self.uav_to_ugv.validate("radio.uav_to_ugv")?;
         self.ugv_to_ugv.validate("radio.ugv_to_ugv")?;
         let name_ok = |field: String, name: &str| match vehicle_index(name, n_ugvs) {

@@ -273,3 +273,52 @@ impl Controller for Vehicle {
         Vehicle::step(self, dt_s, input)
     }
 }
+
+/// A controller of any kind, as the vehicle loop and the in-process runner hold it.
+pub type BoxedController = Box<dyn Controller + Send>;
+
+/// What a controller is built from.
+#[derive(Debug, Clone, Copy)]
+pub struct BuildContext<'a> {
+    pub scenario: &'a Scenario,
+    pub id: VehicleId,
+    /// When it starts: 0 at the start of the run, later for a restarted vehicle.
+    pub t0_s: f64,
+    /// The body's state when a restarted vehicle rejoins (None at the start: the
+    /// scenario's start applies).
+    pub own: Option<OwnState>,
+}
+
+impl BuildContext<'_> {
+    /// The `params` of the vehicle's `[controllers]` entry (by name, then by class).
+    pub fn params(&self) -> Option<&toml::Table> {
+        self.scenario.controller_for(self.id).map(|c| &c.params)
+    }
+}
+
+/// Builds a vehicle's controller, at the start of the run and again after each restart.
+/// An error is the reason, shown to the user as the vehicle's failure.
+pub trait ControllerFactory {
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String>;
+}
+
+impl<F> ControllerFactory for F
+where
+    F: FnMut(&BuildContext<'_>) -> Result<BoxedController, String>,
+{
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
+        self(ctx)
+    }
+}
+
+/// The thesis's agents ([`Vehicle`]): the built-in controllers.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Builtin;
+
+impl ControllerFactory for Builtin {
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
+        Vehicle::rejoin(ctx.scenario, ctx.id, ctx.t0_s, ctx.own)
+            .map(|v| Box::new(v) as BoxedController)
+            .map_err(|e| format!("cannot plan its path: {e}"))
+    }
+}

@@ -20,7 +20,7 @@ use std::time::Duration;
 use swarm_ipc::vehicle_loop::{self, VehicleOptions};
 use swarm_ipc_world::{WorldOptions, WorldPorts};
 use swarm_model::VehicleId;
-use swarm_seam::Vehicle;
+use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, Vehicle};
 use swarm_world::faults::Action;
 use swarm_world::output::RunDir;
 use swarm_world::stepper::Observer;
@@ -314,6 +314,42 @@ pub fn world_main(args: &WorldArgs) -> i32 {
     code
 }
 
+/// The line by which the supervisor tells the world that a vehicle's process died with no
+/// fault scheduled: `died <vehicle> <exit status>` on the world's standard input.
+pub fn death_line(id: VehicleId, why: &str) -> String {
+    format!("died {} {}\n", id.name(), why.replace('\n', " "))
+}
+
+/// Reads the supervisor's death reports from standard input ([`death_line`]) on a thread
+/// of their own; lines that are not one, or name no vehicle of the scenario, are said on
+/// stderr and dropped.
+fn death_reports(n_ugvs: usize) -> swarm_ipc_world::DeathReports {
+    use std::io::BufRead;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let stdin = std::io::stdin();
+        for line in stdin.lock().lines() {
+            let Ok(line) = line else { return };
+            let mut words = line.splitn(3, ' ');
+            let parsed = match (words.next(), words.next().and_then(VehicleId::parse), words.next()) {
+                (Some("died"), Some(id), why) if id.index() as usize <= n_ugvs => {
+                    Some((id, why.unwrap_or("").to_string()))
+                }
+                _ => None,
+            };
+            match parsed {
+                Some(r) => {
+                    if tx.send(r).is_err() {
+                        return;
+                    }
+                }
+                None => eprintln!("world: ignored a line from the supervisor: {line:?}"),
+            }
+        }
+    });
+    std::sync::Arc::new(std::sync::Mutex::new(rx))
+}
+
 fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
     let shutdown = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -326,6 +362,7 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
         mode: args.mode,
         startup_timeout: Duration::from_secs_f64(args.startup_timeout_s),
         spin: Duration::from_micros(args.spin_us),
+        deaths: Some(death_reports(s.ugvs.len())),
         ..WorldOptions::default()
     };
     ports.wait_for_vehicles(opts.startup_timeout, &shutdown)?;
@@ -353,8 +390,59 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     }
 }
 
-/// Runs one vehicle process; returns its exit status.
+/// Runs one vehicle process with the built-in controllers; returns its exit status.
 pub fn vehicle_main(args: &VehicleArgs) -> i32 {
+    // SWARM_TRIVIAL_CONTROLLER=1 (inherited from the supervisor; used by `swarm-bench`):
+    // answer every input with a zero command and no radio messages, so a run measures the
+    // IPC and the world alone.
+    if std::env::var("SWARM_TRIVIAL_CONTROLLER").is_ok_and(|v| v == "1") {
+        let mut trivial = |_: &BuildContext<'_>| -> Result<BoxedController, String> { Ok(Box::new(Vehicle::Trivial)) };
+        return vehicle_main_with(args, &mut trivial);
+    }
+    vehicle_main_with(args, &mut Builtin)
+}
+
+/// The `main` of a user's vehicle executable (README, "Your own controller"): parses the
+/// command line the supervisor starts a vehicle with (`<exe> vehicle NAME --prefix …`, as
+/// for `swarm vehicle`) and runs the vehicle with the controllers `factory` builds, under
+/// the same protocol, deadlines, faults, restarts and profiling as a built-in one.
+/// Returns the exit status.
+///
+/// ```no_run
+/// use swarm_supervisor::child::controller_main;
+/// use swarm_supervisor::seam::{BoxedController, BuildContext, Vehicle};
+///
+/// fn main() {
+///     std::process::exit(controller_main(|ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
+///         // the thesis's agent, as a stand-in for one's own
+///         Vehicle::build(ctx.scenario, ctx.id).map(|v| Box::new(v) as BoxedController).map_err(|e| e.to_string())
+///     }))
+/// }
+/// ```
+pub fn controller_main<F: ControllerFactory>(mut factory: F) -> i32 {
+    #[derive(clap::Parser)]
+    #[command(about = "A swarm vehicle process (started by `swarm run`)")]
+    enum Cli {
+        /// One vehicle process of a run.
+        Vehicle(VehicleArgs),
+    }
+    let cli = match <Cli as clap::Parser>::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                crate::EXIT_INVALID
+            } else {
+                crate::EXIT_OK
+            };
+        }
+    };
+    let Cli::Vehicle(args) = cli;
+    vehicle_main_with(&args, &mut factory)
+}
+
+/// Runs one vehicle process whose controller `factory` builds; returns its exit status.
+pub fn vehicle_main_with(args: &VehicleArgs, factory: &mut dyn ControllerFactory) -> i32 {
     let name = args.name.name();
     swarm_ipc::set_process_name(&name);
     let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
@@ -366,7 +454,7 @@ pub fn vehicle_main(args: &VehicleArgs) -> i32 {
         trace: args.trace,
         live: args.live,
     });
-    let r = run_vehicle(args, &mut probe);
+    let r = run_vehicle(args, factory, &mut probe);
     if let Err(e) = probe.finish() {
         eprintln!("{name}: writing the profile: {e}");
     }
@@ -379,7 +467,11 @@ pub fn vehicle_main(args: &VehicleArgs) -> i32 {
     }
 }
 
-fn run_vehicle(args: &VehicleArgs, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
+fn run_vehicle(
+    args: &VehicleArgs,
+    factory: &mut dyn ControllerFactory,
+    probe: &mut swarm_profile::Probe,
+) -> anyhow::Result<()> {
     let id = args.name;
     let shutdown = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&shutdown)).context("signal handler")?;
@@ -399,17 +491,6 @@ fn run_vehicle(args: &VehicleArgs, probe: &mut swarm_profile::Probe) -> anyhow::
             s.ugvs.len()
         );
     }
-    // SWARM_TRIVIAL_CONTROLLER=1 (inherited from the supervisor; used by `swarm-bench`):
-    // answer every input with a zero command and no radio messages, so a run measures the
-    // IPC and the world alone.
-    let trivial = std::env::var("SWARM_TRIVIAL_CONTROLLER").is_ok_and(|v| v == "1");
-    let vehicle = if trivial {
-        Some(Vehicle::Trivial)
-    } else if args.rejoin {
-        None // built from the first input: the body's current state
-    } else {
-        Some(Vehicle::build(&s, id).context("building the onboard controller")?)
-    };
     let opts = VehicleOptions {
         mode: args.mode,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
@@ -417,7 +498,8 @@ fn run_vehicle(args: &VehicleArgs, probe: &mut swarm_profile::Probe) -> anyhow::
         rejoin: args.rejoin,
         spin: Duration::from_micros(args.spin_us),
     };
-    vehicle_loop::run_profiled(&s, &args.prefix, id, vehicle, &opts, &shutdown, probe)?;
+    vehicle_loop::run_profiled(&s, &args.prefix, id, factory, &opts, &shutdown, probe)
+        .context("building or running the onboard controller")?;
     Ok(())
 }
 

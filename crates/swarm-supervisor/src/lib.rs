@@ -49,6 +49,13 @@ impl SwarmError {
 
 pub use swarm_ipc::timeouts;
 
+/// The pure models (states, commands, radio payloads) a controller works with.
+pub use swarm_model as model;
+/// Scenarios, for a controller that reads its own parameters.
+pub use swarm_scenario as scenario;
+/// The vehicle/world seam, for a user's controller crate: [`seam::Controller`],
+/// [`seam::VehicleInput`], [`seam::VehicleOutput`], [`seam::BuildContext`] …
+pub use swarm_seam as seam;
 pub use swarm_seam::Mode;
 
 /// What `swarm run` was asked to do.
@@ -145,6 +152,16 @@ pub fn run_with(
     // a profiled run also writes live status, so `swarm top` can follow it
     instr.live |= instr.profile;
     let s = resolve_scenario(req.scenario.as_deref(), req.seed)?;
+    if req.in_process {
+        if let Some((key, c)) = s.controllers.iter().next() {
+            return Err(SwarmError::Invalid(anyhow::anyhow!(
+                "scenario field controllers.{key}: runs the executable `{}`, and --in-process (or a sweep's in_process) has only the built-in controllers; run it as processes, or in-process from Rust with swarm_world::run_in_process_with and the controller's library",
+                c.command
+            )));
+        }
+    } else {
+        procs::check_controllers(&s)?;
+    }
     let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
     let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(|e| SwarmError::Invalid(e.into()))?;
     // From here on the run directory exists: a failure says what happened in error.txt.

@@ -10,6 +10,7 @@ use crate::{timeouts, Instrument, Mode, SwarmError};
 use anyhow::{anyhow, Context};
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
+use std::os::unix::fs::PermissionsExt;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -27,6 +28,8 @@ use swarm_world::faults::Action;
 pub struct ProcessRecord {
     pub name: String,
     pub pid: u32,
+    /// What runs it: `swarm`, or the user controller's command (`[controllers]`).
+    pub executable: String,
     /// `exited 0`, `exited 1`, `killed by signal 9`, or `running`.
     pub exit_status: String,
     pub exit_code: Option<i32>,
@@ -37,6 +40,7 @@ pub struct ProcessRecord {
 
 struct Proc {
     name: String,
+    executable: String,
     child: Child,
     status: Option<ExitStatus>,
     /// Killed by a scheduled fault: its exit is no failure.
@@ -75,6 +79,7 @@ impl Proc {
         ProcessRecord {
             name: self.name.clone(),
             pid: self.pid(),
+            executable: self.executable.clone(),
             exit_status,
             exit_code,
             signal,
@@ -90,6 +95,58 @@ pub fn swarm_exe() -> Result<PathBuf, SwarmError> {
     std::env::current_exe()
         .context("cannot find the running executable (/proc/self/exe)")
         .map_err(SwarmError::Runtime)
+}
+
+/// The executable of vehicle `id`: the user's command the scenario names for it
+/// (`[controllers]`), else `swarm` itself.
+fn vehicle_exe(s: &Scenario, id: VehicleId, swarm: &Path) -> PathBuf {
+    match s.controller_for(id) {
+        Some(c) => PathBuf::from(&c.command),
+        None => swarm.to_path_buf(),
+    }
+}
+
+/// The command line of vehicle `id` after its executable: the controller's `args`, then
+/// the vehicle's own.
+fn with_controller_args(s: &Scenario, id: VehicleId, args: Vec<String>) -> Vec<String> {
+    match s.controller_for(id) {
+        Some(c) if !c.args.is_empty() => c.args.iter().cloned().chain(args).collect(),
+        _ => args,
+    }
+}
+
+/// Checks every user controller's command before anything is written: it must be an
+/// executable file (a path with a `/` from the current directory, a bare name in `PATH`).
+pub fn check_controllers(s: &Scenario) -> Result<(), SwarmError> {
+    for (key, c) in &s.controllers {
+        let field = format!("controllers.{key}.command");
+        let path = PathBuf::from(&c.command);
+        let found = if c.command.contains('/') {
+            Some(path.clone())
+        } else {
+            std::env::var_os("PATH")
+                .and_then(|p| std::env::split_paths(&p).map(|d| d.join(&path)).find(|f| f.is_file()))
+        };
+        let why = match &found {
+            None => Some(format!("`{}` is not in PATH", c.command)),
+            Some(f) => match std::fs::metadata(f) {
+                Err(e) => Some(format!(
+                    "{}: {e} (a relative path is taken from the current directory{})",
+                    f.display(),
+                    std::env::current_dir()
+                        .map(|d| format!(", {}", d.display()))
+                        .unwrap_or_default()
+                )),
+                Ok(m) if !m.is_file() => Some(format!("{} is not a file", f.display())),
+                Ok(m) if m.permissions().mode() & 0o111 == 0 => Some(format!("{} is not executable", f.display())),
+                Ok(_) => None,
+            },
+        };
+        if let Some(why) = why {
+            return Err(SwarmError::Invalid(anyhow::anyhow!("scenario field {field}: {why}")));
+        }
+    }
+    Ok(())
 }
 
 /// `SWARM_VEHICLE_WRAPPER="<vehicle>:<command…>"` (scripts/profile-vehicle.sh): that
@@ -111,11 +168,12 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
         }
         _ => Command::new(exe),
     };
-    cmd.args(args).stdin(Stdio::null());
+    cmd.args(args);
     if piped {
-        cmd.stdout(Stdio::piped());
+        // the world: its lines to the supervisor, and the supervisor's death reports
+        cmd.stdout(Stdio::piped()).stdin(Stdio::piped());
     } else {
-        cmd.stdout(Stdio::null());
+        cmd.stdout(Stdio::null()).stdin(Stdio::null());
     }
     // SAFETY: only async-signal-safe calls between fork and exec.
     let parent = unsafe { libc::getpid() };
@@ -133,6 +191,7 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
         .with_context(|| format!("cannot start {name} ({})", exe.display()))?;
     Ok(Proc {
         name: name.to_string(),
+        executable: exe.display().to_string(),
         child,
         status: None,
         expected_exit: false,
@@ -355,7 +414,9 @@ fn supervise(
     };
     for i in 0..=s.ugvs.len() as u16 {
         let id = VehicleId::from_index(i);
-        procs.push(spawn(exe, &vehicle_args(id, false), &id.name(), libc::SIGKILL, false).map_err(rt)?);
+        let vexe = vehicle_exe(s, id, exe);
+        let vargs = with_controller_args(s, id, vehicle_args(id, false));
+        procs.push(spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false).map_err(rt)?);
     }
     // Handshake 2: every vehicle is connected; the world starts t = 0.
     wait_line(
@@ -384,7 +445,7 @@ fn supervise(
                     sim_t_s = t;
                 }
                 WorldLine::Done => world_done = true,
-                WorldLine::Fault(a, id) => inject(procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
+                WorldLine::Fault(a, id) => inject(s, procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
                 WorldLine::Ready | WorldLine::Running => {}
             }
         }
@@ -419,6 +480,26 @@ fn supervise(
                 {
                     continue;
                 }
+                // Under a restart policy a controller that dies is restarted as after a
+                // crash: the world decides (its limit, its backoff) and says `restart`.
+                if s.restart.policy == swarm_scenario::faults::RestartPolicy::OnFailure && !st.success() {
+                    if let Some(id) = VehicleId::parse(&procs[i].name) {
+                        procs[i].expected_exit = true;
+                        let line = crate::child::death_line(id, &describe(st));
+                        eprintln!(
+                            "swarm: {} (pid {}) died ({}): the restart policy applies",
+                            procs[i].name,
+                            procs[i].pid(),
+                            describe(st)
+                        );
+                        let told = procs[0].child.stdin.as_mut().map(|w| {
+                            std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w))
+                        });
+                        if matches!(told, Some(Ok(()))) {
+                            continue;
+                        }
+                    }
+                }
                 procs[0].signal(libc::SIGTERM);
                 let name = procs[i].name.clone();
                 let pid = procs[i].pid();
@@ -445,6 +526,7 @@ fn supervise(
 
 /// Carries out a process fault the world scheduled.
 fn inject(
+    s: &Scenario,
     procs: &mut Vec<Proc>,
     a: Action,
     id: VehicleId,
@@ -467,7 +549,8 @@ fn inject(
             if procs[i].status.is_none() {
                 procs[i].status = procs[i].child.wait().ok();
             }
-            procs.push(spawn(exe, &args(id), &name, libc::SIGKILL, false)?);
+            let vargs = with_controller_args(s, id, args(id));
+            procs.push(spawn(&vehicle_exe(s, id, exe), &vargs, &name, libc::SIGKILL, false)?);
         }
     }
     Ok(())

@@ -42,6 +42,30 @@ pub const KIND_UGV: u32 = 2;
 /// Radio payload kinds.
 pub const RADIO_UAV_BEACON: u32 = 1;
 pub const RADIO_UGV_STATUS: u32 = 2;
+/// A user controller's message: `flag` is its tag, `data` its opaque block
+/// ([`USER_PAYLOAD_MAX`] bytes, little-endian in the four f64 words' bits).
+pub const RADIO_USER: u32 = 3;
+pub use swarm_model::radio::USER_PAYLOAD_MAX;
+
+/// The opaque block of a user message in the four words of [`WireRadio::data`].
+pub fn user_words(bytes: &[u8; USER_PAYLOAD_MAX]) -> [f64; 4] {
+    let mut w = [0.0; 4];
+    for (k, chunk) in bytes.chunks_exact(8).enumerate() {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(chunk);
+        w[k] = f64::from_bits(u64::from_le_bytes(b));
+    }
+    w
+}
+
+/// The inverse of [`user_words`] (bit for bit).
+pub fn user_bytes(words: &[f64; 4]) -> [u8; USER_PAYLOAD_MAX] {
+    let mut out = [0u8; USER_PAYLOAD_MAX];
+    for (k, w) in words.iter().enumerate() {
+        out[8 * k..8 * k + 8].copy_from_slice(&w.to_bits().to_le_bytes());
+    }
+    out
+}
 
 /// One radio message on the wire (sent or delivered).
 #[repr(C)]
@@ -138,6 +162,15 @@ pub fn encode_payload(sender: u16, sent_s: f64, delivered_s: f64, p: &Payload) -
             flag: phase as u32,
             _pad: 0,
         },
+        Payload::User { tag, bytes } => WireRadio {
+            sender: sender as u32,
+            kind: RADIO_USER,
+            sent_s,
+            delivered_s,
+            data: user_words(&bytes),
+            flag: tag,
+            _pad: 0,
+        },
     }
 }
 
@@ -186,6 +219,10 @@ pub fn decode_payload(w: &WireRadio) -> Result<Payload, DecodeError> {
                 .ok()
                 .and_then(Phase::from_u8)
                 .ok_or(DecodeError::Phase(w.flag))?,
+        }),
+        RADIO_USER => Ok(Payload::User {
+            tag: w.flag,
+            bytes: user_bytes(&w.data),
         }),
         k => Err(DecodeError::PayloadKind(k)),
     }

@@ -218,6 +218,49 @@ impl Faults {
         died
     }
 
+    /// A vehicle's process died with no fault scheduled (its controller crashed: `why` is
+    /// the exit status), as the supervisor reports it: handled like a crash under the
+    /// restart policy, except that the process is gone already. With the `never` policy
+    /// it fails the run: nothing in the scenario said this vehicle would die. Returns
+    /// whether it is dead for good (the world keeps its body).
+    pub fn died_unexpectedly(&mut self, t_s: f64, id: VehicleId, why: &str) -> bool {
+        let i = id.index() as usize;
+        if i >= self.status.len() || matches!(self.status[i], Status::Dead | Status::Down { .. }) {
+            return false;
+        }
+        self.record(t_s, id, &format!("died without a scheduled fault ({why})"));
+        match self.restart.policy {
+            RestartPolicy::Never => {
+                self.status[i] = Status::Dead;
+                self.failure.get_or_insert_with(|| {
+                    format!("{id} died without a scheduled fault ({why}) and restart.policy is never")
+                });
+                true
+            }
+            RestartPolicy::OnFailure => {
+                let window = self.restart.window_s;
+                self.crashes[i].retain(|c| t_s - c < window);
+                self.crashes[i].push(t_s);
+                let restarts = self.crashes[i].len() as u32;
+                if restarts > self.restart.max_restarts {
+                    self.status[i] = Status::Dead;
+                    self.failure.get_or_insert_with(|| {
+                        format!(
+                            "{id} died {restarts} times within {window} s (last: {why}); the restart limit is {} (restart.max_restarts): not restarted",
+                            self.restart.max_restarts
+                        )
+                    });
+                    true
+                } else {
+                    self.status[i] = Status::Down {
+                        until_s: t_s + self.restart.backoff_s,
+                    };
+                    false
+                }
+            }
+        }
+    }
+
     pub fn take_actions(&mut self) -> Vec<(VehicleId, Action)> {
         std::mem::take(&mut self.actions)
     }

@@ -14,5 +14,5 @@ pub mod world;
 
 pub use metrics::{EndReason, Metrics};
 pub use output::TrajectoryRow;
-pub use stepper::{run_in_process, Observer, RunError, Transport};
+pub use stepper::{run_in_process, run_in_process_with, Observer, RunError, Transport};
 pub use world::{Applied, Tick, World};

@@ -11,10 +11,9 @@ use crate::metrics::{EndReason, Metrics};
 use crate::output::TrajectoryRow;
 use crate::world::{Tick, World};
 use std::sync::atomic::{AtomicBool, Ordering};
-use swarm_model::planning::PlanError;
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
-use swarm_seam::{Controller, Vehicle, VehicleOutput};
+use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, VehicleOutput};
 
 /// Whether a tick's exchange went through or the run was interrupted meanwhile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,6 +39,11 @@ pub trait Transport {
     fn advanced(&mut self) {}
     /// The tick is reported (profiling).
     fn tick_done(&mut self, _world: &World) {}
+    /// Vehicles whose process died with no fault scheduled since the last call, and why
+    /// (the supervisor tells the world process; in one process nothing dies alone).
+    fn deaths(&mut self) -> Vec<(VehicleId, String)> {
+        Vec::new()
+    }
 }
 
 /// Receives what a run produces as it goes, so a crash loses nothing finished.
@@ -95,6 +99,9 @@ pub fn run<T: Transport>(
         if shutdown.load(Ordering::Relaxed) {
             break EndReason::Interrupted;
         }
+        for (id, why) in transport.deaths() {
+            world.vehicle_died(id, &why);
+        }
         let mut tick = world.begin_tick();
         answers.iter_mut().for_each(|a| *a = None);
         if transport
@@ -129,11 +136,10 @@ pub fn run<T: Transport>(
 
 /// A controller that cannot be built.
 #[derive(Debug, thiserror::Error)]
-#[error("{vehicle}: cannot plan its path: {source}")]
+#[error("{vehicle}: {message}")]
 pub struct BuildError {
     pub vehicle: String,
-    #[source]
-    pub source: PlanError,
+    pub message: String,
 }
 
 /// The in-process transport: every vehicle's controller is called directly, in vehicle
@@ -141,22 +147,52 @@ pub struct BuildError {
 /// restart (what its sensors say, as a restarted process sees it).
 pub struct InProcess {
     s: Scenario,
-    vehicles: Vec<Option<Vehicle>>,
+    factory: Box<dyn ControllerFactory>,
+    vehicles: Vec<Option<BoxedController>>,
 }
 
 impl InProcess {
-    /// Builds every onboard controller of `s`.
+    /// Builds every onboard controller of `s`: the built-in ones. A scenario that names
+    /// a user's executable for some vehicle cannot run in this process (use
+    /// [`InProcess::with_factory`] with the controller's library).
     pub fn new(s: &Scenario) -> Result<Self, BuildError> {
+        for i in 0..=s.ugvs.len() as u16 {
+            let id = VehicleId::from_index(i);
+            if let Some(c) = s.controller_for(id) {
+                return Err(BuildError {
+                    vehicle: id.name(),
+                    message: format!(
+                        "runs the executable `{}` (scenario [controllers]): an in-process run has only the built-in controllers",
+                        c.command
+                    ),
+                });
+            }
+        }
+        Self::with_factory(s, Box::new(Builtin))
+    }
+
+    /// Builds every vehicle's controller of `s` with `factory`.
+    pub fn with_factory(s: &Scenario, mut factory: Box<dyn ControllerFactory>) -> Result<Self, BuildError> {
         let vehicles = (0..=s.ugvs.len() as u16)
             .map(|i| {
                 let id = VehicleId::from_index(i);
-                Vehicle::build(s, id).map(Some).map_err(|source| BuildError {
+                let ctx = BuildContext {
+                    scenario: s,
+                    id,
+                    t0_s: 0.0,
+                    own: None,
+                };
+                factory.build(&ctx).map(Some).map_err(|message| BuildError {
                     vehicle: id.name(),
-                    source,
+                    message,
                 })
             })
             .collect::<Result<_, _>>()?;
-        Ok(Self { s: s.clone(), vehicles })
+        Ok(Self {
+            s: s.clone(),
+            factory,
+            vehicles,
+        })
     }
 }
 
@@ -174,14 +210,20 @@ impl Transport for InProcess {
             };
             if v.is_none() {
                 // (as a rejoining vehicle process does on its first input)
-                let built = Vehicle::rejoin(&self.s, id, input.t_s, Some(input.own)).map_err(|source| BuildError {
+                let ctx = BuildContext {
+                    scenario: &self.s,
+                    id,
+                    t0_s: input.t_s,
+                    own: Some(input.own),
+                };
+                let built = self.factory.build(&ctx).map_err(|message| BuildError {
                     vehicle: id.name(),
-                    source,
+                    message,
                 })?;
                 *v = Some(built);
             }
             if let Some(v) = v {
-                *a = Some(Controller::step(v, dt, &input));
+                *a = Some(v.step(dt, &input));
             }
         }
         Ok(Flow::Go)
@@ -200,9 +242,31 @@ impl Transport for InProcess {
     }
 }
 
-/// Runs a scenario to its end in this process.
+/// Runs a scenario to its end in this process, with the built-in controllers.
 pub fn run_in_process(s: &Scenario, shutdown: &AtomicBool, obs: &mut dyn Observer) -> Result<Metrics, RunError> {
-    let mut t = InProcess::new(s)?;
+    let t = InProcess::new(s)?;
+    run_transport(s, t, shutdown, obs)
+}
+
+/// Runs a scenario to its end in this process, every controller built by `factory` (a
+/// user's controllers, linked in as a library: the same steps as their vehicle processes
+/// take in a lockstep run, so the results are bit-for-bit the same).
+pub fn run_in_process_with(
+    s: &Scenario,
+    factory: Box<dyn ControllerFactory>,
+    shutdown: &AtomicBool,
+    obs: &mut dyn Observer,
+) -> Result<Metrics, RunError> {
+    let t = InProcess::with_factory(s, factory)?;
+    run_transport(s, t, shutdown, obs)
+}
+
+fn run_transport(
+    s: &Scenario,
+    mut t: InProcess,
+    shutdown: &AtomicBool,
+    obs: &mut dyn Observer,
+) -> Result<Metrics, RunError> {
     run(s, &mut t, shutdown, obs).map_err(|e| match e {
         StepError::Transport(b) => RunError::Build(b),
         StepError::Io(e) => RunError::Io(e),

@@ -237,6 +237,16 @@ impl World {
         }
     }
 
+    /// The supervisor reports that `id`'s process died with no fault scheduled (`why`:
+    /// its exit status): the restart policy applies as to a crash
+    /// ([`Faults::died_unexpectedly`]); a failure ends the run at the next advance.
+    pub fn vehicle_died(&mut self, id: VehicleId, why: &str) {
+        let t = self.t_s();
+        if self.faults.died_unexpectedly(t, id, why) {
+            self.kill(id);
+        }
+    }
+
     fn apply_schedule(&mut self) {
         let t = self.t_s();
         for id in self.faults.on_tick(t) {
@@ -383,6 +393,22 @@ impl World {
                 "implausible_message",
                 format!("{p:?} is not finite or outside the arena"),
             )),
+            (_, Payload::User { bytes, .. }) => {
+                let size = self.s.radio.user_payload_bytes;
+                if size == 0 {
+                    Err((
+                        "user_message",
+                        "radio.user_payload_bytes is 0: this scenario carries no user messages".to_string(),
+                    ))
+                } else if bytes[size.min(bytes.len())..].iter().any(|&b| b != 0) {
+                    Err((
+                        "user_message",
+                        format!("bytes beyond radio.user_payload_bytes ({size}) must be zero: {bytes:?}"),
+                    ))
+                } else {
+                    Ok(())
+                }
+            }
             _ => Err(("message_kind", format!("{id} may not send {p:?}"))),
         }
     }

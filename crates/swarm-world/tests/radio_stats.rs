@@ -28,7 +28,7 @@ fn msg(id: u64) -> Payload {
 fn id_of(d: &Delivery) -> u64 {
     match d.payload {
         Payload::UgvStatus { pos, .. } => pos.x as u64,
-        Payload::UavBeacon { .. } => u64::MAX,
+        Payload::UavBeacon { .. } | Payload::User { .. } => u64::MAX,
     }
 }
 

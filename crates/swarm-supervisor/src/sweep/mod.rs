@@ -9,6 +9,7 @@
 //! scenario = "../thesis/kinematic-5.toml"   # relative to the sweep file
 //! seeds = [1, 2, 3, 4, 5]                   # or `seeds = 5`, meaning 1..=5
 //! mode = "lockstep"                         # optional: "lockstep" (default) or "realtime"
+//! in_process = false                        # optional: every run inside this process
 //!
 //! [[parameters]]
 //! path = "radio.uav_to_ugv.loss"            # dotted path into the scenario's TOML
@@ -29,6 +30,12 @@
 //!   the scenario's own altitude is kept) and its d_T (unless `target.d_t_m` is swept too),
 //!   all shifted to the scenario's target. Everything else (radio, time limit, gains,
 //!   faults, obstacles) stays the scenario's. It cannot be combined with a path under `ugvs`.
+//! * `starts`: "clustered" (the default of `n_ugvs`), "line" or "ring": the layout of the
+//!   regenerated starts ([`swarm_scenario::layouts`]); with the scenario's UGV count
+//!   unless `n_ugvs` is swept too;
+//! * `obstacles`: an integer 0..=8: the scenario's obstacles are replaced by that many
+//!   seeded ones, on the way to T or beside the formation circle, placed so that the slots
+//!   can rotate off them ([`swarm_scenario::layouts`]).
 //!
 //! Every run's scenario is resolved and validated before the first run starts; an error
 //! names the parameter (and value, or the run).
@@ -62,6 +69,10 @@ use toml::Value;
 
 /// The special parameter path that regenerates the UGV starts.
 pub const N_UGVS: &str = "n_ugvs";
+/// The special parameter path that picks the layout of regenerated starts.
+pub const STARTS: &str = "starts";
+/// The special parameter path that generates obstacles.
+pub const OBSTACLES: &str = "obstacles";
 
 /// What went wrong with a sweep as a whole (a single failed run is not an error of the
 /// sweep: it is a row of results.csv, and the command exits 1 at the end).
@@ -141,6 +152,11 @@ pub struct SweepFile {
     pub seeds: Value,
     #[serde(default)]
     pub mode: Mode,
+    /// Every run inside the sweep's process, vehicles and all (lockstep only): a lockstep
+    /// run in-process is bit-for-bit the multi-process one (tests/determinism.rs), at a
+    /// fraction of the cost, which is what a sweep of thousands of runs wants.
+    #[serde(default)]
+    pub in_process: bool,
     #[serde(default)]
     pub parameters: Vec<Parameter>,
 }
@@ -248,7 +264,14 @@ fn remove_if_there(p: &Path) -> Result<(), SweepError> {
     }
 }
 
-fn execute(spec: &RunSpec, dir: &Path, mode: Mode, jobs: usize, shutdown: &AtomicBool) -> Result<Ran, SweepError> {
+fn execute(
+    spec: &RunSpec,
+    dir: &Path,
+    mode: Mode,
+    in_process: bool,
+    jobs: usize,
+    shutdown: &AtomicBool,
+) -> Result<Ran, SweepError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     remove_if_there(&dir.join("metrics.json"))?;
     remove_if_there(&dir.join("error.txt"))?;
@@ -259,7 +282,7 @@ fn execute(spec: &RunSpec, dir: &Path, mode: Mode, jobs: usize, shutdown: &Atomi
         mode,
         seed: None,
         out: Some(dir.to_path_buf()),
-        in_process: false,
+        in_process,
         quiet: true,
         parallel_runs: jobs,
     };
@@ -293,7 +316,14 @@ fn worker(
         let k = next.fetch_add(1, Ordering::SeqCst);
         let Some(&i) = pending.get(k) else { break };
         let spec = &plan.runs[i];
-        let r = execute(spec, &runs_dir.join(&spec.dir_name), plan.mode, jobs, shutdown);
+        let r = execute(
+            spec,
+            &runs_dir.join(&spec.dir_name),
+            plan.mode,
+            plan.file.in_process,
+            jobs,
+            shutdown,
+        );
         let stop = r.is_err();
         if tx.send((i, r)).is_err() || stop {
             break;

@@ -1,0 +1,196 @@
+//! Users' own controllers (README, "Your own controller"): the example crate
+//! examples/goto-slot drives the UGVs of configs/controllers/goto-slot.toml as its own
+//! vehicle executable while the UAV stays the thesis's. Its lockstep run as processes is
+//! bit-for-bit its in-process run (the controller linked in as a library), a controller
+//! that panics is restarted under the scenario's restart policy, and a scenario naming a
+//! command that is not there, or a user controller in-process, is refused before anything
+//! is written.
+
+mod common;
+
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::atomic::AtomicBool;
+use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory};
+
+/// target/<profile>/goto-slot: built by `cargo test --workspace` (the goto-slot crate's
+/// own tests need it) or `cargo build --release -p goto-slot`.
+fn goto_slot_exe() -> PathBuf {
+    let exe = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("goto-slot");
+    assert!(
+        exe.is_file(),
+        "{} is missing: build it with `cargo build --release -p goto-slot` (the README's `cargo test --workspace --release` does)",
+        exe.display()
+    );
+    exe
+}
+
+/// configs/controllers/goto-slot.toml with the command made absolute and `extra` appended
+/// to the controller's params, written into `dir`.
+fn scenario(dir: &Path, params_extra: &str, tail: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("configs/controllers/goto-slot.toml")).unwrap();
+    let exe = goto_slot_exe();
+    let text = text.replace(
+        "command = \"target/release/goto-slot\"",
+        &format!("command = {:?}", exe.display().to_string()),
+    );
+    assert!(text.contains(&exe.display().to_string()));
+    let text = format!("{text}{params_extra}\n{tail}");
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join("goto-slot.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn in_process_digest(file: &Path) -> (String, bool) {
+    let s = swarm_scenario::load(file).expect("scenario");
+    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
+        match ctx.id {
+            swarm_model::VehicleId::Uav => Builtin.build(ctx),
+            _ => goto_slot::build(ctx),
+        }
+    };
+    let m = swarm_world::run_in_process_with(
+        &s,
+        Box::new(factory),
+        &AtomicBool::new(false),
+        &mut swarm_world::stepper::NullObserver,
+    )
+    .expect("in-process run");
+    (m.state_digest.clone(), m.success)
+}
+
+#[test]
+fn the_example_controller_runs_as_processes_and_equals_its_in_process_run() {
+    let dir = out_dir("goto-slot");
+    let file = scenario(&dir, "", "");
+    let run = dir.join("run");
+    run_ok(&["run", file.to_str().unwrap(), "-q", "--out", run.to_str().unwrap()]);
+    let m = metrics(&run);
+    assert_eq!(m["success"], true, "{m}");
+    assert_eq!(m["end_reason"], "formation");
+    // the UGVs were goto-slot's processes, the UAV and the world swarm's
+    let procs = processes(&run);
+    for p in &procs {
+        let name = p["name"].as_str().unwrap();
+        let exe = p["executable"].as_str().unwrap();
+        if name.starts_with("ugv-") {
+            assert!(exe.ends_with("/goto-slot"), "{p}");
+        } else {
+            assert!(exe.ends_with("/swarm"), "{p}");
+        }
+    }
+    assert_eq!(procs.len(), 7);
+    // user radio messages went over the air: the consensus (one per UGV per 0.1 s) on top
+    // of the statuses, both counted on the UGV → UGV link
+    let sent = m["links"]["ugv_to_ugv"]["sent"].as_u64().unwrap();
+    let sim = m["sim_time_s"].as_f64().unwrap();
+    assert!(
+        sent as f64 > 2.0 * 5.0 * 4.0 * (sim - 20.0) * 10.0 * 0.9,
+        "sent {sent} in {sim} s"
+    );
+    let (digest, ok) = in_process_digest(&file);
+    assert!(ok);
+    assert_eq!(m["state_digest"].as_str().unwrap(), digest, "processes vs in-process");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_user_controller_that_panics_is_restarted_under_the_restart_policy() {
+    let dir = out_dir("goto-slot-panic");
+    let file = scenario(
+        &dir,
+        "panic_at_s = 20.0",
+        "[restart]\npolicy = \"on-failure\"\nmax_restarts = 1\nwindow_s = 60.0\nbackoff_s = 0.5\n",
+    );
+    let run = dir.join("run");
+    let out = swarm()
+        .args(["run", file.to_str().unwrap(), "-q", "--out", run.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let m = metrics(&run);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}\n{m}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(m["success"], true, "{m}");
+    let events = m["events"].as_array().unwrap();
+    for k in 0..5 {
+        let name = format!("ugv-{k}");
+        let of = |what: &str| {
+            events
+                .iter()
+                .filter(|e| e["vehicle"] == name.as_str() && e["event"].as_str().unwrap().starts_with(what))
+                .count()
+        };
+        assert_eq!(
+            of("died without a scheduled fault (exit status 101)"),
+            1,
+            "{name}: {events:?}"
+        );
+        assert_eq!(of("restart"), 1, "{name}: {events:?}");
+        // the panicked process and its successor
+        let runs: Vec<_> = processes(&run)
+            .into_iter()
+            .filter(|p| p["name"] == name.as_str())
+            .collect();
+        assert_eq!(runs.len(), 2, "{runs:?}");
+        assert_eq!(runs[0]["exit_code"], 101);
+        assert_eq!(runs[1]["exit_code"], 0);
+    }
+    // without a restart policy the same panic fails the run, loudly
+    let file = scenario(&dir, "panic_at_s = 20.0", "");
+    let run = dir.join("run-never");
+    let out = swarm()
+        .args(["run", file.to_str().unwrap(), "-q", "--out", run.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("died without a scheduled fault"), "{err}");
+    assert!(run.join("error.txt").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_missing_command_or_a_user_controller_in_process_is_refused_before_anything_is_written() {
+    let dir = out_dir("goto-slot-refused");
+    let file = scenario(&dir, "", "");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let missing = dir.join("missing.toml");
+    std::fs::write(
+        &missing,
+        text.replace(&goto_slot_exe().display().to_string(), "/nonexistent/goto-slot"),
+    )
+    .unwrap();
+    for (args, want) in [
+        (vec!["run", missing.to_str().unwrap()], "controllers.ugv.command"),
+        (vec!["run", file.to_str().unwrap(), "--in-process"], "in-process"),
+    ] {
+        let run = dir.join("out");
+        let mut a = args.clone();
+        a.extend(["--out", run.to_str().unwrap()]);
+        let out = swarm().args(&a).stdin(Stdio::null()).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!run.exists(), "{args:?}: something was written");
+    }
+    // a parameter the controller does not know fails its build, naming it
+    let bad = scenario(&dir, "galn = 2.0", "");
+    let run = dir.join("bad-param");
+    let out = swarm()
+        .args(["run", bad.to_str().unwrap(), "-q", "--out", run.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_ne!(out.status.code(), Some(0));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown parameter `galn`"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
