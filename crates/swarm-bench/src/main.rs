@@ -21,7 +21,7 @@ mod uds;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -39,7 +39,9 @@ struct Cli {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Sections to run, comma-separated: latency, scaling, thesis, profile (the cost of
-    /// `--profile`), memory (and `bare`: the bare iceoryx2 lockstep loop alone).
+    /// `--profile`), memory (and, not by default: `bare`, the bare iceoryx2 lockstep loop
+    /// alone; `controllers`, the example user controller in Rust and in Python, which needs
+    /// `bash scripts/python-env.sh` first).
     #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,profile,memory")]
     only: Vec<String>,
     /// Vehicle-process counts of the scaling section.
@@ -172,6 +174,40 @@ fn run(cli: &Cli) -> Result<()> {
         for &n in &cli.ns {
             step(&format!("bare iceoryx2 lockstep N={n}"));
             res.bare_scaling.push(bare::lockstep(n, q(1000), 50, None)?);
+        }
+    }
+
+    // Not in the default list (it needs `bash scripts/python-env.sh` first): the example
+    // user controller in Rust and in Python, side by side in one sitting.
+    if want("controllers") {
+        let pairs = [
+            ("Rust (target/release/goto-slot)", "configs/controllers/goto-slot.toml"),
+            (
+                "Python (python/examples/goto_slot.py)",
+                "configs/controllers/python-goto-slot.toml",
+            ),
+        ];
+        let rounds = if cli.quick { 1 } else { 3 };
+        let mut figs: Vec<Vec<crate::e2e::RunFigures>> = vec![Vec::new(); pairs.len()];
+        for k in 0..rounds {
+            for (i, (name, file)) in pairs.iter().enumerate() {
+                step(&format!("controllers round {}/{rounds}: {name}", k + 1));
+                let (fig, _) = e2e::swarm_run(Path::new(file), &tmp.join(format!("controllers-{i}")), false)?;
+                anyhow::ensure!(fig.success, "{file}: the run did not succeed");
+                figs[i].push(fig);
+            }
+        }
+        for ((name, file), f) in pairs.iter().zip(figs) {
+            let med = |v: Vec<f64>| swarm_profile::median(v).unwrap_or(f64::NAN);
+            res.controllers.push(report::ControllerFigures {
+                controller: name.to_string(),
+                scenario: file.to_string(),
+                runs: f.len(),
+                ticks: f.first().map(|x| x.ticks).unwrap_or(0),
+                wall_s_median: med(f.iter().map(|x| x.wall_s).collect()),
+                us_per_tick_median: med(f.iter().map(|x| x.wall_s * 1e6 / x.ticks.max(1) as f64).collect()),
+                realtime_factor_median: med(f.iter().map(|x| x.realtime_factor).collect()),
+            });
         }
     }
 

@@ -65,6 +65,8 @@ pub struct Results {
     pub swarm_scaling: Vec<SwarmScaling>,
     pub compute: Vec<Compute>,
     pub thesis: Vec<RunFigures>,
+    /// User controllers: the goto-slot example in Rust and in Python, alternated.
+    pub controllers: Vec<ControllerFigures>,
     pub e2e: Vec<RunFigures>,
     pub memory: Vec<MemFigures>,
     pub profile_cost: Vec<crate::e2e::ProfileCost>,
@@ -85,6 +87,7 @@ impl Results {
             swarm_scaling: Vec::new(),
             compute: Vec::new(),
             thesis: Vec::new(),
+            controllers: Vec::new(),
             profile_cost: Vec::new(),
             e2e: Vec::new(),
             memory: Vec::new(),
@@ -283,6 +286,32 @@ pub fn markdown(r: &Results) -> String {
         }
     }
 
+    if !r.controllers.is_empty() {
+        md += "#### Users' controllers: the goto-slot example, its UGVs in Rust or in Python (lockstep, `swarm run`, rounds alternated; median)\n\n";
+        md += "| controller | runs | ticks | wall s (start-up included) | µs per tick | × real time |\n|---|---|---|---|---|---|\n";
+        for c in &r.controllers {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.2} | {:.0} | {} |",
+                c.controller,
+                c.runs,
+                c.ticks,
+                c.wall_s_median,
+                c.us_per_tick_median,
+                f(c.realtime_factor_median)
+            );
+        }
+        if let [a, b] = r.controllers.as_slice() {
+            let _ = writeln!(
+                md,
+                "\n{} / {}: {:.2}× the time per tick\n",
+                b.controller,
+                a.controller,
+                b.us_per_tick_median / a.us_per_tick_median
+            );
+        }
+    }
+
     if !r.thesis.is_empty() {
         md += "#### Thesis scenarios, `swarm run` in lockstep (wall time includes start-up)\n\n";
         md += "| scenario | processes | sim time s | ticks | wall s | × real time | success |\n|---|---|---|---|---|---|---|\n";
@@ -454,4 +483,18 @@ pub fn markdown(r: &Results) -> String {
     }
     let _ = writeln!(md, "Total bench time {:.0} s.", r.total_s);
     md
+}
+
+/// One controller's figures in the controllers section.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerFigures {
+    pub controller: String,
+    pub scenario: String,
+    pub runs: usize,
+    pub ticks: u64,
+    pub wall_s_median: f64,
+    /// Wall time over ticks: the world's tick with every vehicle's round trip, start-up
+    /// spread over the run.
+    pub us_per_tick_median: f64,
+    pub realtime_factor_median: f64,
 }

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Sets up the Python environment of the Python controllers (python/swarm_vehicle.py,
+# python/examples/, configs/controllers/python-goto-slot.toml, tests/python.rs):
+# a virtual environment .venv in the repository root with iceoryx2's Python bindings.
+#
+#   bash scripts/python-env.sh            # PYTHON=python3.12 bash scripts/python-env.sh
+#
+# Idempotent: an existing .venv is kept, and iceoryx2 is installed only when the
+# version below is not already there. Needs Python ≥ 3.11 (tomllib) with venv, and
+# access to the package index (or a pip configured for a mirror).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+IOX2_VERSION=0.10.0
+PYTHON=${PYTHON:-python3}
+VENV=.venv
+
+if [[ -x "$VENV/bin/python" ]]; then
+    echo "python-env: $VENV exists ($("$VENV/bin/python" --version 2>&1)), kept"
+else
+    "$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' || {
+        echo "python-env: $PYTHON is $("$PYTHON" --version 2>&1); Python 3.11 or newer is needed (tomllib)" >&2
+        exit 1
+    }
+    echo "python-env: creating $VENV with $("$PYTHON" --version 2>&1)"
+    "$PYTHON" -m venv "$VENV"
+fi
+
+have=$("$VENV/bin/python" -c 'import importlib.metadata as m; print(m.version("iceoryx2"))' 2>/dev/null || true)
+if [[ "$have" == "$IOX2_VERSION" ]]; then
+    echo "python-env: iceoryx2 $IOX2_VERSION already installed in $VENV"
+else
+    echo "python-env: installing iceoryx2==$IOX2_VERSION into $VENV${have:+ (had $have)}"
+    "$VENV/bin/python" -m pip install --disable-pip-version-check --quiet "iceoryx2==$IOX2_VERSION"
+fi
+
+"$VENV/bin/python" -c 'import iceoryx2' || {
+    echo "python-env: iceoryx2 does not import in $VENV" >&2
+    exit 1
+}
+echo "python-env: ready: $VENV/bin/python imports iceoryx2 $IOX2_VERSION"
