@@ -12,7 +12,6 @@ use common::*;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::atomic::AtomicBool;
-use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory};
 
 /// target/<profile>/goto-slot: built by `cargo test --workspace` (the goto-slot crate's
 /// own tests need it) or `cargo build --release -p goto-slot`.
@@ -45,12 +44,7 @@ fn scenario(dir: &Path, params_extra: &str, tail: &str) -> PathBuf {
 
 fn in_process_digest(file: &Path) -> (String, bool) {
     let s = swarm_scenario::load(file).expect("scenario");
-    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
-        match ctx.id {
-            swarm_model::VehicleId::Uav => Builtin.build(ctx),
-            _ => goto_slot::build(ctx),
-        }
-    };
+    let factory = goto_slot::with_thesis_uav;
     let m = swarm_world::run_in_process_with(
         &s,
         Box::new(factory),

@@ -18,7 +18,6 @@ use std::process::{Command, Output, Stdio};
 use std::sync::atomic::AtomicBool;
 use swarm_model::radio::{Payload, Phase};
 use swarm_model::Vector2;
-use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef};
 
 const SETUP: &str = "run `bash scripts/python-env.sh` in the repository root (it creates .venv with iceoryx2==0.10.0)";
@@ -318,12 +317,7 @@ fn run_py(file: &Path, out: &Path) -> Output {
 /// The in-process run of `file` with the Rust goto-slot driving the UGVs: its digest.
 fn rust_goto_slot_digest(file: &Path) -> String {
     let s = swarm_scenario::load(file).expect("scenario");
-    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
-        match ctx.id {
-            swarm_model::VehicleId::Uav => Builtin.build(ctx),
-            _ => goto_slot::build(ctx),
-        }
-    };
+    let factory = goto_slot::with_thesis_uav;
     let m = swarm_world::run_in_process_with(
         &s,
         Box::new(factory),

@@ -13,22 +13,11 @@
 //! needed clearance): for segments that touch them, each obstacle's inflation is reduced
 //! to their own clearance from it.
 
-use crate::planning::CircleObstacle;
+use crate::planning::{point_segment_distance as seg_dist, CircleObstacle};
 use crate::Vector2;
 
 /// Points around each obstacle.
 pub const RING: usize = 12;
-
-fn seg_dist(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
-    let ab = b - a;
-    let l2 = ab.norm_squared();
-    let u = if l2 > 0.0 {
-        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (p - (a + ab * u)).norm()
-}
 
 /// The inflation of obstacle `o` that a segment from or to `end` is held to: `clearance_m`,
 /// or less when `end` itself is closer (so that a UGV can always leave where it is).

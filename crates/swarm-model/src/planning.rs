@@ -285,7 +285,8 @@ pub enum PlanError {
 }
 
 /// Distance from `p` to the segment `a`–`b`.
-fn point_segment_distance(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
+/// Distance from `p` to the segment `a`–`b`.
+pub fn point_segment_distance(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     let ab = b - a;
     let len2 = ab.norm_squared();
     let u = if len2 > 0.0 {

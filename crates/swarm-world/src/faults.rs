@@ -192,21 +192,8 @@ impl Faults {
                             died.push(id);
                         }
                         RestartPolicy::OnFailure => {
-                            let window = self.restart.window_s;
-                            self.crashes[i].retain(|c| t_s - c < window);
-                            self.crashes[i].push(t_s);
-                            let restarts = self.crashes[i].len() as u32;
-                            if restarts > self.restart.max_restarts {
-                                self.status[i] = Status::Dead;
+                            if self.count_crash(t_s, id, "crashed", "") {
                                 died.push(id);
-                                self.failure = Some(format!(
-                                    "{id} crashed {restarts} times within {window} s; the restart limit is {} (restart.max_restarts): not restarted",
-                                    self.restart.max_restarts
-                                ));
-                            } else {
-                                self.status[i] = Status::Down {
-                                    until_s: t_s + self.restart.backoff_s,
-                                };
                             }
                         }
                     }
@@ -237,27 +224,33 @@ impl Faults {
                 });
                 true
             }
-            RestartPolicy::OnFailure => {
-                let window = self.restart.window_s;
-                self.crashes[i].retain(|c| t_s - c < window);
-                self.crashes[i].push(t_s);
-                let restarts = self.crashes[i].len() as u32;
-                if restarts > self.restart.max_restarts {
-                    self.status[i] = Status::Dead;
-                    self.failure.get_or_insert_with(|| {
-                        format!(
-                            "{id} died {restarts} times within {window} s (last: {why}); the restart limit is {} (restart.max_restarts): not restarted",
-                            self.restart.max_restarts
-                        )
-                    });
-                    true
-                } else {
-                    self.status[i] = Status::Down {
-                        until_s: t_s + self.restart.backoff_s,
-                    };
-                    false
-                }
-            }
+            RestartPolicy::OnFailure => self.count_crash(t_s, id, "died", &format!(" (last: {why})")),
+        }
+    }
+
+    /// A crash under `restart.policy = "on-failure"`: counted in its window; within the
+    /// limit the vehicle is down for the backoff (false), over it dead for good and the
+    /// run failed (true): "{id} {what} N times within W s{detail}; the restart limit is …".
+    fn count_crash(&mut self, t_s: f64, id: VehicleId, what: &str, detail: &str) -> bool {
+        let i = id.index() as usize;
+        let window = self.restart.window_s;
+        self.crashes[i].retain(|c| t_s - c < window);
+        self.crashes[i].push(t_s);
+        let restarts = self.crashes[i].len() as u32;
+        if restarts > self.restart.max_restarts {
+            self.status[i] = Status::Dead;
+            let limit = self.restart.max_restarts;
+            self.failure.get_or_insert_with(|| {
+                format!(
+                    "{id} {what} {restarts} times within {window} s{detail}; the restart limit is {limit} (restart.max_restarts): not restarted"
+                )
+            });
+            true
+        } else {
+            self.status[i] = Status::Down {
+                until_s: t_s + self.restart.backoff_s,
+            };
+            false
         }
     }
 

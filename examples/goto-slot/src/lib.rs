@@ -20,7 +20,8 @@ use swarm_supervisor::model::radio::{Payload, Phase, USER_PAYLOAD_MAX};
 use swarm_supervisor::model::unicycle::UgvCommand;
 use swarm_supervisor::model::{wrap_pi, Vector2, VehicleId};
 use swarm_supervisor::seam::{
-    BoxedController, BuildContext, Command, Controller, OwnState, VehicleInput, VehicleOutput,
+    BoxedController, BuildContext, Builtin, Command, Controller, ControllerFactory, OwnState, VehicleInput,
+    VehicleOutput,
 };
 
 /// The tag of the θ consensus message.
@@ -77,6 +78,15 @@ pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
         neighbours: vec![None; s.ugvs.len()],
         next_send_s: 0.0,
     }))
+}
+
+/// The factory of a whole run in one process (`swarm_world::run_in_process_with`):
+/// goto-slot for the UGVs, the thesis's agent for the UAV.
+pub fn with_thesis_uav(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
+    match ctx.id {
+        VehicleId::Uav => Builtin.build(ctx),
+        VehicleId::Ugv(_) => build(ctx),
+    }
 }
 
 /// The controller of one UGV.

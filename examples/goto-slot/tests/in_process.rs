@@ -3,18 +3,12 @@
 
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
-use swarm_supervisor::seam::{BoxedController, BuildContext, Builtin, ControllerFactory};
 
 #[test]
 fn the_example_scenario_forms_in_process() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/controllers/goto-slot.toml");
     let s = swarm_supervisor::scenario::load(&file).expect("scenario");
-    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
-        match ctx.id {
-            swarm_supervisor::model::VehicleId::Uav => Builtin.build(ctx),
-            _ => goto_slot::build(ctx),
-        }
-    };
+    let factory = goto_slot::with_thesis_uav;
     let m = swarm_world::run_in_process_with(
         &s,
         Box::new(factory),
