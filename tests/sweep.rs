@@ -357,3 +357,37 @@ fn stress_short_sweep_always_forms() {
     assert_eq!(layouts.len(), 18, "every (n, layout, seed) starts differently");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A sweep cannot run a user's controller executable in-process: refused before any run,
+/// naming the field and the controller (the realtime mode likewise).
+#[test]
+fn an_in_process_sweep_of_user_controllers_or_realtime_is_refused() {
+    let dir = out_dir("sweep-in-process");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = repo().join("configs/controllers/goto-slot.toml");
+    for (name, body, want) in [
+        (
+            "controllers",
+            format!("scenario = \"{}\"\nseeds = 1\nin_process = true\n", scenario.display()),
+            "controllers.ugv",
+        ),
+        (
+            "realtime",
+            format!(
+                "scenario = \"{}\"\nseeds = 1\nin_process = true\nmode = \"realtime\"\n",
+                repo().join("tests/data/short.toml").display()
+            ),
+            "realtime",
+        ),
+    ] {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, format!("name = \"{name}\"\n{body}")).unwrap();
+        let out_path = dir.join(format!("out-{name}"));
+        let out = sweep(&[p.to_str().unwrap(), "--out", out_path.to_str().unwrap(), "-q"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains("in_process") && err.contains(want), "{name}: {err}");
+        assert!(!out_path.exists(), "{name}: something ran");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -430,6 +430,13 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
                     .collect();
                 invalid(format!("run {dir_name} ({}): {m}", what.join(", ")))
             })?;
+            if file.in_process {
+                if let Some(key) = s.controllers.keys().next() {
+                    return Err(invalid(format!(
+                        "field `in_process`: run {dir_name} names a user controller (controllers.{key}), which runs only as a process of its own"
+                    )));
+                }
+            }
             let toml = s.to_toml();
             runs.push(RunSpec {
                 cell: ci,
