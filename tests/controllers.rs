@@ -188,3 +188,55 @@ fn a_missing_command_or_a_user_controller_in_process_is_refused_before_anything_
     assert!(err.contains("unknown parameter `galn`"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_user_controller_that_hangs_misses_its_deadline_and_the_run_still_ends_cleanly() {
+    let dir = out_dir("goto-slot-hang");
+    let exe = goto_slot_exe();
+    let file = scenario(
+        &dir,
+        "",
+        &format!(
+            "[controllers.\"ugv-2\"]\ncommand = {:?}\n[controllers.\"ugv-2\".params]\nhang_at_s = 20.0\n",
+            exe.display().to_string()
+        ),
+    );
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("time_limit_s = 120.0", "time_limit_s = 120.0\nstall_timeout_s = 10.0");
+    std::fs::write(&file, text).unwrap();
+    let run = dir.join("run");
+    let child = swarm()
+        .args(["run", file.to_str().unwrap(), "-q", "--out", run.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    // the run completed (its mission failed): exit 0, the outcome in metrics.json
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let m = metrics(&run);
+    assert_eq!(m["success"], false);
+    assert_eq!(m["end_reason"], "stalled", "{m}");
+    let stalled = m["stalled"].as_array().unwrap();
+    assert!(stalled.iter().any(|s| s["vehicle"] == "ugv-2"), "{stalled:?}");
+    let events = m["events"].as_array().unwrap();
+    let missed = events
+        .iter()
+        .find(|e| e["vehicle"] == "ugv-2" && e["event"] == "missed_deadline")
+        .unwrap_or_else(|| panic!("no missed deadline: {events:?}"));
+    assert!((missed["t_s"].as_f64().unwrap() - 20.0).abs() < 0.05, "{missed}");
+    // the others went on: parked in their slots
+    assert!(m["sim_time_s"].as_f64().unwrap() > 30.0);
+    // the hung process was killed at the end, nothing of the run is left
+    for p in processes(&run) {
+        let pid = p["pid"].as_i64().unwrap() as i32;
+        assert!(!pid_alive(pid), "{p} still alive");
+        if p["name"] == "ugv-2" {
+            assert_eq!(p["signal"], 9, "{p}");
+        }
+    }
+    assert!(shm_of_supervisor(pid).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}

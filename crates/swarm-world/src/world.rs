@@ -56,6 +56,8 @@ pub struct World {
     outbox_cap: usize,
     /// Per vehicle (dense index): where it was when it last made progress, and when.
     progress: Vec<(Vector3<f64>, f64)>,
+    /// When a vehicle that was not done last made progress.
+    last_progress_s: f64,
     /// Whether the UAV has said it hovers on T (its beacons).
     uav_on_target: bool,
     /// The vehicles stuck when the run ended `stalled`.
@@ -145,6 +147,7 @@ impl World {
             inbox_overflow: 0,
             outbox_cap: outbox_cap(s),
             progress: Vec::new(),
+            last_progress_s: 0.0,
             uav_on_target: false,
             stalled: Vec::new(),
             rejected: BTreeMap::new(),
@@ -531,17 +534,29 @@ impl World {
     /// `time.stall_timeout_s` (and there is one), the run is stalled: nothing will change
     /// any more (a deadlock, a slot nobody reaches, every UGV halted).
     fn check_stall(&mut self, t: f64) -> bool {
+        // Stalled: no vehicle that is not done has made progress for the timeout. One
+        // that moves keeps the run going, whatever the others do (regression: UGVs
+        // waiting for a UAV still on its way were declared stalled while it flew).
+        let timeout = self.s.time.stall_timeout_s;
         let mut waiting = Vec::new();
         for i in 0..self.n_vehicles() {
             let here = self.position(i);
-            if self.done(i) || (here - self.progress[i].0).norm() >= STALL_PROGRESS_M {
+            if self.done(i) {
                 self.progress[i] = (here, t);
+                continue;
+            }
+            if (here - self.progress[i].0).norm() >= STALL_PROGRESS_M {
+                self.progress[i] = (here, t);
+                self.last_progress_s = t;
             } else {
                 waiting.push(i);
             }
         }
-        let timeout = self.s.time.stall_timeout_s;
-        if waiting.is_empty() || waiting.iter().any(|&i| t - self.progress[i].1 < timeout - 1e-9) {
+        if waiting.is_empty() || t - self.last_progress_s < timeout - 1e-9 {
+            return false;
+        }
+        // (each stuck vehicle's own last progress is in `stalled`)
+        if waiting.iter().any(|&i| t - self.progress[i].1 < timeout - 1e-9) {
             return false;
         }
         self.stalled = waiting

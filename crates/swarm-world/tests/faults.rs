@@ -207,6 +207,34 @@ fn a_run_that_can_no_longer_progress_ends_stalled_naming_the_stuck_vehicles() {
     assert!(m.success && m.stalled.is_empty(), "{m:?}");
 }
 
+/// Regression: UGVs that wait for a UAV still on its way were declared stalled while it
+/// flew (a stall needs every vehicle that is not done to stand still).
+#[test]
+fn regression_ugvs_waiting_for_a_flying_uav_are_not_a_stall() {
+    use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, Vehicle};
+    let mut s = swarm_scenario::default_scenario();
+    s.uav.agent.flight_time_s = 40.0;
+    s.time.stall_timeout_s = 10.0;
+    s.time.time_limit_s = 120.0;
+    // UGVs that never move, a UAV that flies for 40 s and then hovers on T
+    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
+        match ctx.id {
+            swarm_model::VehicleId::Uav => Builtin.build(ctx),
+            _ => Ok(Box::new(Vehicle::Trivial)),
+        }
+    };
+    let m = swarm_world::run_in_process_with(&s, Box::new(factory), &AtomicBool::new(false), &mut Collect::default())
+        .unwrap();
+    assert_eq!(m.end_reason, EndReason::Stalled, "{m:?}");
+    assert_eq!(m.stalled.len(), 5, "{:?}", m.stalled);
+    // stalled only 10 s after the UAV's last 5 cm of progress (the quintic crawls into T
+    // over its last seconds of 40), not 10 s after the start
+    assert!(m.sim_time_s > 45.0 && m.sim_time_s < 55.0, "ended at {}", m.sim_time_s);
+    for st in &m.stalled {
+        assert_eq!(st.since_s, 0.0, "{st:?}");
+    }
+}
+
 /// Regression: a kill scheduled after the run had ended at formation was never applied
 /// and nothing said so (success, every UGV alive, no event).
 #[test]

@@ -12,8 +12,10 @@
 //! its neighbours.
 //!
 //! Parameters (`[controllers.ugv.params]`): `gain` (1/s, default 0.8), `speed_mps`
-//! (default 0.4), and `panic_at_s` (a test hook: the first process of the vehicle panics
-//! at that sim time, so that the scenario's restart policy can be seen at work).
+//! (default 0.4), and two test hooks: `panic_at_s` (the first process of the vehicle
+//! panics at that sim time, so that the scenario's restart policy can be seen at work) and
+//! `hang_at_s` (the controller stops answering at that sim time, as a controller caught in
+//! an endless loop would, so that the world's deadline can be seen at work).
 
 use swarm_supervisor::model::avoidance::{self, AvoidanceParams, Body};
 use swarm_supervisor::model::radio::{Payload, Phase, USER_PAYLOAD_MAX};
@@ -49,7 +51,7 @@ pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
             },
         }
     };
-    let known = ["gain", "speed_mps", "panic_at_s"];
+    let known = ["gain", "speed_mps", "panic_at_s", "hang_at_s"];
     if let Some(p) = ctx.params() {
         if let Some(k) = p.keys().find(|k| !known.contains(&k.as_str())) {
             return Err(format!("unknown parameter `{k}` (known: {})", known.join(", ")));
@@ -62,7 +64,12 @@ pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
         Some(_) if ctx.own.is_none() => Some(param("panic_at_s", 1.0)?),
         _ => None,
     };
+    let hang_at_s = match ctx.params().and_then(|p| p.get("hang_at_s")) {
+        Some(_) => Some(param("hang_at_s", 1.0)?),
+        None => None,
+    };
     Ok(Box::new(GotoSlot {
+        hang_at_s,
         k: k as usize,
         n: s.ugvs.len(),
         d_t_m: s.target.d_t_m,
@@ -101,6 +108,7 @@ pub struct GotoSlot {
     speed_mps: f64,
     avoidance: AvoidanceParams,
     panic_at_s: Option<f64>,
+    hang_at_s: Option<f64>,
     target: Option<Vector2<f64>>,
     theta: Option<f64>,
     /// The latest θ heard from each UGV (by UGV index) and when it was sent.
@@ -118,6 +126,11 @@ fn theta_message(theta: f64) -> Payload {
 
 impl Controller for GotoSlot {
     fn step(&mut self, _dt_s: f64, input: &VehicleInput) -> VehicleOutput {
+        if self.hang_at_s.is_some_and(|t| input.t_s >= t) {
+            loop {
+                std::thread::sleep(std::time::Duration::from_secs(3600));
+            }
+        }
         if self.panic_at_s.is_some_and(|t| input.t_s >= t) {
             panic!("goto-slot: panic_at_s reached at t = {} s (test hook)", input.t_s);
         }
