@@ -355,6 +355,10 @@ fn stress_short_sweep_always_forms() {
         layouts.insert(starts.join(";"));
     }
     assert_eq!(layouts.len(), 18, "every (n, layout, seed) starts differently");
+    // an in-process sweep resumes too (regression: its runs' metrics say `in-process`,
+    // which the resume took for another mode, so every run was redone)
+    let again = sweep_ok(&[f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(again.contains("resumed 36 of 36 runs, ran 0"), "{again}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -389,5 +393,156 @@ fn an_in_process_sweep_of_user_controllers_or_realtime_is_refused() {
         assert!(err.contains("in_process") && err.contains(want), "{name}: {err}");
         assert!(!out_path.exists(), "{name}: something ran");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Sweeps on a cluster: the shards of a sweep (`--shard I/N`), merged, give results.csv,
+/// summary.md and plot.svg byte for byte as the unsharded sweep, for several N (N larger
+/// than the number of runs too); a retried shard resumes; a merge with a shard missing,
+/// twice, or from another grid says so.
+#[test]
+fn sharded_sweeps_merge_into_the_unsharded_results_byte_for_byte() {
+    let dir = out_dir("sweep-shards");
+    let f = sweep_file(
+        &dir,
+        "shards",
+        "seeds = 3\nin_process = true\n[[parameters]]\npath = \"radio.uav_to_ugv.loss\"\nvalues = [0.0, 0.3]",
+    );
+    let full = dir.join("full");
+    sweep_ok(&[&f, "--out", full.to_str().unwrap(), "-q"]);
+    let files = ["results.csv", "summary.md", "plot.svg"];
+    for n in [1usize, 2, 4, 7] {
+        let shards: Vec<PathBuf> = (0..n).map(|i| dir.join(format!("n{n}/shard-{i}"))).collect();
+        for (i, d) in shards.iter().enumerate() {
+            let out = sweep_ok(&[&f, "--shard", &format!("{i}/{n}"), "--out", d.to_str().unwrap(), "-q"]);
+            assert!(out.contains("manifest"), "{out}");
+            assert!(!d.join("results.csv").exists(), "a shard writes no results");
+            let m: serde_json::Value =
+                serde_json::from_str(&read(&d.join(format!("manifest-{i}-of-{n}.json")))).unwrap();
+            assert_eq!(m["total_runs"], 6);
+            assert_eq!(m["runs"].as_array().unwrap().len(), (6 + n - 1 - i) / n, "{m}");
+        }
+        let merged = dir.join(format!("n{n}/merged"));
+        let mut args = vec!["merge".to_string()];
+        args.extend(shards.iter().map(|d| d.display().to_string()));
+        args.extend(["--out".into(), merged.display().to_string(), "-q".into()]);
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        sweep_ok(&a);
+        for file in files {
+            assert_eq!(read(&full.join(file)), read(&merged.join(file)), "n = {n}: {file}");
+        }
+    }
+    // a retried shard runs nothing again
+    let out = sweep_ok(&[
+        &f,
+        "--shard",
+        "1/2",
+        "--out",
+        dir.join("n2/shard-1").to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(out.contains("resumed 3, ran 0"), "{out}");
+    let merge = |dirs: &[&str]| {
+        let mut a = vec!["merge"];
+        a.extend_from_slice(dirs);
+        a.extend(["--out", "/nonexistent/never", "-q"]);
+        sweep(&a)
+    };
+    let s0 = dir.join("n2/shard-0").display().to_string();
+    let s1 = dir.join("n2/shard-1").display().to_string();
+    // a shard missing: exit 1, naming the missing runs
+    let out = merge(&[&s0]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("3 of 6 runs are in no shard's results") && err.contains("-s2"),
+        "{err}"
+    );
+    // the same shard twice: exit 2
+    let out = merge(&[&s0, &s0, &s1]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("each run must be merged once"), "{err}");
+    // the sweep file changed since: another grid, exit 2
+    std::fs::write(&f, read(Path::new(&f)).replace("[0.0, 0.3]", "[0.0, 0.4]")).unwrap();
+    let out = merge(&[&s0, &s1]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("grid hash"), "{err}");
+    // bad shards are refused before anything runs
+    for bad in ["2/2", "1/0", "x"] {
+        let out = sweep(&[&f, "--shard", bad, "--out", dir.join("bad").to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+    }
+    let out = swarm()
+        .args([
+            "sweep",
+            &f,
+            "--shard",
+            "env",
+            "--out",
+            dir.join("bad").to_str().unwrap(),
+        ])
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env_remove("JOB_COMPLETION_INDEX")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("SLURM_ARRAY_TASK_ID"));
+    // a Slurm job array's task
+    let d = dir.join("slurm");
+    let out = swarm()
+        .args(["sweep", &f, "--shard", "env", "--out", d.to_str().unwrap(), "-q"])
+        .env("SLURM_ARRAY_TASK_ID", "2")
+        .env("SLURM_ARRAY_TASK_MIN", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "3")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(d.join("manifest-1-of-3.json").is_file());
+    assert!(!dir.join("bad").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// scripts/slurm/: the job-array script run as Slurm would run its tasks (the array
+/// variables set by hand), then the merge script: the results of the unsharded sweep.
+#[test]
+fn the_slurm_scripts_shard_and_merge_a_sweep() {
+    let dir = out_dir("sweep-slurm");
+    let f = sweep_file(
+        &dir,
+        "slurm",
+        "seeds = 2\nin_process = true\n[[parameters]]\npath = \"radio.ugv_to_ugv.loss\"\nvalues = [0.0, 0.2]",
+    );
+    let full = dir.join("full");
+    sweep_ok(&[&f, "--out", full.to_str().unwrap(), "-q"]);
+    let out = dir.join("array");
+    let script = |name: &str| repo().join("scripts/slurm").join(name);
+    for task in 1..=3 {
+        let st = std::process::Command::new("bash")
+            .arg(script("sweep-array.sbatch"))
+            .args([f.as_str(), out.to_str().unwrap()])
+            .env("SWARM", env!("CARGO_BIN_EXE_swarm"))
+            .env("SLURM_ARRAY_TASK_ID", task.to_string())
+            .env("SLURM_ARRAY_TASK_MIN", "1")
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .stdin(Stdio::null())
+            .status()
+            .unwrap();
+        assert!(st.success(), "task {task}");
+    }
+    let st = std::process::Command::new("bash")
+        .arg(script("merge.sbatch"))
+        .arg(&out)
+        .env("SWARM", env!("CARGO_BIN_EXE_swarm"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert_eq!(read(&full.join("results.csv")), read(&out.join("results.csv")));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -67,25 +67,55 @@ enum Command {
     },
     /// Run a grid of scenario parameters × seeds, several runs at a time (see
     /// configs/sweeps/); finished runs in --out are not run again.
-    Sweep {
-        /// Sweep file (TOML); see configs/sweeps/.
-        sweep: PathBuf,
-        /// Output directory (default: runs/sweeps/<name>/); rerun on the same one to resume.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Runs at a time (default: the number of cores).
-        #[arg(long, short, value_parser = clap::value_parser!(u32).range(1..))]
-        jobs: Option<u32>,
-        /// No progress bar or summary table.
-        #[arg(long, short)]
-        quiet: bool,
-    },
+    Sweep(SweepArgs),
     /// The world process of a run (started by `swarm run`).
     #[command(hide = true)]
     World(WorldArgs),
     /// One vehicle process of a run (started by `swarm run`).
     #[command(hide = true)]
     Vehicle(VehicleArgs),
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    merge: Option<SweepCommand>,
+    /// Sweep file (TOML); see configs/sweeps/.
+    #[arg(required = true)]
+    sweep: Option<PathBuf>,
+    /// Output directory (default: runs/sweeps/<name>/); rerun on the same one to resume.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at a time (default: the number of cores).
+    #[arg(long, short, value_parser = clap::value_parser!(u32).range(1..))]
+    jobs: Option<u32>,
+    /// No progress bar or summary table.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Run only slice I of N of the grid (runs k with k mod N = I) and write its manifest
+    /// instead of the results; `env` takes it from a Slurm job array or a Kubernetes
+    /// Indexed Job. `swarm sweep merge` then writes the results.
+    #[arg(long, value_parser = crate::sweep::Shard::parse, value_name = "I/N|env")]
+    shard: Option<crate::sweep::Shard>,
+}
+
+#[derive(Subcommand)]
+enum SweepCommand {
+    /// Merge the shards of a sweep (`--shard`): checks that they ran the same grid and
+    /// that every run is there exactly once, then writes results.csv, summary.md and
+    /// plot.svg as an unsharded sweep does.
+    Merge {
+        /// The shards' output directories (each holds manifest-I-of-N.json files).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the results go (default: the first directory).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No summary table.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 fn redraw_interval(v: &str) -> Result<f64, String> {
@@ -145,20 +175,8 @@ pub fn main() -> i32 {
                 Err(e) => report(&e),
             }
         }
-        Command::Sweep {
-            sweep,
-            out,
-            jobs,
-            quiet,
-        } => {
-            let shutdown = shutdown_flag();
-            let req = crate::sweep::SweepRequest {
-                sweep,
-                out,
-                jobs: jobs.map(|j| j as usize),
-                quiet,
-            };
-            match crate::sweep::run(&req, &shutdown) {
+        Command::Sweep(a) => {
+            let report = |r: Result<crate::sweep::SweepOutcome, crate::sweep::SweepError>, quiet: bool| match r {
                 Ok(o) => {
                     if !quiet {
                         print!("{}", o.summary_md);
@@ -177,6 +195,26 @@ pub fn main() -> i32 {
                 Err(e) => {
                     eprintln!("swarm: {}: {e}", e.kind());
                     e.exit_code()
+                }
+            };
+            match (a.merge, a.sweep) {
+                (Some(SweepCommand::Merge { dirs, out, quiet }), _) => {
+                    report(crate::sweep::merge(&crate::sweep::MergeRequest { dirs, out }), quiet)
+                }
+                (None, Some(sweep)) => {
+                    let shutdown = shutdown_flag();
+                    let req = crate::sweep::SweepRequest {
+                        sweep,
+                        out: a.out,
+                        jobs: a.jobs.map(|j| j as usize),
+                        quiet: a.quiet,
+                        shard: a.shard,
+                    };
+                    report(crate::sweep::run(&req, &shutdown), a.quiet)
+                }
+                (None, None) => {
+                    eprintln!("swarm: invalid input: swarm sweep needs a sweep file (or `merge DIR…`)");
+                    crate::EXIT_INVALID
                 }
             }
         }

@@ -91,13 +91,20 @@ pub enum SweepError {
     /// SIGINT/SIGTERM (exit 130): finished runs are kept and skipped next time.
     #[error("interrupted after {done} of {total} runs; run the same command again to resume ({})", out.display())]
     Interrupted { done: usize, total: usize, out: PathBuf },
+    /// `swarm sweep merge` found runs no shard finished (exit 1): how many, and the first.
+    #[error("{missing} of {total} runs are in no shard's results (rerun their shards, which resume): {first}")]
+    Incomplete {
+        missing: usize,
+        total: usize,
+        first: String,
+    },
 }
 
 impl SweepError {
     pub fn exit_code(&self) -> i32 {
         match self {
             SweepError::Invalid { .. } => crate::EXIT_INVALID,
-            SweepError::Io { .. } | SweepError::Plot { .. } => crate::EXIT_RUNTIME,
+            SweepError::Io { .. } | SweepError::Plot { .. } | SweepError::Incomplete { .. } => crate::EXIT_RUNTIME,
             SweepError::Interrupted { .. } => crate::EXIT_INTERRUPTED,
         }
     }
@@ -107,6 +114,7 @@ impl SweepError {
         match self {
             SweepError::Invalid { .. } => "invalid input",
             SweepError::Io { .. } | SweepError::Plot { .. } => "sweep failed",
+            SweepError::Incomplete { .. } => "merge incomplete",
             SweepError::Interrupted { .. } => "stopped",
         }
     }
@@ -129,6 +137,8 @@ pub struct SweepRequest {
     pub jobs: Option<usize>,
     /// No progress bar.
     pub quiet: bool,
+    /// Run only this slice of the grid and write its manifest ([`shard`]).
+    pub shard: Option<Shard>,
 }
 
 /// One swept parameter as the file gives it.
@@ -194,6 +204,18 @@ pub struct Plan {
     pub runs: Vec<RunSpec>,
 }
 
+impl Plan {
+    /// The mode its runs' metrics.json name (`in-process` for an in-process sweep):
+    /// a run of another mode is not one of this sweep's.
+    pub fn run_mode(&self) -> &'static str {
+        if self.file.in_process {
+            "in-process"
+        } else {
+            self.mode.name()
+        }
+    }
+}
+
 /// How a sweep went.
 #[derive(Debug, Clone)]
 pub struct SweepOutcome {
@@ -206,11 +228,25 @@ pub struct SweepOutcome {
     pub failed: usize,
     pub wall_s: f64,
     pub summary_md: String,
+    /// A shard's run: its manifest (the results are written by `swarm sweep merge`).
+    pub manifest: Option<PathBuf>,
 }
 
 impl SweepOutcome {
     /// The lines `swarm sweep` prints at the end.
     pub fn report(&self) -> String {
+        if let Some(m) = &self.manifest {
+            return format!(
+                "sweep {}: this shard's {} runs, resumed {}, ran {}, {} failed, in {:.1} s\n  manifest {}; `swarm sweep merge` the shards' directories for the results\n",
+                self.name,
+                self.total,
+                self.resumed,
+                self.ran,
+                self.failed,
+                self.wall_s,
+                m.display()
+            );
+        }
         format!(
             "sweep {}: {} runs, resumed {} of {} runs, ran {}, {} failed, in {:.1} s\n  results in {}\n",
             self.name,
@@ -228,17 +264,19 @@ impl SweepOutcome {
 mod file;
 mod plot;
 mod results;
+pub mod shard;
 
 use file::*;
 pub use file::{plan, set_path};
 use plot::*;
 pub use results::{cell_stats, results_csv, summary_md, CellStats};
+pub use shard::{merge, Manifest, MergeRequest, Shard};
 
 /// The result of one run: its metrics, or why it failed.
 pub type RunResult = Result<Metrics, String>;
 
 /// The metrics of a finished run in `dir` with the resolved scenario `toml`, if any.
-pub fn finished(dir: &Path, toml: &str, mode: Mode) -> Option<Metrics> {
+pub fn finished(dir: &Path, toml: &str, mode: &str) -> Option<Metrics> {
     if dir.join("error.txt").exists() {
         return None;
     }
@@ -248,7 +286,7 @@ pub fn finished(dir: &Path, toml: &str, mode: Mode) -> Option<Metrics> {
     }
     let text = std::fs::read_to_string(dir.join("metrics.json")).ok()?;
     let m: Metrics = serde_json::from_str(&text).ok()?;
-    (m.end_reason != EndReason::Interrupted && m.mode == mode.name()).then_some(m)
+    (m.end_reason != EndReason::Interrupted && m.mode == mode).then_some(m)
 }
 
 enum Ran {
@@ -356,14 +394,22 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     std::fs::create_dir_all(&runs_dir).map_err(io_err(&runs_dir))?;
     let copy = out.join("sweep.toml");
     swarm_world::output::write_atomic(&copy, plan.sweep_text.as_bytes()).map_err(io_err(&copy))?;
-    let total = plan.runs.len();
+    let mine = |k: usize| req.shard.is_none_or(|sh| sh.owns(k));
+    let total = (0..plan.runs.len()).filter(|&k| mine(k)).count();
     let mut results: Vec<Option<RunResult>> = plan
         .runs
         .iter()
-        .map(|r| finished(&runs_dir.join(&r.dir_name), &r.toml, plan.mode).map(Ok))
+        .enumerate()
+        .map(|(k, r)| {
+            mine(k)
+                .then(|| finished(&runs_dir.join(&r.dir_name), &r.toml, plan.run_mode()).map(Ok))
+                .flatten()
+        })
         .collect();
     let resumed = results.iter().filter(|r| r.is_some()).count();
-    let pending: Vec<usize> = (0..total).filter(|&i| results[i].is_none()).collect();
+    let pending: Vec<usize> = (0..plan.runs.len())
+        .filter(|&i| mine(i) && results[i].is_none())
+        .collect();
     let bar = if req.quiet {
         ProgressBar::hidden()
     } else {
@@ -439,18 +485,16 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
         });
     }
     let failed = done.iter().filter(|r| r.is_err()).count();
-    let csv_path = out.join("results.csv");
-    let csv = results_csv(&plan, &done);
-    swarm_world::output::write_atomic(&csv_path, csv.as_bytes()).map_err(io_err(&csv_path))?;
-    let stats = cell_stats(&plan, &done);
-    let md_path = out.join("summary.md");
-    let md = summary_md(&plan, &stats);
-    swarm_world::output::write_atomic(&md_path, md.as_bytes()).map_err(io_err(&md_path))?;
-    let svg_path = out.join("plot.svg");
-    plot(&svg_path, &plan, &stats).map_err(|message| SweepError::Plot {
-        path: svg_path.clone(),
-        message,
-    })?;
+    let (summary_md, manifest) = match req.shard {
+        Some(sh) => {
+            let m = shard::manifest(&plan, sh)?;
+            let p = out.join(sh.manifest_name());
+            let text = serde_json::to_string_pretty(&m).unwrap_or_default();
+            swarm_world::output::write_atomic(&p, text.as_bytes()).map_err(io_err(&p))?;
+            (String::new(), Some(p))
+        }
+        None => (write_results(&plan, &done, &out)?, None),
+    };
     Ok(SweepOutcome {
         name: plan.file.name.clone(),
         out,
@@ -459,8 +503,27 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
         ran,
         failed,
         wall_s: t0.elapsed().as_secs_f64(),
-        summary_md: md,
+        summary_md,
+        manifest,
     })
+}
+
+/// Writes `results.csv`, `summary.md` and `plot.svg` of a whole grid's results (grid
+/// order) into `out`; returns the summary.
+fn write_results(plan: &Plan, done: &[RunResult], out: &Path) -> Result<String, SweepError> {
+    let csv_path = out.join("results.csv");
+    let csv = results_csv(plan, done);
+    swarm_world::output::write_atomic(&csv_path, csv.as_bytes()).map_err(io_err(&csv_path))?;
+    let stats = cell_stats(plan, done);
+    let md_path = out.join("summary.md");
+    let md = summary_md(plan, &stats);
+    swarm_world::output::write_atomic(&md_path, md.as_bytes()).map_err(io_err(&md_path))?;
+    let svg_path = out.join("plot.svg");
+    plot(&svg_path, plan, &stats).map_err(|message| SweepError::Plot {
+        path: svg_path.clone(),
+        message,
+    })?;
+    Ok(md)
 }
 
 #[cfg(test)]
