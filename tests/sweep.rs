@@ -308,8 +308,9 @@ fn n_ugvs_and_model_are_swept() {
     }
 }
 
-/// CI's slice of the stress sweep (configs/sweeps/stress-short.toml): generated clustered,
-/// line and ring starts with seeded obstacles, 2 to 32 UGVs, in-process. Every run must
+/// CI's slice of the stress sweep (configs/sweeps/stress-short.toml): both models,
+/// generated random, clustered, line and ring starts without and with seeded obstacles,
+/// 2 to 32 UGVs, in-process. Every run must
 /// form, none may overlap, stall or leave a fault unapplied; the layouts and obstacles
 /// really differ between cells.
 #[test]
@@ -319,7 +320,7 @@ fn stress_short_sweep_always_forms() {
     sweep_ok(&[f.to_str().unwrap(), "--out", out.to_str().unwrap(), "-q"]);
     let csv = read(&out.join("results.csv"));
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 1 + 36, "{csv}");
+    assert_eq!(lines.len(), 1 + 48, "{csv}");
     let head: Vec<&str> = lines[0].split(',').collect();
     let col = |name: &str| {
         head.iter()
@@ -354,11 +355,11 @@ fn stress_short_sweep_always_forms() {
         let starts: Vec<&str> = scenario.lines().filter(|l| l.starts_with("x_m")).take(3).collect();
         layouts.insert(starts.join(";"));
     }
-    assert_eq!(layouts.len(), 18, "every (n, layout, seed) starts differently");
+    assert_eq!(layouts.len(), 12, "every (n, layout) starts differently");
     // an in-process sweep resumes too (regression: its runs' metrics say `in-process`,
     // which the resume took for another mode, so every run was redone)
     let again = sweep_ok(&[f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert!(again.contains("resumed 36 of 36 runs, ran 0"), "{again}");
+    assert!(again.contains("resumed 48 of 48 runs, ran 0"), "{again}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

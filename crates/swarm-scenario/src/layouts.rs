@@ -1,12 +1,14 @@
 //! Generated scenarios for stress sweeps: n UGVs from seeded starts in one of three
 //! layouts, and seeded obstacles between the group and T or beside the formation circle.
 //!
+//! * `random`: anywhere 2–10 m outside the formation circle, all round T, 1 m apart at
+//!   least, random headings;
 //! * `clustered`: the group of [`crate::random_starts`] (8–14 m from T within ±0.6 rad of
 //!   one bearing, 1 m apart at least, random headings);
 //! * `line`: a line across the bearing to T, 10 m out, 0.9 m between centres (0.5 m of
 //!   surface gap), random headings;
-//! * `ring`: evenly spaced on a ring 3 m outside the formation circle with a random
-//!   offset and ±0.2 rad of jitter, random headings.
+//! * `ring`: evenly spaced on a ring inside the formation circle (half its radius) with
+//!   a random offset and ±0.2 rad of jitter, random headings: every UGV must move out.
 //!
 //! Obstacles (radius 0.3–0.8 m) go on the way from the group to T (3–7 m from T) or
 //! beside the circle (0.1–1 m clear of it), each drawn until it keeps 0.5 m from every
@@ -21,16 +23,23 @@ use swarm_model::planning::CircleObstacle;
 /// How the UGVs stand at the start.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StartLayout {
+    Random,
     Clustered,
     Line,
     Ring,
 }
 
 impl StartLayout {
-    pub const ALL: [StartLayout; 3] = [StartLayout::Clustered, StartLayout::Line, StartLayout::Ring];
+    pub const ALL: [StartLayout; 4] = [
+        StartLayout::Random,
+        StartLayout::Clustered,
+        StartLayout::Line,
+        StartLayout::Ring,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
+            StartLayout::Random => "random",
             StartLayout::Clustered => "clustered",
             StartLayout::Line => "line",
             StartLayout::Ring => "ring",
@@ -82,8 +91,32 @@ pub fn generated(
                 })
                 .collect();
         }
+        StartLayout::Random => {
+            let mut starts: Vec<UgvStart> = Vec::with_capacity(n);
+            let mut tries = 0;
+            while starts.len() < n {
+                tries += 1;
+                if tries > 200_000 {
+                    return Err(format!("could place only {} of {n} random starts", starts.len()));
+                }
+                let r = d_t + rng.gen_range(2.0..10.0);
+                let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                let (x, y) = (r * a.cos(), r * a.sin());
+                if starts
+                    .iter()
+                    .all(|o| ((o.x_m - x).powi(2) + (o.y_m - y).powi(2)).sqrt() >= 1.0)
+                {
+                    starts.push(UgvStart {
+                        x_m: x,
+                        y_m: y,
+                        heading_deg: rng.gen_range(-180.0..180.0),
+                    });
+                }
+            }
+            s.ugvs = starts;
+        }
         StartLayout::Ring => {
-            let r = d_t + 3.0;
+            let r = 0.5 * d_t;
             let step = std::f64::consts::TAU / n.max(1) as f64;
             let jitter = 0.2f64.min(0.3 * step);
             let phase: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
@@ -102,8 +135,8 @@ pub fn generated(
     if layout != StartLayout::Clustered {
         let cx = s.ugvs.iter().map(|u| u.x_m).sum::<f64>() / n.max(1) as f64;
         let cy = s.ugvs.iter().map(|u| u.y_m).sum::<f64>() / n.max(1) as f64;
-        // the UAV starts near the group (over the ring: beside it)
-        s.uav.start_m = if layout == StartLayout::Ring {
+        // the UAV starts near the group (round T: beside the circle)
+        s.uav.start_m = if matches!(layout, StartLayout::Ring | StartLayout::Random) {
             let a = bearing;
             [(d_t + 5.0) * a.cos(), (d_t + 5.0) * a.sin(), 3.0]
         } else {
@@ -172,6 +205,7 @@ mod tests {
         }
         assert!(generated(ModelKind::Kinematic, 4, StartLayout::Line, 9, 1).is_err());
         assert_eq!(StartLayout::parse("ring"), Some(StartLayout::Ring));
+        assert_eq!(StartLayout::parse("random"), Some(StartLayout::Random));
         assert_eq!(StartLayout::parse("grid"), None);
     }
 }

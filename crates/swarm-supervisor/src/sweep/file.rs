@@ -232,11 +232,9 @@ pub(super) fn resolve(
             }
             STARTS => {
                 generate = true;
-                g.layout = Some(
-                    v.as_str()
-                        .and_then(StartLayout::parse)
-                        .ok_or_else(|| format!("starts must be \"clustered\", \"line\" or \"ring\", got {v}"))?,
-                );
+                g.layout = Some(v.as_str().and_then(StartLayout::parse).ok_or_else(|| {
+                    format!("starts must be \"random\", \"clustered\", \"line\" or \"ring\", got {v}")
+                })?);
             }
             OBSTACLES => {
                 generate = true;
