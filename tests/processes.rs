@@ -198,7 +198,11 @@ fn sigkill_of_the_supervisor_takes_every_child_with_it() {
     );
     signal(&child, libc::SIGKILL);
     let _ = child.wait();
-    let gone = wait_for(Duration::from_secs(2), || kids.iter().all(|k| !pid_alive(*k)));
+    // (the property is that none survives; how fast they go is a figure of
+    // scripts/reliability.sh, about 1.6 s for the world: a loaded CI machine took longer)
+    let t0 = std::time::Instant::now();
+    let gone = wait_for(Duration::from_secs(15), || kids.iter().all(|k| !pid_alive(*k)));
+    println!("every child gone {:?} after the supervisor's SIGKILL", t0.elapsed());
     assert!(
         gone,
         "children left: {:?}",
@@ -206,7 +210,7 @@ fn sigkill_of_the_supervisor_takes_every_child_with_it() {
     );
     // the world, last of the run, removes what the run left
     assert!(
-        wait_for(Duration::from_secs(3), || shm_of_supervisor(sup).is_empty()),
+        wait_for(Duration::from_secs(15), || shm_of_supervisor(sup).is_empty()),
         "{:?}",
         shm_of_supervisor(sup)
     );
