@@ -11,7 +11,6 @@ mod common;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::sync::atomic::AtomicBool;
 
 /// target/<profile>/goto-slot: built by `cargo test --workspace` (the goto-slot crate's
 /// own tests need it) or `cargo build --release -p goto-slot`.
@@ -40,19 +39,6 @@ fn scenario(dir: &Path, params_extra: &str, tail: &str) -> PathBuf {
     let p = dir.join("goto-slot.toml");
     std::fs::write(&p, text).unwrap();
     p
-}
-
-fn in_process_digest(file: &Path) -> (String, bool) {
-    let s = swarm_scenario::load(file).expect("scenario");
-    let factory = goto_slot::with_thesis_uav;
-    let m = swarm_world::run_in_process_with(
-        &s,
-        Box::new(factory),
-        &AtomicBool::new(false),
-        &mut swarm_world::stepper::NullObserver,
-    )
-    .expect("in-process run");
-    (m.state_digest.clone(), m.success)
 }
 
 #[test]
@@ -84,9 +70,13 @@ fn the_example_controller_runs_as_processes_and_equals_its_in_process_run() {
         sent as f64 > 2.0 * 5.0 * 4.0 * (sim - 20.0) * 10.0 * 0.9,
         "sent {sent} in {sim} s"
     );
-    let (digest, ok) = in_process_digest(&file);
-    assert!(ok);
-    assert_eq!(m["state_digest"].as_str().unwrap(), digest, "processes vs in-process");
+    let here = goto_slot_in_process(&file);
+    assert!(here.success);
+    assert_eq!(
+        m["state_digest"].as_str().unwrap(),
+        here.state_digest,
+        "processes vs in-process"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -112,30 +102,7 @@ fn a_user_controller_that_panics_is_restarted_under_the_restart_policy() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert_eq!(m["success"], true, "{m}");
-    let events = m["events"].as_array().unwrap();
-    for k in 0..5 {
-        let name = format!("ugv-{k}");
-        let of = |what: &str| {
-            events
-                .iter()
-                .filter(|e| e["vehicle"] == name.as_str() && e["event"].as_str().unwrap().starts_with(what))
-                .count()
-        };
-        assert_eq!(
-            of("died without a scheduled fault (exit status 101)"),
-            1,
-            "{name}: {events:?}"
-        );
-        assert_eq!(of("restart"), 1, "{name}: {events:?}");
-        // the panicked process and its successor
-        let runs: Vec<_> = processes(&run)
-            .into_iter()
-            .filter(|p| p["name"] == name.as_str())
-            .collect();
-        assert_eq!(runs.len(), 2, "{runs:?}");
-        assert_eq!(runs[0]["exit_code"], 101);
-        assert_eq!(runs[1]["exit_code"], 0);
-    }
+    assert_every_ugv_restarted_once(&run, 5, 101);
     // without a restart policy the same panic fails the run, loudly
     let file = scenario(&dir, "panic_at_s = 20.0", "");
     let run = dir.join("run-never");

@@ -15,7 +15,6 @@ use common::*;
 use iceoryx2::prelude::ZeroCopySend;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::atomic::AtomicBool;
 use swarm_model::radio::{Payload, Phase};
 use swarm_model::Vector2;
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef};
@@ -316,17 +315,9 @@ fn run_py(file: &Path, out: &Path) -> Output {
 
 /// The in-process run of `file` with the Rust goto-slot driving the UGVs: its digest.
 fn rust_goto_slot_digest(file: &Path) -> String {
-    let s = swarm_scenario::load(file).expect("scenario");
-    let factory = goto_slot::with_thesis_uav;
-    let m = swarm_world::run_in_process_with(
-        &s,
-        Box::new(factory),
-        &AtomicBool::new(false),
-        &mut swarm_world::stepper::NullObserver,
-    )
-    .expect("in-process run");
+    let m = goto_slot_in_process(file);
     assert!(m.success);
-    m.state_digest.clone()
+    m.state_digest
 }
 
 #[test]
@@ -403,28 +394,8 @@ fn a_python_controller_that_raises_is_restarted_under_the_restart_policy() {
         err.contains("RuntimeError: goto-slot: raise_at_s reached at t = 20.0 s (test hook)"),
         "{err}"
     );
-    let events = m["events"].as_array().unwrap();
-    let procs = processes(&run);
-    for k in 0..5 {
-        let name = format!("ugv-{k}");
-        let of = |what: &str| {
-            events
-                .iter()
-                .filter(|e| e["vehicle"] == name.as_str() && e["event"].as_str().unwrap().starts_with(what))
-                .count()
-        };
-        assert_eq!(
-            of("died without a scheduled fault (exit status 1)"),
-            1,
-            "{name}: {events:?}"
-        );
-        assert_eq!(of("restart"), 1, "{name}: {events:?}");
-        // the process that raised and its successor (which rejoined, hook disarmed)
-        let runs: Vec<_> = procs.iter().filter(|p| p["name"] == name.as_str()).collect();
-        assert_eq!(runs.len(), 2, "{runs:?}");
-        assert_eq!(runs[0]["exit_code"], 1);
-        assert_eq!(runs[1]["exit_code"], 0);
-    }
+    // the process that raised and its successor (which rejoined, hook disarmed)
+    assert_every_ugv_restarted_once(&run, 5, 1);
     // without a restart policy the same exception fails the run, loudly
     let file = scenario(&dir, "raise_at_s = 20.0", "");
     let run = dir.join("run-never");

@@ -167,3 +167,43 @@ pub fn spawn_run(args: &[&str], dir: &Path) -> Child {
         .spawn()
         .expect("start swarm")
 }
+
+/// The in-process run of `file` with the example user controller goto-slot driving the
+/// UGVs and the thesis's UAV (tests/controllers.rs, tests/python.rs).
+pub fn goto_slot_in_process(file: &Path) -> swarm_world::Metrics {
+    let s = swarm_scenario::load(file).expect("scenario");
+    swarm_world::run_in_process_with(
+        &s,
+        Box::new(goto_slot::with_thesis_uav),
+        &std::sync::atomic::AtomicBool::new(false),
+        &mut swarm_world::stepper::NullObserver,
+    )
+    .expect("in-process run")
+}
+
+/// Every UGV of run directory `run` died once without a scheduled fault (exit status
+/// `code`) and was restarted once: two processes, the first exiting `code`, the second 0.
+pub fn assert_every_ugv_restarted_once(run: &Path, n_ugvs: usize, code: i64) {
+    let m = metrics(run);
+    let events = m["events"].as_array().unwrap();
+    let procs = processes(run);
+    for k in 0..n_ugvs {
+        let name = format!("ugv-{k}");
+        let of = |what: &str| {
+            events
+                .iter()
+                .filter(|e| e["vehicle"] == name.as_str() && e["event"].as_str().unwrap().starts_with(what))
+                .count()
+        };
+        assert_eq!(
+            of(&format!("died without a scheduled fault (exit status {code})")),
+            1,
+            "{name}: {events:?}"
+        );
+        assert_eq!(of("restart"), 1, "{name}: {events:?}");
+        let runs: Vec<_> = procs.iter().filter(|p| p["name"] == name.as_str()).collect();
+        assert_eq!(runs.len(), 2, "{runs:?}");
+        assert_eq!(runs[0]["exit_code"], code);
+        assert_eq!(runs[1]["exit_code"], 0);
+    }
+}
