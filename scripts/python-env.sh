@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Sets up the Python environment of the Python controllers (python/swarm_vehicle.py,
 # python/examples/, configs/controllers/python-goto-slot.toml, tests/python.rs):
-# a virtual environment .venv in the repository root with iceoryx2's Python bindings.
+# a virtual environment .venv in the repository root with iceoryx2's Python bindings,
+# and the reader of the tests of run.mcap (tests/recording.rs): the `mcap` package,
+# an independent implementation of the format.
 #
 #   bash scripts/python-env.sh            # PYTHON=python3.12 bash scripts/python-env.sh
 #
@@ -12,6 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 IOX2_VERSION=0.10.0
+MCAP_VERSION=1.6.0
 PYTHON=${PYTHON:-python3}
 VENV=.venv
 
@@ -38,4 +41,13 @@ fi
     echo "python-env: iceoryx2 does not import in $VENV" >&2
     exit 1
 }
-echo "python-env: ready: $VENV/bin/python imports iceoryx2 $IOX2_VERSION"
+have=$("$VENV/bin/python" -c 'import importlib.metadata as m; print(m.version("mcap"))' 2>/dev/null || true)
+if [[ "$have" != "$MCAP_VERSION" ]]; then
+    echo "python-env: installing mcap==$MCAP_VERSION into $VENV${have:+ (had $have)}"
+    "$VENV/bin/python" -m pip install --disable-pip-version-check --quiet "mcap==$MCAP_VERSION"
+fi
+"$VENV/bin/python" -c 'import mcap.reader' || {
+    echo "python-env: mcap does not import in $VENV" >&2
+    exit 1
+}
+echo "python-env: ready: $VENV/bin/python imports iceoryx2 $IOX2_VERSION and mcap $MCAP_VERSION"

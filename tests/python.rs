@@ -19,52 +19,6 @@ use swarm_model::radio::{Payload, Phase};
 use swarm_model::Vector2;
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef};
 
-const SETUP: &str = "run `bash scripts/python-env.sh` in the repository root (it creates .venv with iceoryx2==0.10.0)";
-
-/// .venv/bin/python, checked to import iceoryx2. Where it is missing, the test sets it up
-/// first with scripts/python-env.sh (once per test binary: the README's test command
-/// needs nothing else on a fresh clone but Python ≥ 3.11 with venv and the package index);
-/// where that fails, the test fails saying how to set it up.
-fn python() -> PathBuf {
-    static SETUP_ONCE: std::sync::Once = std::sync::Once::new();
-    let py = repo().join(".venv/bin/python");
-    let imports = |py: &Path| {
-        Command::new(py)
-            .args(["-c", "import iceoryx2"])
-            .stdin(Stdio::null())
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    SETUP_ONCE.call_once(|| {
-        if !imports(&py) {
-            let out = Command::new("bash")
-                .arg(repo().join("scripts/python-env.sh"))
-                .current_dir(repo())
-                .stdin(Stdio::null())
-                .output()
-                .expect("run scripts/python-env.sh");
-            eprintln!(
-                "scripts/python-env.sh: {}\n{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-    });
-    assert!(py.is_file(), "{} is missing: {SETUP}", py.display());
-    let out = Command::new(&py)
-        .args(["-c", "import iceoryx2"])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap_or_else(|e| panic!("{} does not start ({e}): {SETUP}", py.display()));
-    assert!(
-        out.status.success(),
-        "{} cannot import iceoryx2 ({}): {SETUP}",
-        py.display(),
-        String::from_utf8_lossy(&out.stderr).trim()
-    );
-    py
-}
-
 /// Runs a Python snippet that has python/ on its path; its standard output as JSON.
 fn python_json(code: &str, args: &[String]) -> serde_json::Value {
     let out = Command::new(python())

@@ -207,3 +207,50 @@ pub fn assert_every_ugv_restarted_once(run: &Path, n_ugvs: usize, code: i64) {
         assert_eq!(runs[1]["exit_code"], 0);
     }
 }
+
+const SETUP: &str =
+    "run `bash scripts/python-env.sh` in the repository root (it creates .venv with iceoryx2==0.10.0 and mcap==1.6.0)";
+
+/// .venv/bin/python, checked to import iceoryx2 and mcap (the Python reader of run.mcap). Where it is missing, the test sets it up
+/// first with scripts/python-env.sh (once per test binary: the README's test command
+/// needs nothing else on a fresh clone but Python ≥ 3.11 with venv and the package index);
+/// where that fails, the test fails saying how to set it up.
+pub fn python() -> PathBuf {
+    static SETUP_ONCE: std::sync::Once = std::sync::Once::new();
+    let py = repo().join(".venv/bin/python");
+    let imports = |py: &Path| {
+        Command::new(py)
+            .args(["-c", "import iceoryx2, mcap.reader"])
+            .stdin(Stdio::null())
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    SETUP_ONCE.call_once(|| {
+        if !imports(&py) {
+            let out = Command::new("bash")
+                .arg(repo().join("scripts/python-env.sh"))
+                .current_dir(repo())
+                .stdin(Stdio::null())
+                .output()
+                .expect("run scripts/python-env.sh");
+            eprintln!(
+                "scripts/python-env.sh: {}\n{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    });
+    assert!(py.is_file(), "{} is missing: {SETUP}", py.display());
+    let out = Command::new(&py)
+        .args(["-c", "import iceoryx2, mcap.reader"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("{} does not start ({e}): {SETUP}", py.display()));
+    assert!(
+        out.status.success(),
+        "{} cannot import iceoryx2 and mcap ({}): {SETUP}",
+        py.display(),
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
+    py
+}

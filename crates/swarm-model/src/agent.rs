@@ -763,6 +763,11 @@ impl UavAgent {
         self.on_target
     }
 
+    /// The position controller's last asked attitude (φ_d, θ_d, ψ_d) (rad).
+    pub fn desired_attitude(&self) -> Vector3<f64> {
+        self.controller.desired_attitude()
+    }
+
     /// One control step: rotor speeds, and the beacon pushed onto `out` when due.
     pub fn step(
         &mut self,

@@ -432,6 +432,8 @@ pub struct QuadController {
     pos_integral: Vector3<f64>,
     att_integral: Vector3<f64>,
     horizontal_saturated: bool,
+    /// The attitude the last step asked for (φ_d, θ_d, ψ_d), for plots.
+    desired_att: Vector3<f64>,
 }
 
 /// Wraps an angle to `(-π, π]`.
@@ -497,6 +499,11 @@ impl QuadController {
         &self.gains
     }
 
+    /// The attitude (φ_d, θ_d, ψ_d) (rad) the last step asked of the inner loop.
+    pub fn desired_attitude(&self) -> Vector3<f64> {
+        self.desired_att
+    }
+
     /// Zeroes the integrators.
     pub fn reset(&mut self) {
         self.pos_integral = Vector3::zeros();
@@ -559,6 +566,7 @@ impl QuadController {
         let theta_d = ((mu.x * cpsi + mu.y * spsi) / vert).atan().clamp(-max_tilt, max_tilt);
 
         // ---- Inner loop (2.26), derivative on measured rate.
+        self.desired_att = Vector3::new(phi_d, theta_d, psi_d);
         let att_err = Vector3::new(
             wrap_angle(phi_d - s.att.x),
             wrap_angle(theta_d - s.att.y),

@@ -84,6 +84,9 @@ pub struct WorldArgs {
     /// Rewrite live-world.json in the run directory every 0.5 s (`swarm top`).
     #[arg(long)]
     pub live: bool,
+    /// Write run.mcap into the run directory: `view` or `full` (swarm_record::Detail).
+    #[arg(long, value_parser = detail)]
+    pub record: Option<swarm_record::Detail>,
 }
 
 impl WorldArgs {
@@ -105,8 +108,16 @@ impl WorldArgs {
         flag(&mut v, self.profile, "--profile");
         flag(&mut v, self.trace, "--trace");
         flag(&mut v, self.live, "--live");
+        if let Some(d) = self.record {
+            v.push("--record".into());
+            v.push(d.name().into());
+        }
         v
     }
+}
+
+fn detail(v: &str) -> Result<swarm_record::Detail, String> {
+    swarm_record::Detail::parse(v).ok_or_else(|| format!("`{v}`: expected view or full"))
 }
 
 /// `swarm vehicle NAME`: one vehicle's process (`uav-0`, `ugv-3`, …).
@@ -368,15 +379,32 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     ports.wait_for_vehicles(opts.startup_timeout, &shutdown)?;
     say(WorldLine::Running);
     let mut dir = RunDir::open_existing(&args.run_dir).context("run directory")?;
+    let mut recorder = match args.record {
+        Some(d) => {
+            Some(swarm_record::Recorder::create(&args.run_dir, &s, args.mode.name(), d).context("starting run.mcap")?)
+        }
+        None => None,
+    };
     let result = {
         let mut rep = Reporter {
             dir: &mut dir,
             last: 0.0,
         };
-        swarm_ipc_world::run(&s, &mut ports, &opts, &shutdown, &mut rep, probe)
+        match recorder.as_mut() {
+            Some(r) => {
+                let mut both = swarm_world::stepper::Tee(&mut rep, r);
+                swarm_ipc_world::run(&s, &mut ports, &opts, &shutdown, &mut both, probe)
+            }
+            None => swarm_ipc_world::run(&s, &mut ports, &opts, &shutdown, &mut rep, probe),
+        }
     };
+    // the recording is finished whatever the result: a failed run's is what it did
+    let recorded = recorder.map(swarm_record::Recorder::finish);
     match result {
         Ok(m) => {
+            if let Some(r) = recorded {
+                r.context("writing run.mcap")?;
+            }
             dir.write_metrics(&m).context("writing metrics.json")?;
             say(WorldLine::Done);
             ports.stop_all();
@@ -529,6 +557,7 @@ mod tests {
             profile: true,
             trace: false,
             live: true,
+            record: Some(swarm_record::Detail::Full),
         };
         match parse(&a.to_args()).unwrap() {
             Cli::World(b) => assert_eq!(a, b),

@@ -52,6 +52,18 @@ enum Command {
         /// Every process writes its live status for `swarm top` every 0.5 s.
         #[arg(long)]
         live: bool,
+        /// Record everything in run.mcap: every input and answer of every vehicle each
+        /// tick (what `swarm replay` needs) and every radio copy sent, dropped and
+        /// delivered (by default run.mcap holds the scene, states, formation figures, radio
+        /// counters and log at trajectory.csv's rate).
+        #[arg(long, conflicts_with = "no_record")]
+        record: bool,
+        /// Write no run.mcap (the recording for Foxglove, `swarm plot` and `swarm replay`).
+        #[arg(long)]
+        no_record: bool,
+        /// Write no plots at the end (`swarm plot RUN_DIR` writes them later).
+        #[arg(long)]
+        no_plot: bool,
     },
     /// Live view of a running run's processes (rate, lag, CPU, phase); the run must be
     /// started with --live or --profile.
@@ -68,6 +80,24 @@ enum Command {
     /// Run a grid of scenario parameters × seeds, several runs at a time (see
     /// configs/sweeps/); finished runs in --out are not run again.
     Sweep(SweepArgs),
+    /// Draw a run's pictures (PNG and SVG) from its recording: paths in the plane, the
+    /// UAV against its references, spacing and formation errors, radio traffic.
+    Plot {
+        /// The run directory (holds run.mcap and scenario.toml).
+        run_dir: PathBuf,
+    },
+    /// Feed one vehicle's recorded inputs to its controller in this process and compare
+    /// every answer with the recording bit for bit; exit 3 at the first difference.
+    Replay {
+        /// The run directory (holds run.mcap and scenario.toml).
+        run_dir: PathBuf,
+        /// The vehicle: uav-0, ugv-0, ugv-1, …
+        vehicle: String,
+        /// Build the controller from this scenario instead of the recorded one (changed
+        /// gains, a changed controller).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+    },
     /// The world process of a run (started by `swarm run`).
     #[command(hide = true)]
     World(WorldArgs),
@@ -139,6 +169,9 @@ pub fn main() -> i32 {
             profile,
             trace,
             live,
+            record,
+            no_record,
+            no_plot,
         } => {
             let shutdown = shutdown_flag();
             let req = RunRequest {
@@ -150,8 +183,34 @@ pub fn main() -> i32 {
                 quiet,
                 parallel_runs: 1,
             };
-            let instr = crate::Instrument { profile, trace, live };
-            match crate::run_with(&req, &instr, &shutdown) {
+            let instr = crate::Instrument {
+                profile,
+                trace,
+                live,
+                record: match (no_record, record) {
+                    (true, _) => None,
+                    (false, true) => Some(swarm_record::Detail::Full),
+                    (false, false) => Some(swarm_record::Detail::View),
+                },
+            };
+            let result = crate::run_with(&req, &instr, &shutdown);
+            // a run that ended (well or not) is plotted from its recording
+            let dir = match &result {
+                Ok((_, dir, _)) => Some(dir.clone()),
+                Err(SwarmError::Runtime(_)) | Err(SwarmError::Interrupted(_)) => None,
+                Err(SwarmError::Invalid(_)) => None,
+            };
+            if let (Some(dir), false, false) = (&dir, no_record, no_plot) {
+                match swarm_plot::plot_run(dir) {
+                    Ok(files) => {
+                        if !quiet {
+                            println!("  plots: {}", files.join(", "));
+                        }
+                    }
+                    Err(e) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
+                }
+            }
+            match result {
                 Ok((m, dir, prof)) => {
                     if !quiet {
                         print!("{}", crate::summary(&m, &dir));
@@ -218,6 +277,31 @@ pub fn main() -> i32 {
                 }
             }
         }
+        Command::Plot { run_dir } => match swarm_plot::plot_run(&run_dir) {
+            Ok(files) => {
+                println!("wrote {} in {}", files.join(", "), run_dir.display());
+                crate::EXIT_OK
+            }
+            Err(e) => {
+                eprintln!("swarm: invalid input: {e}");
+                crate::EXIT_INVALID
+            }
+        },
+        Command::Replay {
+            run_dir,
+            vehicle,
+            scenario,
+        } => match crate::replay_vehicle(&run_dir, &vehicle, scenario.as_deref()) {
+            Ok(r) => {
+                println!("{r}");
+                if r.identical() {
+                    crate::EXIT_OK
+                } else {
+                    crate::EXIT_DIVERGED
+                }
+            }
+            Err(e) => report(&e),
+        },
         Command::World(args) => crate::child::world_main(&args),
         Command::Vehicle(args) => crate::child::vehicle_main(&args),
     }

@@ -23,6 +23,8 @@ pub const EXIT_OK: i32 = 0;
 pub const EXIT_RUNTIME: i32 = 1;
 /// Exit status: invalid input (scenario file, arguments).
 pub const EXIT_INVALID: i32 = 2;
+/// `swarm replay`: a replayed answer differs from the recorded one.
+pub const EXIT_DIVERGED: i32 = 3;
 /// Exit status: stopped by SIGINT/SIGTERM (partial results flushed).
 pub const EXIT_INTERRUPTED: i32 = 130;
 
@@ -105,6 +107,9 @@ pub struct Instrument {
     pub trace: bool,
     /// Every process rewrites live-<name>.json every 0.5 s for `swarm top`.
     pub live: bool,
+    /// The world writes run.mcap with this detail (`swarm run`: the view unless
+    /// --no-record, everything with --record; a sweep's runs: none).
+    pub record: Option<swarm_record::Detail>,
 }
 
 impl Instrument {
@@ -169,7 +174,13 @@ pub fn run_with(
         .with_context(|| format!("cannot create run directory {}", dir.display()))
         .map_err(SwarmError::Invalid)?;
     // an earlier run's results in the same --out must not pass for this run's
-    for stale in ["metrics.json", ERROR_FILE, "processes.json"] {
+    for stale in [
+        "metrics.json",
+        ERROR_FILE,
+        "processes.json",
+        swarm_record::RECORDING_FILE,
+        "run.mcap.part",
+    ] {
         let p = dir.join(stale);
         if p.exists() {
             std::fs::remove_file(&p)
@@ -178,7 +189,7 @@ pub fn run_with(
         }
     }
     let ended = if req.in_process {
-        run_here(&s, req, shutdown, &mut out, &dir)
+        run_here(&s, req, instr.record, shutdown, &mut out, &dir)
     } else {
         drop(out);
         run_as_processes(&s, req, &instr, spin, shutdown, &dir)
@@ -210,12 +221,27 @@ struct Ended {
 fn run_here(
     s: &Scenario,
     req: &RunRequest,
+    record: Option<swarm_record::Detail>,
     shutdown: &AtomicBool,
     out: &mut swarm_world::output::RunDir,
     dir: &Path,
 ) -> Result<Ended, SwarmError> {
     let mut bar = progress::Progress::new(s, req.quiet, out);
-    let m = swarm_world::run_in_process(s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?;
+    let m = if let Some(detail) = record {
+        let mut rec = swarm_record::Recorder::create(dir, s, "in-process", detail)
+            .context("starting run.mcap")
+            .map_err(SwarmError::Runtime)?;
+        let m = {
+            let mut both = swarm_world::stepper::Tee(&mut bar, &mut rec);
+            swarm_world::run_in_process(s, shutdown, &mut both).map_err(|e| SwarmError::Runtime(e.into()))
+        };
+        let finished = rec.finish();
+        let m = m?;
+        finished.context("writing run.mcap").map_err(SwarmError::Runtime)?;
+        m
+    } else {
+        swarm_world::run_in_process(s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?
+    };
     bar.finish();
     out.write_metrics(&m)
         .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
@@ -272,6 +298,41 @@ fn check_failed(m: Metrics, dir: PathBuf) -> Result<(Metrics, PathBuf), SwarmErr
         )));
     }
     Ok((m, dir))
+}
+
+/// `swarm replay RUN_DIR VEHICLE`: replays one vehicle of a recorded run with the
+/// built-in controllers of `scenario` (default: the run's own scenario.toml).
+pub fn replay_vehicle(
+    dir: &Path,
+    vehicle: &str,
+    scenario: Option<&Path>,
+) -> Result<swarm_record::ReplayReport, SwarmError> {
+    let invalid = |e: anyhow::Error| SwarmError::Invalid(e);
+    let sp = scenario.map_or_else(|| dir.join("scenario.toml"), Path::to_path_buf);
+    let s = swarm_scenario::load(&sp)
+        .with_context(|| format!("scenario {}", sp.display()))
+        .map_err(invalid)?;
+    let id = swarm_model::VehicleId::parse(vehicle)
+        .filter(|id| (id.index() as usize) <= s.ugvs.len())
+        .ok_or_else(|| {
+            invalid(anyhow::anyhow!(
+                "vehicle `{vehicle}`: the scenario has uav-0 and ugv-0 … ugv-{}",
+                s.ugvs.len().saturating_sub(1)
+            ))
+        })?;
+    if let Some(c) = s.controller_for(id) {
+        return Err(invalid(anyhow::anyhow!(
+            "{vehicle} runs the executable `{}`: `swarm replay` has the built-in controllers; replay a user's controller from Rust with swarm_record::replay and its library",
+            c.command
+        )));
+    }
+    let path = dir.join(swarm_record::RECORDING_FILE);
+    let rec = swarm_record::Recording::open(&path)
+        .context("reading the recording (was the run made with --no-record?)")
+        .map_err(invalid)?;
+    swarm_record::replay(&rec, &s, id, &mut swarm_seam::Builtin)
+        .context("replay")
+        .map_err(invalid)
 }
 
 /// A short summary of a run for the terminal.

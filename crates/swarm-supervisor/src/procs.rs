@@ -369,6 +369,7 @@ fn supervise(
         profile: instr.profile,
         trace: instr.trace,
         live,
+        record: instr.record,
     }
     .to_args();
     let mut world = spawn(exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;

@@ -196,6 +196,26 @@ pub struct Radio {
     /// Per recipient (dense index): its copies in flight, sorted by (delivery tick, arrival
     /// time bits, sequence).
     queues: Vec<VecDeque<InFlight>>,
+    /// The fate of every copy sent, when a recording asks for it ([`Radio::set_logging`]).
+    log: Option<Vec<CopyRecord>>,
+}
+
+/// What became of one copy of a message (a recording's `/radio/sent` and
+/// `/radio/dropped`): one record per [`LinkStats::sent`], its counters' reasons spelled
+/// as metrics.json's field names.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CopyRecord {
+    pub class: LinkClass,
+    pub sender: u16,
+    pub recipient: u16,
+    pub sent_s: f64,
+    pub payload: Payload,
+    /// None: on its way; else the counter it was dropped under (`dropped_loss`…).
+    pub dropped: Option<&'static str>,
+    /// When it arrives (the first copy; NaN when dropped).
+    pub delivered_s: f64,
+    /// Copies on their way (2 when duplicated, 0 when dropped).
+    pub copies: u8,
 }
 
 /// Index of a message in the medium's table (valid while a copy of it is in flight or
@@ -348,6 +368,19 @@ impl Radio {
             slots: Vec::new(),
             free: Vec::new(),
             queues: (0..n_vehicles).map(|_| VecDeque::new()).collect(),
+            log: None,
+        }
+    }
+
+    /// Keeps a [`CopyRecord`] of every copy sent from now on (off: none is kept).
+    pub fn set_logging(&mut self, on: bool) {
+        self.log = on.then(Vec::new);
+    }
+
+    /// Moves the copies recorded since the last call to `out`.
+    pub fn take_log(&mut self, out: &mut Vec<CopyRecord>) {
+        if let Some(l) = self.log.as_mut() {
+            out.append(l);
         }
     }
 
@@ -432,7 +465,7 @@ impl Radio {
         let Some(slot) = self.slots.get(id.0 as usize) else {
             return;
         };
-        let (sender, tick, sent_s) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s);
+        let (sender, tick, sent_s, payload) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s, slot.msg.payload);
         let ci = class_index(class);
         let cfg = self.figures(class, sender, recipient);
         let d = if self.random[ci] {
@@ -478,21 +511,35 @@ impl Radio {
         }
         let stats = &mut self.stats[ci];
         let counter = if rate_limited {
-            Some(&mut stats.rate_limited)
+            Some((&mut stats.rate_limited, "rate_limited"))
         } else if self.windows.iter().any(|w| w.separates(sent_s, sender, recipient)) {
-            Some(&mut stats.dropped_partition)
+            Some((&mut stats.dropped_partition, "dropped_partition"))
         } else if d.range < range_loss(&cfg, distance_m) || distance_m > cfg.range_m {
-            Some(&mut stats.dropped_range)
+            Some((&mut stats.dropped_range, "dropped_range"))
         } else if d.loss < cfg.loss {
-            Some(&mut stats.dropped_loss)
+            Some((&mut stats.dropped_loss, "dropped_loss"))
         } else if burst_lost {
-            Some(&mut stats.dropped_burst)
+            Some((&mut stats.dropped_burst, "dropped_burst"))
         } else {
             None
         };
-        if let Some(c) = counter {
+        let mut record = self.log.is_some().then_some(CopyRecord {
+            class,
+            sender,
+            recipient,
+            sent_s,
+            payload,
+            dropped: None,
+            delivered_s: f64::NAN,
+            copies: 0,
+        });
+        if let Some((c, name)) = counter {
             *c += 1;
             stats.dropped += 1;
+            if let (Some(l), Some(mut r)) = (self.log.as_mut(), record) {
+                r.dropped = Some(name);
+                l.push(r);
+            }
             return;
         }
         let Some(q) = self.queues.get_mut(recipient as usize) else {
@@ -516,6 +563,12 @@ impl Radio {
                 cfg.delay_s
             };
             let delivered_s = sent_s + delay_s;
+            if let Some(r) = record.as_mut() {
+                if k == 0 {
+                    r.delivered_s = delivered_s;
+                }
+                r.copies += 1;
+            }
             // Delivered at the first control step at or after its arrival, never the same step.
             let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
             let due = due.max(tick + 1);
@@ -547,6 +600,9 @@ impl Radio {
             if let Some(s) = self.slots.get_mut(id.0 as usize) {
                 s.refs += 1;
             }
+        }
+        if let (Some(l), Some(r)) = (self.log.as_mut(), record) {
+            l.push(r);
         }
     }
 

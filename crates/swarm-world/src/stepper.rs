@@ -9,6 +9,7 @@
 use crate::faults::Action;
 use crate::metrics::{EndReason, Metrics};
 use crate::output::TrajectoryRow;
+use crate::radio::CopyRecord;
 use crate::world::{Tick, World};
 use std::sync::atomic::{AtomicBool, Ordering};
 use swarm_model::VehicleId;
@@ -50,10 +51,56 @@ pub trait Transport {
 pub trait Observer {
     /// Trajectory rows of one sampling tick.
     fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()>;
+    /// Called once before the first tick, on the world at t = 0.
+    fn started(&mut self, _world: &World) {}
     /// Called after every tick (progress bars).
     fn tick(&mut self, _world: &World) {}
     /// Process faults the world scheduled this tick (the supervisor acts on them).
     fn actions(&mut self, _actions: &[(VehicleId, Action)]) {}
+    /// Whether it wants every tick's inputs and answers ([`Observer::exchanged`]) and the
+    /// radio's copies ([`Observer::radio`]): a recording does; asked once, at the start.
+    fn records(&self) -> bool {
+        false
+    }
+    /// This tick's inputs (read them from `tick`) and the answers the vehicles gave, before
+    /// they are applied (only when [`Observer::records`]).
+    fn exchanged(&mut self, _tick: &Tick<'_>, _answers: &[Option<VehicleOutput>]) {}
+    /// The radio copies sent this tick and what became of each (only when
+    /// [`Observer::records`]).
+    fn radio(&mut self, _copies: &[CopyRecord]) {}
+}
+
+/// Two observers as one: every call goes to the first, then to the second.
+pub struct Tee<'a>(pub &'a mut dyn Observer, pub &'a mut dyn Observer);
+
+impl Observer for Tee<'_> {
+    fn rows(&mut self, rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        self.0.rows(rows)?;
+        self.1.rows(rows)
+    }
+    fn started(&mut self, world: &World) {
+        self.0.started(world);
+        self.1.started(world);
+    }
+    fn tick(&mut self, world: &World) {
+        self.0.tick(world);
+        self.1.tick(world);
+    }
+    fn actions(&mut self, actions: &[(VehicleId, Action)]) {
+        self.0.actions(actions);
+        self.1.actions(actions);
+    }
+    fn records(&self) -> bool {
+        self.0.records() || self.1.records()
+    }
+    fn exchanged(&mut self, tick: &Tick<'_>, answers: &[Option<VehicleOutput>]) {
+        self.0.exchanged(tick, answers);
+        self.1.exchanged(tick, answers);
+    }
+    fn radio(&mut self, copies: &[CopyRecord]) {
+        self.0.radio(copies);
+        self.1.radio(copies);
+    }
 }
 
 /// Discards everything.
@@ -91,9 +138,13 @@ pub fn run<T: Transport>(
     obs: &mut dyn Observer,
 ) -> Result<Metrics, StepError<T::Error>> {
     let mut world = World::new(s);
+    let records = obs.records();
+    world.set_radio_log(records);
+    let mut copies = Vec::new();
     let mut rows = Vec::new();
     world.trajectory_rows(&mut rows);
     obs.rows(&rows)?;
+    obs.started(&world);
     let mut answers: Vec<Option<VehicleOutput>> = vec![None; world.n_vehicles()];
     let end = loop {
         if shutdown.load(Ordering::Relaxed) {
@@ -111,6 +162,9 @@ pub fn run<T: Transport>(
         {
             break EndReason::Interrupted;
         }
+        if records {
+            obs.exchanged(&tick, &answers);
+        }
         let applied = tick.apply(&answers);
         transport.applied();
         let end = applied.advance();
@@ -124,6 +178,11 @@ pub fn run<T: Transport>(
         world.trajectory_rows(&mut rows);
         if !rows.is_empty() {
             obs.rows(&rows)?;
+        }
+        if records {
+            copies.clear();
+            world.take_radio_log(&mut copies);
+            obs.radio(&copies);
         }
         obs.tick(&world);
         transport.tick_done(&world);

@@ -710,11 +710,38 @@ impl World {
         &self.formation
     }
 
-    /// Trajectory rows of every vehicle, when this tick is a sampling tick.
-    pub fn trajectory_rows(&self, out: &mut Vec<TrajectoryRow>) {
-        if !self.tick.is_multiple_of(self.traj_every) {
-            return;
-        }
+    /// Keeps a record of every radio copy sent from now on (a recording asks for it).
+    pub fn set_radio_log(&mut self, on: bool) {
+        self.radio.set_logging(on);
+    }
+
+    /// Moves the radio copies recorded since the last call to `out`.
+    pub fn take_radio_log(&mut self, out: &mut Vec<crate::radio::CopyRecord>) {
+        self.radio.take_log(out);
+    }
+
+    /// The radio's counters so far, by link class (as metrics.json's `links`).
+    pub fn link_stats(&self) -> BTreeMap<String, crate::radio::LinkStats> {
+        self.radio.stats()
+    }
+
+    /// The UAV's true state and the rotor speeds in force.
+    pub fn uav(&self) -> (&QuadState, [f64; 4]) {
+        (&self.uav, self.uav_rotors)
+    }
+
+    /// Whether this tick is one of trajectory.csv's sampling ticks.
+    pub fn is_sampling_tick(&self) -> bool {
+        self.tick.is_multiple_of(self.traj_every)
+    }
+
+    /// Faults applied, deadlines missed and rejections, in order, so far.
+    pub fn events(&self) -> &[crate::faults::EventRecord] {
+        self.faults.events()
+    }
+
+    /// Every vehicle's state now as a trajectory row (whatever the tick).
+    pub fn rows_now(&self, out: &mut Vec<TrajectoryRow>) {
         let t = self.t_s();
         out.push(TrajectoryRow {
             t_s: t,
@@ -737,6 +764,13 @@ impl World {
                 phase: Some(u.phase),
                 alive: u.alive,
             });
+        }
+    }
+
+    /// Trajectory rows of every vehicle, when this tick is a sampling tick.
+    pub fn trajectory_rows(&self, out: &mut Vec<TrajectoryRow>) {
+        if self.is_sampling_tick() {
+            self.rows_now(out);
         }
     }
 

@@ -1,0 +1,729 @@
+//! [`Recorder`]: an [`Observer`] of the stepper that writes `run.mcap` as the run goes.
+//!
+//! The world's thread turns each tick into JSON messages (a few µs a tick for five UGVs)
+//! and hands them in batches to a writer thread of its own, which compresses (zstd, in
+//! that thread: `compression_threads(0)`) and writes them; the file is `run.mcap.part`
+//! until [`Recorder::finish`] (or a drop, on a failure) writes its summary and renames
+//! it, so that a run that fails still leaves a readable recording of what it did.
+
+use crate::schema::{
+    self, rgba, Arrow, Color, CopyRec, Cylinder, DeliveredRec, Entity, FormationRec, FrameTransform, FrameTransforms,
+    InputRec, KeyValue, Label, Level, Line, Log, OutputRec, Pose, Quat, SceneUpdate, Solid, StateRec, Time, V3,
+};
+use crate::RecordError;
+use mcap::records::MessageHeader;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::sync::mpsc::{Receiver, Sender};
+use std::thread::JoinHandle;
+use swarm_model::radio::Phase;
+use swarm_model::VehicleId;
+use swarm_scenario::Scenario;
+use swarm_seam::VehicleOutput;
+use swarm_world::faults::Action;
+use swarm_world::radio::CopyRecord;
+use swarm_world::stepper::Observer;
+use swarm_world::{Tick, TrajectoryRow, World};
+
+/// The recording's file name in a run directory.
+pub const RECORDING_FILE: &str = "run.mcap";
+
+/// A vehicle's trail in the scene is one entity per this many samples (at
+/// trajectory.csv's rate), each sent once and kept: the scene's size per tick stays the
+/// same however long the run.
+const TRAIL_SEGMENT: usize = 10;
+
+/// The static scene (T, the circle, the obstacles) is sent again this often, so that a
+/// viewer that seeks sees it (ns of sim time).
+const STATIC_EVERY_NS: u64 = 1_000_000_000;
+
+/// A message for the writer thread: its bytes are `bytes[start..end]` of its batch.
+struct Rec {
+    channel: u16,
+    sequence: u32,
+    log_time: u64,
+    start: usize,
+    end: usize,
+}
+
+/// One tick's messages, their bytes in one buffer (which the writer thread hands back
+/// for reuse: no allocation per message, none freed across threads).
+#[derive(Default)]
+struct Batch {
+    bytes: Vec<u8>,
+    recs: Vec<Rec>,
+}
+
+/// How much a recording holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Detail {
+    /// What a viewer and `swarm plot` need, at trajectory.csv's rate: the scene, frames,
+    /// every vehicle's state, the formation figures, the radio's counters, the log
+    /// (`swarm run`'s default).
+    View,
+    /// Also every input each controller got and every answer it gave, each tick (what
+    /// `swarm replay` needs), and every radio copy sent, dropped and delivered
+    /// (`swarm run --record`).
+    Full,
+}
+
+impl Detail {
+    pub fn name(self) -> &'static str {
+        match self {
+            Detail::View => "view",
+            Detail::Full => "full",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "view" => Some(Detail::View),
+            "full" => Some(Detail::Full),
+            _ => None,
+        }
+    }
+}
+
+/// The channels of a recording; `per_vehicle[i]` = (state, input, output) of vehicle `i`
+/// (input and output 0 = not recorded, as `sent`, `dropped` and `delivered`).
+struct Channels {
+    scene: u16,
+    tf: u16,
+    log: u16,
+    formation: u16,
+    stats: u16,
+    sent: u16,
+    dropped: u16,
+    delivered: u16,
+    per_vehicle: Vec<[u16; 3]>,
+}
+
+type Mcap = mcap::Writer<BufWriter<File>>;
+
+/// Writes `run.mcap` from the stepper's calls (see the module doc).
+pub struct Recorder {
+    tx: Option<SyncSender<Batch>>,
+    spent: Receiver<Batch>,
+    thread: Option<JoinHandle<Result<(), RecordError>>>,
+    ch: Channels,
+    seq: BTreeMap<u16, u32>,
+    batch: Batch,
+    names: Vec<String>,
+    rebuild: Vec<bool>,
+    phases: Vec<Option<Phase>>,
+    events_seen: usize,
+    /// Per vehicle: the points of its current trail segment, and how many segments sent.
+    trails: Vec<(Vec<V3>, usize)>,
+    trail_ids: Vec<String>,
+    s: Scenario,
+    rows: Vec<TrajectoryRow>,
+    last_static_ns: Option<u64>,
+    part: PathBuf,
+    path: PathBuf,
+    finished: bool,
+    detail: Detail,
+}
+
+fn ns(t_s: f64) -> u64 {
+    if t_s.is_finite() && t_s > 0.0 {
+        (t_s * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
+    move |e| RecordError::Mcap {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+impl Recorder {
+    /// Starts `dir/run.mcap` for scenario `s` run in `mode` (`in-process`, `lockstep`,
+    /// `realtime`): the metadata record, `scenario.toml` attached, every channel.
+    pub fn create(dir: &Path, s: &Scenario, mode: &str, detail: Detail) -> Result<Self, RecordError> {
+        let path = dir.join(RECORDING_FILE);
+        let part = dir.join(format!("{RECORDING_FILE}.part"));
+        for p in [&path, &part] {
+            if p.exists() {
+                std::fs::remove_file(p).map_err(|e| RecordError::Io {
+                    path: p.clone(),
+                    source: e,
+                })?;
+            }
+        }
+        let file = File::create(&part).map_err(|e| RecordError::Io {
+            path: part.clone(),
+            source: e,
+        })?;
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
+            .compression_threads(0)
+            .chunk_size(Some(1 << 20))
+            .library(format!("swarm {}", env!("CARGO_PKG_VERSION")));
+        let mut w = opts.create(BufWriter::new(file)).map_err(mcap_err(&part))?;
+        let toml_text = toml_of(s);
+        let meta = BTreeMap::from([
+            ("scenario".to_string(), s.name.clone()),
+            ("seed".to_string(), s.seed.to_string()),
+            ("mode".to_string(), mode.to_string()),
+            ("model".to_string(), s.model.name().to_string()),
+            ("n_ugvs".to_string(), s.ugvs.len().to_string()),
+            ("dt_s".to_string(), format!("{}", s.time.dt_s())),
+            ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            ("detail".to_string(), detail.name().to_string()),
+            (
+                "time".to_string(),
+                "sim time: log_time = t_s × 1e9 ns from t = 0".to_string(),
+            ),
+        ]);
+        w.write_metadata(&mcap::records::Metadata {
+            name: "swarm".into(),
+            metadata: meta,
+        })
+        .map_err(mcap_err(&part))?;
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "scenario.toml".into(),
+            media_type: "application/toml".into(),
+            data: std::borrow::Cow::Owned(toml_text.into_bytes()),
+        })
+        .map_err(mcap_err(&part))?;
+        let ch = add_channels(&mut w, s, detail).map_err(mcap_err(&part))?;
+        let (tx, rx) = sync_channel::<Batch>(256);
+        let (spent_tx, spent) = std::sync::mpsc::channel::<Batch>();
+        let thread_part = part.clone();
+        let thread_path = path.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || -> Result<(), RecordError> {
+                let err = mcap_err(&thread_part);
+                let spent_tx: Sender<Batch> = spent_tx;
+                for mut batch in rx {
+                    for r in &batch.recs {
+                        let h = MessageHeader {
+                            channel_id: r.channel,
+                            sequence: r.sequence,
+                            log_time: r.log_time,
+                            publish_time: r.log_time,
+                        };
+                        let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
+                        w.write_to_known_channel(&h, data).map_err(&err)?;
+                    }
+                    batch.bytes.clear();
+                    batch.recs.clear();
+                    // (the recorder may be gone: then the buffer is simply freed here)
+                    let _ = spent_tx.send(batch);
+                }
+                w.finish().map_err(&err)?;
+                drop(w);
+                std::fs::rename(&thread_part, &thread_path).map_err(|e| RecordError::Io {
+                    path: thread_path.clone(),
+                    source: e,
+                })
+            })
+            .map_err(|e| RecordError::Io {
+                path: part.clone(),
+                source: e,
+            })?;
+        let n = s.ugvs.len() + 1;
+        let names: Vec<String> = (0..n as u16).map(|i| VehicleId::from_index(i).name()).collect();
+        Ok(Self {
+            tx: Some(tx),
+            spent,
+            thread: Some(thread),
+            ch,
+            seq: BTreeMap::new(),
+            batch: Batch::default(),
+            trail_ids: names.iter().map(|n| format!("{n}/trail")).collect(),
+            names,
+            rebuild: vec![false; n],
+            phases: vec![None; n],
+            events_seen: 0,
+            trails: vec![(Vec::new(), 0); n],
+            s: s.clone(),
+            rows: Vec::new(),
+            last_static_ns: None,
+            part,
+            path,
+            finished: false,
+            detail,
+        })
+    }
+
+    fn push(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) {
+        push(&mut self.batch, &mut self.seq, channel, t_s, v);
+    }
+
+    fn send_batch(&mut self) {
+        if self.batch.recs.is_empty() {
+            return;
+        }
+        let next = self.spent.try_recv().unwrap_or_default();
+        let batch = std::mem::replace(&mut self.batch, next);
+        if let Some(tx) = &self.tx {
+            if tx.send(batch).is_err() {
+                // the writer thread stopped on an error: finish() reports it
+                self.tx = None;
+            }
+        }
+    }
+
+    /// Writes what is left, the summary, and renames the file to `run.mcap`.
+    pub fn finish(mut self) -> Result<PathBuf, RecordError> {
+        self.close().map(|()| self.path.clone())
+    }
+
+    fn close(&mut self) -> Result<(), RecordError> {
+        if self.finished {
+            return Ok(());
+        }
+        self.finished = true;
+        self.send_batch();
+        self.tx = None;
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(RecordError::Mcap {
+                path: self.part.clone(),
+                message: "the recorder's thread panicked".into(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    fn log(&mut self, t_s: f64, level: Level, name: &str, message: &str) {
+        let v = Log {
+            timestamp: Time::from_ns(ns(t_s)),
+            level: level as u8,
+            message,
+            name,
+            file: "",
+            line: 0,
+        };
+        self.push(self.ch.log, t_s, &v);
+    }
+
+    fn sample(&mut self, world: &World) {
+        let t = world.t_s();
+        let t_ns = ns(t);
+        let mut rows = std::mem::take(&mut self.rows);
+        rows.clear();
+        world.rows_now(&mut rows);
+        let (uav, _) = world.uav();
+        let ugv_d = 2.0 * self.s.ugv.body.radius_m;
+        let uav_d = 2.0 * self.s.uav.body.arm_m;
+        let mut poses = Vec::with_capacity(rows.len());
+        for r in &rows {
+            let i = r.id.index() as usize;
+            let (roll, pitch, yaw) = if r.id == VehicleId::Uav {
+                (uav.att.x, uav.att.y, uav.att.z)
+            } else {
+                (0.0, 0.0, r.heading_rad)
+            };
+            let p = [r.pos.x, r.pos.y, r.pos.z];
+            let st = StateRec {
+                t_s: t,
+                pos_m: p,
+                roll_rad: roll,
+                pitch_rad: pitch,
+                yaw_rad: yaw,
+                speed_mps: r.speed_mps,
+                turn_radps: r.turn_radps,
+                phase: r.phase.map(|ph| ph.name().to_string()),
+                alive: r.alive,
+            };
+            if let Some(c) = self.ch.per_vehicle.get(i).map(|c| c[0]) {
+                self.push(c, t, &st);
+            }
+            poses.push((i, p, Quat::from_euler(roll, pitch, yaw), yaw));
+        }
+        // trails: a segment is sent once it is full, and kept
+        let mut segments: Vec<(usize, usize, Vec<V3>)> = Vec::new();
+        for &(i, p, _, _) in &poses {
+            let (pts, sent) = &mut self.trails[i];
+            pts.push(p.into());
+            if pts.len() > TRAIL_SEGMENT {
+                let last = pts[pts.len() - 1];
+                segments.push((i, *sent, std::mem::replace(pts, vec![last])));
+                *sent += 1;
+            }
+        }
+        let segment_ids: Vec<String> = segments
+            .iter()
+            .map(|(i, k, _)| format!("{}/{k}", self.trail_ids[*i]))
+            .collect();
+        let mut entities = Vec::with_capacity(poses.len() + segments.len() + 1);
+        let transforms: Vec<FrameTransform<'_>> = poses
+            .iter()
+            .map(|&(i, p, q, _)| FrameTransform {
+                timestamp: Time::from_ns(t_ns),
+                parent_frame_id: "world",
+                child_frame_id: &self.names[i],
+                translation: p.into(),
+                rotation: q,
+            })
+            .collect();
+        for (&(i, p, q, yaw), r) in poses.iter().zip(&rows) {
+            let mut e = Entity::new(t_ns, &self.names[i]);
+            let color = if i == 0 {
+                rgba(0.85, 0.2, 0.15, 1.0)
+            } else if r.alive {
+                rgba(0.15, 0.45, 0.85, 1.0)
+            } else {
+                rgba(0.4, 0.4, 0.4, 1.0)
+            };
+            if i == 0 {
+                e.spheres.push(Solid {
+                    pose: Pose::at(p, q),
+                    size: V3 {
+                        x: uav_d,
+                        y: uav_d,
+                        z: uav_d * 0.3,
+                    },
+                    color,
+                });
+            } else {
+                e.cylinders.push(Cylinder {
+                    pose: Pose::at([p[0], p[1], 0.1], q),
+                    size: V3 {
+                        x: ugv_d,
+                        y: ugv_d,
+                        z: 0.2,
+                    },
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color,
+                });
+            }
+            e.arrows.push(Arrow {
+                pose: Pose::at([p[0], p[1], p[2] + 0.25], Quat::from_euler(0.0, 0.0, yaw)),
+                shaft_length: 0.4,
+                shaft_diameter: 0.05,
+                head_length: 0.15,
+                head_diameter: 0.12,
+                color: rgba(1.0, 0.8, 0.1, 1.0),
+            });
+            e.texts.push(Label {
+                pose: Pose::at([p[0], p[1], p[2] + 0.6], Quat::IDENTITY),
+                billboard: true,
+                font_size: 14.0,
+                scale_invariant: true,
+                color: rgba(1.0, 1.0, 1.0, 1.0),
+                text: &self.names[i],
+            });
+            e.metadata.push(KeyValue {
+                key: "phase",
+                value: r.phase.map(|ph| ph.name()).unwrap_or("-"),
+            });
+            entities.push(e);
+        }
+        for ((i, _, pts), id) in segments.iter().zip(&segment_ids) {
+            let mut e = Entity::new(t_ns, id);
+            let c = if *i == 0 {
+                rgba(0.85, 0.2, 0.15, 0.6)
+            } else {
+                rgba(0.15, 0.45, 0.85, 0.6)
+            };
+            e.lines.push(trail_line(pts, c, 0.03));
+            entities.push(e);
+        }
+        let circle: Vec<V3>;
+        if self.last_static_ns.is_none_or(|last| t_ns >= last + STATIC_EVERY_NS) {
+            self.last_static_ns = Some(t_ns);
+            let tg = &self.s.target;
+            circle = (0..=96)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / 96.0;
+                    V3 {
+                        x: tg.x_m + tg.d_t_m * a.cos(),
+                        y: tg.y_m + tg.d_t_m * a.sin(),
+                        z: 0.01,
+                    }
+                })
+                .collect();
+            let mut e = Entity::new(t_ns, "arena");
+            let green = rgba(0.1, 0.7, 0.2, 0.9);
+            e.spheres.push(Solid {
+                pose: Pose::at([tg.x_m, tg.y_m, 0.0], Quat::IDENTITY),
+                size: V3 { x: 0.3, y: 0.3, z: 0.3 },
+                color: green,
+            });
+            e.texts.push(Label {
+                pose: Pose::at([tg.x_m, tg.y_m, 0.5], Quat::IDENTITY),
+                billboard: true,
+                font_size: 14.0,
+                scale_invariant: true,
+                color: green,
+                text: "T",
+            });
+            e.lines.push(trail_line(&circle, green, 0.04));
+            for o in &self.s.obstacles {
+                e.cylinders.push(Cylinder {
+                    pose: Pose::at([o.x_m, o.y_m, 0.25], Quat::IDENTITY),
+                    size: V3 {
+                        x: 2.0 * o.radius_m,
+                        y: 2.0 * o.radius_m,
+                        z: 0.5,
+                    },
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: rgba(0.45, 0.3, 0.2, 0.9),
+                });
+            }
+            entities.push(e);
+        }
+        push(
+            &mut self.batch,
+            &mut self.seq,
+            self.ch.scene,
+            t,
+            &SceneUpdate {
+                deletions: [],
+                entities: &entities,
+            },
+        );
+        push(
+            &mut self.batch,
+            &mut self.seq,
+            self.ch.tf,
+            t,
+            &FrameTransforms {
+                transforms: &transforms,
+            },
+        );
+        drop(entities);
+        drop(transforms);
+        let f = world.formation();
+        let fr = FormationRec {
+            t_s: t,
+            radius_error_max_m: f.radius_error_max_m,
+            spacing_error_max_deg: f.spacing_error_max_deg,
+            heading_error_max_deg: f.heading_error_max_deg,
+            uav_hover_error_m: f.uav_hover_error_m,
+            uav_speed_mps: f.uav_speed_mps,
+            all_parked: f.all_parked,
+            ok: f.ok,
+        };
+        self.push(self.ch.formation, t, &fr);
+        let stats = schema::RadioStatsRec {
+            t_s: t,
+            links: world.link_stats(),
+        };
+        self.push(self.ch.stats, t, &stats);
+        self.rows = rows;
+    }
+
+    fn events(&mut self, world: &World) {
+        let events = world.events();
+        if events.len() > self.events_seen {
+            let new: Vec<_> = events[self.events_seen..].to_vec();
+            self.events_seen = events.len();
+            for e in new {
+                let level = if e.event.starts_with("rejected") || e.event.contains("fail") {
+                    Level::Error
+                } else {
+                    Level::Warning
+                };
+                self.log(e.t_s, level, &e.vehicle, &e.event);
+            }
+        }
+    }
+
+    fn phase_changes(&mut self, world: &World) {
+        let mut rows = std::mem::take(&mut self.rows);
+        rows.clear();
+        world.rows_now(&mut rows);
+        let t = world.t_s();
+        for r in &rows {
+            let i = r.id.index() as usize;
+            if r.phase.is_some() && self.phases.get(i).copied().flatten() != r.phase {
+                let was = self.phases[i];
+                self.phases[i] = r.phase;
+                if let (Some(was), Some(now)) = (was, r.phase) {
+                    let name = self.names[i].clone();
+                    self.log(t, Level::Info, &name, &format!("phase {} → {}", was.name(), now.name()));
+                }
+            }
+        }
+        self.rows = rows;
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Err(e) = self.close() {
+            eprintln!("swarm: the recording is incomplete: {e}");
+        }
+    }
+}
+
+impl Observer for Recorder {
+    fn rows(&mut self, _rows: &[TrajectoryRow]) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn started(&mut self, world: &World) {
+        self.phase_changes(world);
+        self.sample(world);
+        self.send_batch();
+    }
+    fn records(&self) -> bool {
+        self.detail == Detail::Full
+    }
+    fn actions(&mut self, actions: &[(VehicleId, Action)]) {
+        for (id, a) in actions {
+            if *a == Action::Restart {
+                if let Some(r) = self.rebuild.get_mut(id.index() as usize) {
+                    *r = true;
+                }
+            }
+        }
+    }
+    fn exchanged(&mut self, tick: &Tick<'_>, answers: &[Option<VehicleOutput>]) {
+        let t = tick.t_s();
+        for i in 0..tick.n_vehicles() {
+            let id = VehicleId::from_index(i as u16);
+            let Some(chans) = self.ch.per_vehicle.get(i).copied() else {
+                continue;
+            };
+            if let Some(input) = tick.input(id) {
+                let rebuilt = std::mem::take(&mut self.rebuild[i]);
+                for d in &input.inbox {
+                    let rec = DeliveredRec {
+                        t_s: t,
+                        sender: Cow::Borrowed(self.names.get(d.sender as usize).map_or("?", String::as_str)),
+                        recipient: Cow::Borrowed(&self.names[i]),
+                        kind: Cow::Borrowed(schema::payload_kind(&d.payload)),
+                        sent_s: d.sent_s,
+                        delivered_s: d.delivered_s,
+                    };
+                    push(&mut self.batch, &mut self.seq, self.ch.delivered, t, &rec);
+                }
+                self.push(chans[1], t, &InputRec::new(&input, rebuilt));
+            }
+            if let Some(Some(a)) = answers.get(i) {
+                self.push(chans[2], t, &OutputRec::new(tick.tick(), t, a));
+            }
+        }
+    }
+    fn radio(&mut self, copies: &[CopyRecord]) {
+        let name = |v: u16| Cow::Borrowed(self.names.get(v as usize).map_or("?", String::as_str));
+        for c in copies {
+            let rec = CopyRec {
+                t_s: c.sent_s,
+                link: Cow::Borrowed(c.class.name()),
+                sender: name(c.sender),
+                recipient: name(c.recipient),
+                kind: Cow::Borrowed(schema::payload_kind(&c.payload)),
+                dropped: c.dropped.map(Cow::Borrowed),
+                delivered_s: (c.dropped.is_none()).then_some(c.delivered_s),
+                copies: c.copies,
+            };
+            push(&mut self.batch, &mut self.seq, self.ch.sent, c.sent_s, &rec);
+            if c.dropped.is_some() {
+                push(&mut self.batch, &mut self.seq, self.ch.dropped, c.sent_s, &rec);
+            }
+        }
+    }
+    fn tick(&mut self, world: &World) {
+        self.events(world);
+        self.phase_changes(world);
+        if world.is_sampling_tick() {
+            self.sample(world);
+        }
+        self.send_batch();
+    }
+}
+
+/// Appends one message to `batch`.
+fn push(batch: &mut Batch, seq: &mut BTreeMap<u16, u32>, channel: u16, t_s: f64, v: &impl serde::Serialize) {
+    let counter = seq.entry(channel).or_insert(0);
+    let sequence = *counter;
+    *counter = counter.wrapping_add(1);
+    let start = batch.bytes.len();
+    // (plain data into a Vec: serialising cannot fail; a failure would leave it empty)
+    if serde_json::to_writer(&mut batch.bytes, v).is_err() {
+        batch.bytes.truncate(start);
+    }
+    batch.recs.push(Rec {
+        channel,
+        sequence,
+        log_time: ns(t_s),
+        start,
+        end: batch.bytes.len(),
+    });
+}
+
+fn trail_line(points: &[V3], color: Color, thickness: f64) -> Line<'_> {
+    Line {
+        kind: 0,
+        pose: Pose::at([0.0; 3], Quat::IDENTITY),
+        thickness,
+        scale_invariant: false,
+        points,
+        color,
+        colors: [],
+        indices: [],
+    }
+}
+
+fn toml_of(s: &Scenario) -> String {
+    s.to_toml()
+}
+
+fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<Channels, mcap::McapError> {
+    let full = detail == Detail::Full;
+    let mut schemas = BTreeMap::new();
+    let mut schema = |w: &mut Mcap, name: &str| -> Result<u16, mcap::McapError> {
+        if let Some(id) = schemas.get(name) {
+            return Ok(*id);
+        }
+        let text = schema::json_schema(name).map(|v| v.to_string()).unwrap_or_default();
+        let id = w.add_schema(name, "jsonschema", text.as_bytes())?;
+        schemas.insert(name.to_string(), id);
+        Ok(id)
+    };
+    let none = BTreeMap::new();
+    let mut channel = |w: &mut Mcap, topic: &str, schema_name: &str| -> Result<u16, mcap::McapError> {
+        let id = schema(w, schema_name)?;
+        w.add_channel(id, topic, "json", &none)
+    };
+    let scene = channel(w, "/scene", "foxglove.SceneUpdate")?;
+    let tf = channel(w, "/tf", "foxglove.FrameTransforms")?;
+    let log = channel(w, "/log", "foxglove.Log")?;
+    let formation = channel(w, "/formation", "swarm.Formation")?;
+    let stats = channel(w, "/radio/stats", "swarm.RadioStats")?;
+    let (mut sent, mut dropped, mut delivered) = (0, 0, 0);
+    if full {
+        sent = channel(w, "/radio/sent", "swarm.RadioCopy")?;
+        dropped = channel(w, "/radio/dropped", "swarm.RadioCopy")?;
+        delivered = channel(w, "/radio/delivered", "swarm.RadioDelivered")?;
+    }
+    let mut per_vehicle = Vec::new();
+    for i in 0..=s.ugvs.len() as u16 {
+        let name = VehicleId::from_index(i).name();
+        let state = channel(w, &format!("/vehicle/{name}/state"), "swarm.VehicleState")?;
+        let (mut input, mut output) = (0, 0);
+        if full {
+            input = channel(w, &format!("/vehicle/{name}/input"), "swarm.VehicleInput")?;
+            output = channel(w, &format!("/vehicle/{name}/output"), "swarm.VehicleOutput")?;
+        }
+        per_vehicle.push([state, input, output]);
+    }
+    Ok(Channels {
+        scene,
+        tf,
+        log,
+        formation,
+        stats,
+        sent,
+        dropped,
+        delivered,
+        per_vehicle,
+    })
+}
