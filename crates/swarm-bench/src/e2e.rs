@@ -51,6 +51,8 @@ pub fn swarm_run(file: &Path, out: &Path, sample_mem: bool) -> Result<(RunFigure
         "--out".into(),
         out.display().to_string(),
         "-q".into(),
+        // (the pictures are drawn after the run: their cost is the record section's)
+        "--no-plot".into(),
     ];
     let t0 = Instant::now();
     let mut child = spawn(&sibling_exe("swarm")?, &args, &[])?;
@@ -200,5 +202,97 @@ pub fn profile_cost(file: &Path, out: &Path, pairs: usize) -> Result<ProfileCost
         wall_profiled_s: median(wq),
         cpu_plain_s: median(cp),
         cpu_profiled_s: median(cq),
+    })
+}
+
+/// The cost of recording: `pairs` rounds of `file` with `--no-record`, the default
+/// recording (the view) and `--record` (everything), in turn; medians of wall time and
+/// of the CPU of every process of the run; the file sizes; and the time `swarm plot`
+/// takes on the full recording.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordCost {
+    pub scenario: String,
+    pub pairs: usize,
+    pub ticks: u64,
+    pub sim_time_s: f64,
+    /// Per variant (none, view, full): median wall s, median CPU s, run.mcap bytes.
+    pub variants: Vec<(String, f64, f64, u64)>,
+    pub plot_wall_s: f64,
+}
+
+impl RecordCost {
+    fn get(&self, name: &str) -> Option<&(String, f64, f64, u64)> {
+        self.variants.iter().find(|v| v.0 == name)
+    }
+    /// (wall, CPU) overhead of `variant` over no recording.
+    pub fn overhead(&self, variant: &str) -> (f64, f64) {
+        match (self.get("none"), self.get(variant)) {
+            (Some(n), Some(v)) => (v.1 / n.1 - 1.0, v.2 / n.2 - 1.0),
+            _ => (f64::NAN, f64::NAN),
+        }
+    }
+    /// run.mcap bytes per simulated second of `variant`.
+    pub fn bytes_per_sim_s(&self, variant: &str) -> f64 {
+        self.get(variant).map_or(f64::NAN, |v| v.3 as f64 / self.sim_time_s)
+    }
+}
+
+pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> {
+    let s = swarm_scenario::load(file)?;
+    let variants: [(&str, &[&str]); 3] = [("none", &["--no-record"]), ("view", &[]), ("full", &["--record"])];
+    let mut walls = vec![Vec::new(); 3];
+    let mut cpus = vec![Vec::new(); 3];
+    let mut sizes = vec![0u64; 3];
+    let (mut ticks, mut sim) = (0, 0.0);
+    let mut plot = Vec::new();
+    for k in 0..pairs {
+        for (i, (name, flags)) in variants.iter().enumerate() {
+            let dir = out.join(format!("record-cost-{k}-{name}"));
+            let _ = std::fs::remove_dir_all(&dir);
+            let mut args = vec![
+                "run".to_string(),
+                file.display().to_string(),
+                "--out".into(),
+                dir.display().to_string(),
+                "-q".into(),
+                "--no-plot".into(),
+            ];
+            args.extend(flags.iter().map(|f| f.to_string()));
+            let c0 = children_cpu_s();
+            let t0 = Instant::now();
+            let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
+            let wall = t0.elapsed().as_secs_f64();
+            let cpu = children_cpu_s() - c0;
+            if !status.success() {
+                return Err(anyhow!("swarm run {} {flags:?} failed: {status}", file.display()));
+            }
+            let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json"))?)?;
+            ticks = m["ticks"].as_u64().unwrap_or(0);
+            sim = m["sim_time_s"].as_f64().unwrap_or(f64::NAN);
+            sizes[i] = std::fs::metadata(dir.join("run.mcap")).map(|m| m.len()).unwrap_or(0);
+            walls[i].push(wall);
+            cpus[i].push(cpu);
+            if *name == "full" {
+                let t0 = Instant::now();
+                let status = spawn(&sibling_exe("swarm")?, &["plot".to_string(), dir.display().to_string()], &[])?.wait()?;
+                if !status.success() {
+                    return Err(anyhow!("swarm plot {} failed: {status}", dir.display()));
+                }
+                plot.push(t0.elapsed().as_secs_f64());
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+    Ok(RecordCost {
+        scenario: s.name,
+        pairs,
+        ticks,
+        sim_time_s: sim,
+        variants: variants
+            .iter()
+            .enumerate()
+            .map(|(i, (n, _))| (n.to_string(), median(walls[i].clone()), median(cpus[i].clone()), sizes[i]))
+            .collect(),
+        plot_wall_s: median(plot),
     })
 }

@@ -39,10 +39,10 @@ struct Cli {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Sections to run, comma-separated: latency, scaling, thesis, profile (the cost of
-    /// `--profile`), memory (and, not by default: `bare`, the bare iceoryx2 lockstep loop
+    /// `--profile`), record (the cost of run.mcap), memory (and, not by default: `bare`, the bare iceoryx2 lockstep loop
     /// alone; `controllers`, the example user controller in Rust and in Python, which needs
     /// `bash scripts/python-env.sh` first).
-    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,profile,memory")]
+    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,profile,record,memory")]
     only: Vec<String>,
     /// Vehicle-process counts of the scaling section.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64,256")]
@@ -238,6 +238,16 @@ fn run(cli: &Cli) -> Result<()> {
             file.display()
         ));
         res.profile_cost.push(e2e::profile_cost(&file, &tmp, pairs)?);
+    }
+
+    if want("record") {
+        let pairs = if cli.quick { 3 } else { 11 };
+        let file = cli.configs.join("kinematic-5.toml");
+        step(&format!(
+            "cost of recording: {pairs} rounds of swarm run {} with --no-record, the default recording, --record",
+            file.display()
+        ));
+        res.record_cost.push(e2e::record_cost(&file, &tmp, pairs)?);
     }
 
     if want("memory") {

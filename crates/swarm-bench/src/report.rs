@@ -70,6 +70,7 @@ pub struct Results {
     pub e2e: Vec<RunFigures>,
     pub memory: Vec<MemFigures>,
     pub profile_cost: Vec<crate::e2e::ProfileCost>,
+    pub record_cost: Vec<crate::e2e::RecordCost>,
 }
 
 impl Results {
@@ -89,6 +90,7 @@ impl Results {
             thesis: Vec::new(),
             controllers: Vec::new(),
             profile_cost: Vec::new(),
+            record_cost: Vec::new(),
             e2e: Vec::new(),
             memory: Vec::new(),
         }
@@ -448,6 +450,42 @@ pub fn markdown(r: &Results) -> String {
             mm.vehicles,
             verdict(max <= 8.0)
         );
+    }
+    if !r.record_cost.is_empty() {
+        md += "#### Cost of recording run.mcap (lockstep, medians of runs in turn; `swarm plot` on the full recording)\n\n| scenario | ticks | rounds | recording | wall s | overhead | CPU s (all processes) | overhead | run.mcap | per sim second |\n|---|---|---|---|---|---|---|---|---|---|\n";
+        for c in &r.record_cost {
+            for (name, wall, cpu, bytes) in &c.variants {
+                let (ow, oc) = c.overhead(name);
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {:.3} | {} | {:.3} | {} | {:.0} KiB | {:.1} KiB |",
+                    c.scenario,
+                    c.ticks,
+                    c.pairs,
+                    match name.as_str() {
+                        "none" => "none (`--no-record`)",
+                        "view" => "view (default)",
+                        _ => "full (`--record`)",
+                    },
+                    wall,
+                    if name == "none" { "-".to_string() } else { format!("{:+.1} %", 100.0 * ow) },
+                    cpu,
+                    if name == "none" { "-".to_string() } else { format!("{:+.1} %", 100.0 * oc) },
+                    *bytes as f64 / 1024.0,
+                    c.bytes_per_sim_s(name) / 1024.0,
+                );
+            }
+            let _ = writeln!(md, "\n`swarm plot` (4 pictures, PNG and SVG): {:.2} s.\n", c.plot_wall_s);
+            let (ow, oc) = c.overhead("view");
+            let _ = writeln!(
+                tg,
+                "| the default recording costs ≤ 10 % of a lockstep run ({}) | wall {:+.1} % (CPU {:+.1} %) | {} |",
+                c.scenario,
+                100.0 * ow,
+                100.0 * oc,
+                verdict(ow <= 0.10)
+            );
+        }
     }
     if !r.profile_cost.is_empty() {
         md += "#### Cost of `--profile` (lockstep, medians of alternating runs)\n\n| scenario | ticks | pairs | wall plain / profiled s | overhead | CPU plain / profiled s | overhead |\n|---|---|---|---|---|---|---|\n";
