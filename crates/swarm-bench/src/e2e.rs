@@ -242,7 +242,7 @@ pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> 
     let variants: [(&str, &[&str]); 3] = [("none", &["--no-record"]), ("view", &[]), ("full", &["--record"])];
     let mut walls = vec![Vec::new(); 3];
     let mut cpus = vec![Vec::new(); 3];
-    let mut sizes = vec![0u64; 3];
+    let mut sizes = [0u64; 3];
     let (mut ticks, mut sim) = (0, 0.0);
     let mut plot = Vec::new();
     for k in 0..pairs {
@@ -274,7 +274,12 @@ pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> 
             cpus[i].push(cpu);
             if *name == "full" {
                 let t0 = Instant::now();
-                let status = spawn(&sibling_exe("swarm")?, &["plot".to_string(), dir.display().to_string()], &[])?.wait()?;
+                let status = spawn(
+                    &sibling_exe("swarm")?,
+                    &["plot".to_string(), dir.display().to_string()],
+                    &[],
+                )?
+                .wait()?;
                 if !status.success() {
                     return Err(anyhow!("swarm plot {} failed: {status}", dir.display()));
                 }
@@ -291,7 +296,14 @@ pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> 
         variants: variants
             .iter()
             .enumerate()
-            .map(|(i, (n, _))| (n.to_string(), median(walls[i].clone()), median(cpus[i].clone()), sizes[i]))
+            .map(|(i, (n, _))| {
+                (
+                    n.to_string(),
+                    median(walls[i].clone()),
+                    median(cpus[i].clone()),
+                    sizes[i],
+                )
+            })
             .collect(),
         plot_wall_s: median(plot),
     })

@@ -42,7 +42,11 @@ struct Cli {
     /// `--profile`), record (the cost of run.mcap), memory (and, not by default: `bare`, the bare iceoryx2 lockstep loop
     /// alone; `controllers`, the example user controller in Rust and in Python, which needs
     /// `bash scripts/python-env.sh` first).
-    #[arg(long, value_delimiter = ',', default_value = "latency,scaling,thesis,profile,record,memory")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "latency,scaling,thesis,profile,record,memory"
+    )]
     only: Vec<String>,
     /// Vehicle-process counts of the scaling section.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64,256")]

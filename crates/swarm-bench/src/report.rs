@@ -468,14 +468,26 @@ pub fn markdown(r: &Results) -> String {
                         _ => "full (`--record`)",
                     },
                     wall,
-                    if name == "none" { "-".to_string() } else { format!("{:+.1} %", 100.0 * ow) },
+                    if name == "none" {
+                        "-".to_string()
+                    } else {
+                        format!("{:+.1} %", 100.0 * ow)
+                    },
                     cpu,
-                    if name == "none" { "-".to_string() } else { format!("{:+.1} %", 100.0 * oc) },
+                    if name == "none" {
+                        "-".to_string()
+                    } else {
+                        format!("{:+.1} %", 100.0 * oc)
+                    },
                     *bytes as f64 / 1024.0,
                     c.bytes_per_sim_s(name) / 1024.0,
                 );
             }
-            let _ = writeln!(md, "\n`swarm plot` (4 pictures, PNG and SVG): {:.2} s.\n", c.plot_wall_s);
+            let _ = writeln!(
+                md,
+                "\n`swarm plot` (4 pictures, PNG and SVG): {:.2} s.\n",
+                c.plot_wall_s
+            );
             let (ow, oc) = c.overhead("view");
             let _ = writeln!(
                 tg,

@@ -11,6 +11,7 @@
 //! - [`replay::replay`] feeds one vehicle's recorded inputs to a controller in this
 //!   process and compares every answer with the recorded one bit for bit.
 
+pub mod live;
 pub mod read;
 pub mod replay;
 pub mod schema;
@@ -39,6 +40,10 @@ pub enum RecordError {
     Missing(String),
     #[error("the recording holds no inputs of {0}: replay needs a run recorded with `swarm run --record`")]
     NoInputs(String),
+    #[error("this swarm was built without the live view: build it with `cargo build --release --features live-view`")]
+    NoLiveView,
+    #[error("live view on {addr}: {message}")]
+    LiveView { addr: String, message: String },
     #[error("{vehicle}: the controller cannot be built: {message}")]
     Build { vehicle: String, message: String },
 }

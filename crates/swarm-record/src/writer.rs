@@ -6,6 +6,7 @@
 //! until [`Recorder::finish`] (or a drop, on a failure) writes its summary and renames
 //! it, so that a run that fails still leaves a readable recording of what it did.
 
+use crate::live::{ChannelInfo, LiveView};
 use crate::schema::{
     self, rgba, Arrow, Color, CopyRec, Cylinder, DeliveredRec, Entity, FormationRec, FrameTransform, FrameTransforms,
     InputRec, KeyValue, Label, Level, Line, Log, OutputRec, Pose, Quat, SceneUpdate, Solid, StateRec, Time, V3,
@@ -146,6 +147,19 @@ impl Recorder {
     /// Starts `dir/run.mcap` for scenario `s` run in `mode` (`in-process`, `lockstep`,
     /// `realtime`): the metadata record, `scenario.toml` attached, every channel.
     pub fn create(dir: &Path, s: &Scenario, mode: &str, detail: Detail) -> Result<Self, RecordError> {
+        Self::create_with_live_view(dir, s, mode, detail, None).map(|(r, _)| r)
+    }
+
+    /// [`Recorder::create`], and with `live_view` (an address `host:port`) also serves the
+    /// recording's channels to Foxglove as the run goes; returns the address it listens
+    /// on.
+    pub fn create_with_live_view(
+        dir: &Path,
+        s: &Scenario,
+        mode: &str,
+        detail: Detail,
+        live_view: Option<&str>,
+    ) -> Result<(Self, Option<String>), RecordError> {
         let path = dir.join(RECORDING_FILE);
         let part = dir.join(format!("{RECORDING_FILE}.part"));
         for p in [&path, &part] {
@@ -195,7 +209,12 @@ impl Recorder {
             data: std::borrow::Cow::Owned(toml_text.into_bytes()),
         })
         .map_err(mcap_err(&part))?;
-        let ch = add_channels(&mut w, s, detail).map_err(mcap_err(&part))?;
+        let (ch, infos) = add_channels(&mut w, s, detail).map_err(mcap_err(&part))?;
+        let live = match live_view {
+            Some(addr) => Some(LiveView::start(addr, &infos)?),
+            None => None,
+        };
+        let live_addr = live.as_ref().map(LiveView::addr);
         let (tx, rx) = sync_channel::<Batch>(256);
         let (spent_tx, spent) = std::sync::mpsc::channel::<Batch>();
         let thread_part = part.clone();
@@ -215,6 +234,12 @@ impl Recorder {
                         };
                         let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
                         w.write_to_known_channel(&h, data).map_err(&err)?;
+                        if let Some(l) = &live {
+                            l.log(r.channel, r.log_time, data);
+                        }
+                    }
+                    if let (Some(l), Some(last)) = (&live, batch.recs.last()) {
+                        l.time(last.log_time);
                     }
                     batch.bytes.clear();
                     batch.recs.clear();
@@ -234,27 +259,30 @@ impl Recorder {
             })?;
         let n = s.ugvs.len() + 1;
         let names: Vec<String> = (0..n as u16).map(|i| VehicleId::from_index(i).name()).collect();
-        Ok(Self {
-            tx: Some(tx),
-            spent,
-            thread: Some(thread),
-            ch,
-            seq: BTreeMap::new(),
-            batch: Batch::default(),
-            trail_ids: names.iter().map(|n| format!("{n}/trail")).collect(),
-            names,
-            rebuild: vec![false; n],
-            phases: vec![None; n],
-            events_seen: 0,
-            trails: vec![(Vec::new(), 0); n],
-            s: s.clone(),
-            rows: Vec::new(),
-            last_static_ns: None,
-            part,
-            path,
-            finished: false,
-            detail,
-        })
+        Ok((
+            Self {
+                tx: Some(tx),
+                spent,
+                thread: Some(thread),
+                ch,
+                seq: BTreeMap::new(),
+                batch: Batch::default(),
+                trail_ids: names.iter().map(|n| format!("{n}/trail")).collect(),
+                names,
+                rebuild: vec![false; n],
+                phases: vec![None; n],
+                events_seen: 0,
+                trails: vec![(Vec::new(), 0); n],
+                s: s.clone(),
+                rows: Vec::new(),
+                last_static_ns: None,
+                part,
+                path,
+                finished: false,
+                detail,
+            },
+            live_addr,
+        ))
     }
 
     fn push(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) {
@@ -676,22 +704,31 @@ fn toml_of(s: &Scenario) -> String {
     s.to_toml()
 }
 
-fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<Channels, mcap::McapError> {
+fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<(Channels, Vec<ChannelInfo>), mcap::McapError> {
     let full = detail == Detail::Full;
     let mut schemas = BTreeMap::new();
-    let mut schema = |w: &mut Mcap, name: &str| -> Result<u16, mcap::McapError> {
-        if let Some(id) = schemas.get(name) {
-            return Ok(*id);
-        }
-        let text = schema::json_schema(name).map(|v| v.to_string()).unwrap_or_default();
-        let id = w.add_schema(name, "jsonschema", text.as_bytes())?;
-        schemas.insert(name.to_string(), id);
-        Ok(id)
-    };
+    let mut infos = Vec::new();
     let none = BTreeMap::new();
     let mut channel = |w: &mut Mcap, topic: &str, schema_name: &str| -> Result<u16, mcap::McapError> {
-        let id = schema(w, schema_name)?;
-        w.add_channel(id, topic, "json", &none)
+        let text = schema::json_schema(schema_name)
+            .map(|v| v.to_string())
+            .unwrap_or_default();
+        let sid = match schemas.get(schema_name) {
+            Some(id) => *id,
+            None => {
+                let id = w.add_schema(schema_name, "jsonschema", text.as_bytes())?;
+                schemas.insert(schema_name.to_string(), id);
+                id
+            }
+        };
+        let id = w.add_channel(sid, topic, "json", &none)?;
+        infos.push(ChannelInfo {
+            id,
+            topic: topic.to_string(),
+            schema_name: schema_name.to_string(),
+            schema: text.into_bytes(),
+        });
+        Ok(id)
     };
     let scene = channel(w, "/scene", "foxglove.SceneUpdate")?;
     let tf = channel(w, "/tf", "foxglove.FrameTransforms")?;
@@ -715,15 +752,18 @@ fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<Channels, 
         }
         per_vehicle.push([state, input, output]);
     }
-    Ok(Channels {
-        scene,
-        tf,
-        log,
-        formation,
-        stats,
-        sent,
-        dropped,
-        delivered,
-        per_vehicle,
-    })
+    Ok((
+        Channels {
+            scene,
+            tf,
+            log,
+            formation,
+            stats,
+            sent,
+            dropped,
+            delivered,
+            per_vehicle,
+        },
+        infos,
+    ))
 }

@@ -87,6 +87,9 @@ pub struct WorldArgs {
     /// Write run.mcap into the run directory: `view` or `full` (swarm_record::Detail).
     #[arg(long, value_parser = detail)]
     pub record: Option<swarm_record::Detail>,
+    /// Serve the recording to Foxglove on this address (`swarm run --live-view`).
+    #[arg(long)]
+    pub live_view: Option<std::net::SocketAddr>,
 }
 
 impl WorldArgs {
@@ -111,6 +114,10 @@ impl WorldArgs {
         if let Some(d) = self.record {
             v.push("--record".into());
             v.push(d.name().into());
+        }
+        if let Some(a) = self.live_view {
+            v.push("--live-view".into());
+            v.push(a.to_string());
         }
         v
     }
@@ -381,7 +388,15 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     let mut dir = RunDir::open_existing(&args.run_dir).context("run directory")?;
     let mut recorder = match args.record {
         Some(d) => {
-            Some(swarm_record::Recorder::create(&args.run_dir, &s, args.mode.name(), d).context("starting run.mcap")?)
+            let addr = args.live_view.map(|a| a.to_string());
+            let (r, live) =
+                swarm_record::Recorder::create_with_live_view(&args.run_dir, &s, args.mode.name(), d, addr.as_deref())
+                    .context("starting run.mcap")?;
+            if let Some(a) = live {
+                // (stderr: stdout is the protocol pipe to the supervisor)
+                eprintln!("swarm: live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
+            }
+            Some(r)
         }
         None => None,
     };
@@ -558,6 +573,7 @@ mod tests {
             trace: false,
             live: true,
             record: Some(swarm_record::Detail::Full),
+            live_view: Some("127.0.0.1:8765".parse().unwrap()),
         };
         match parse(&a.to_args()).unwrap() {
             Cli::World(b) => assert_eq!(a, b),

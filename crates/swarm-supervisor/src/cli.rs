@@ -61,6 +61,11 @@ enum Command {
         /// Write no run.mcap (the recording for Foxglove, `swarm plot` and `swarm replay`).
         #[arg(long)]
         no_record: bool,
+        /// Serve the recording's channels to Foxglove over its WebSocket protocol while
+        /// the run goes (default address 127.0.0.1:8765; port 0: any free one). Needs a
+        /// swarm built with `--features live-view`; best with --mode realtime.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with_all = ["no_record", "in_process"])]
+        live_view: Option<std::net::SocketAddr>,
         /// Write no plots at the end (`swarm plot RUN_DIR` writes them later).
         #[arg(long)]
         no_plot: bool,
@@ -171,6 +176,7 @@ pub fn main() -> i32 {
             live,
             record,
             no_record,
+            live_view,
             no_plot,
         } => {
             let shutdown = shutdown_flag();
@@ -192,6 +198,7 @@ pub fn main() -> i32 {
                     (false, true) => Some(swarm_record::Detail::Full),
                     (false, false) => Some(swarm_record::Detail::View),
                 },
+                live_view,
             };
             let result = crate::run_with(&req, &instr, &shutdown);
             // a run that ended (well or not) is plotted from its recording

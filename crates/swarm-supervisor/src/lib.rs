@@ -110,6 +110,9 @@ pub struct Instrument {
     /// The world writes run.mcap with this detail (`swarm run`: the view unless
     /// --no-record, everything with --record; a sweep's runs: none).
     pub record: Option<swarm_record::Detail>,
+    /// The world serves its recording to Foxglove on this address as the run goes
+    /// (`swarm run --live-view`).
+    pub live_view: Option<std::net::SocketAddr>,
 }
 
 impl Instrument {
@@ -152,6 +155,16 @@ pub fn run_with(
         return Err(SwarmError::Invalid(anyhow::anyhow!(
             "--in-process runs in lockstep only (--mode realtime needs processes)"
         )));
+    }
+    if instr.live_view.is_some() {
+        if !cfg!(feature = "live-view") {
+            return Err(SwarmError::Invalid(swarm_record::RecordError::NoLiveView.into()));
+        }
+        if req.in_process || instr.record.is_none() {
+            return Err(SwarmError::Invalid(anyhow::anyhow!(
+                "--live-view serves the world process's recording: it goes with neither --in-process nor --no-record"
+            )));
+        }
     }
     let mut instr = *instr;
     // a profiled run also writes live status, so `swarm top` can follow it

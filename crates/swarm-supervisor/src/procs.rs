@@ -370,6 +370,7 @@ fn supervise(
         trace: instr.trace,
         live,
         record: instr.record,
+        live_view: instr.live_view,
     }
     .to_args();
     let mut world = spawn(exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
