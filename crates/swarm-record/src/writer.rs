@@ -1,8 +1,10 @@
 //! [`Recorder`]: an [`Observer`] of the stepper that writes `run.mcap` as the run goes.
 //!
-//! The world's thread turns each tick into JSON messages (a few µs a tick for five UGVs)
-//! and hands them in batches to a writer thread of its own, which compresses (zstd, in
-//! that thread: `compression_threads(0)`) and writes them; the file is `run.mcap.part`
+//! The world's thread only copies what a tick has to record (a few rows, the inputs and
+//! answers, the radio's copies) into jobs, handed over in batches to a writer thread of
+//! its own, which encodes them as JSON, compresses (zstd, in that thread:
+//! `compression_threads(0)`) and writes them: the world's loop, the critical path of a
+//! lockstep run, does no encoding and no compression. The file is `run.mcap.part`
 //! until [`Recorder::finish`] (or a drop, on a failure) writes its summary and renames
 //! it, so that a run that fails still leaves a readable recording of what it did.
 
@@ -24,7 +26,7 @@ use std::thread::JoinHandle;
 use swarm_model::radio::Phase;
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
-use swarm_seam::VehicleOutput;
+use swarm_seam::{VehicleInput, VehicleOutput};
 use swarm_world::faults::Action;
 use swarm_world::radio::CopyRecord;
 use swarm_world::stepper::Observer;
@@ -37,6 +39,12 @@ pub const RECORDING_FILE: &str = "run.mcap";
 /// trajectory.csv's rate), each sent once and kept: the scene's size per tick stays the
 /// same however long the run.
 const TRAIL_SEGMENT: usize = 10;
+
+/// The world's thread hands its jobs to the writer thread once there are this many, or
+/// after [`FLUSH_TICKS`] ticks (one wake-up of the writer per batch, not per tick; a live
+/// view lags by at most that much).
+const FLUSH_JOBS: usize = 512;
+const FLUSH_TICKS: u32 = 25;
 
 /// The static scene (T, the circle, the obstacles) is sent again this often, so that a
 /// viewer that seeks sees it (ns of sim time).
@@ -88,6 +96,52 @@ impl Detail {
     }
 }
 
+/// What the world's thread hands to the writer thread.
+enum Job {
+    Sample(Box<Snapshot>),
+    Log {
+        t_s: f64,
+        level: Level,
+        name: String,
+        message: String,
+    },
+    Input {
+        i: usize,
+        rebuilt: bool,
+        input: VehicleInput,
+    },
+    Output {
+        i: usize,
+        tick: u64,
+        t_s: f64,
+        out: VehicleOutput,
+    },
+    Radio(Vec<CopyRecord>),
+}
+
+/// The world at a sampling tick, as the scene, frames, states, formation and radio
+/// channels record it.
+struct Snapshot {
+    t_s: f64,
+    rows: Vec<TrajectoryRow>,
+    uav_att: [f64; 3],
+    formation: FormationRec,
+    links: BTreeMap<String, swarm_world::radio::LinkStats>,
+}
+
+/// The writer thread's encoder: jobs in, JSON messages (into its batch) out.
+struct Encoder {
+    ch: Channels,
+    seq: BTreeMap<u16, u32>,
+    batch: Batch,
+    names: Vec<String>,
+    /// Per vehicle: the points of its current trail segment, and how many segments sent.
+    trails: Vec<(Vec<V3>, usize)>,
+    trail_ids: Vec<String>,
+    s: Scenario,
+    last_static_ns: Option<u64>,
+}
+
 /// The channels of a recording; `per_vehicle[i]` = (state, input, output) of vehicle `i`
 /// (input and output 0 = not recorded, as `sent`, `dropped` and `delivered`).
 struct Channels {
@@ -106,26 +160,21 @@ type Mcap = mcap::Writer<BufWriter<File>>;
 
 /// Writes `run.mcap` from the stepper's calls (see the module doc).
 pub struct Recorder {
-    tx: Option<SyncSender<Batch>>,
-    spent: Receiver<Batch>,
+    tx: Option<SyncSender<Vec<Job>>>,
+    spent: Receiver<Vec<Job>>,
     thread: Option<JoinHandle<Result<(), RecordError>>>,
-    ch: Channels,
-    seq: BTreeMap<u16, u32>,
-    batch: Batch,
+    jobs: Vec<Job>,
     names: Vec<String>,
     rebuild: Vec<bool>,
     phases: Vec<Option<Phase>>,
     events_seen: usize,
-    /// Per vehicle: the points of its current trail segment, and how many segments sent.
-    trails: Vec<(Vec<V3>, usize)>,
-    trail_ids: Vec<String>,
-    s: Scenario,
     rows: Vec<TrajectoryRow>,
-    last_static_ns: Option<u64>,
     part: PathBuf,
     path: PathBuf,
     finished: bool,
     detail: Detail,
+    /// Ticks since the jobs were last handed over.
+    ticks_held: u32,
 }
 
 fn ns(t_s: f64) -> u64 {
@@ -215,16 +264,35 @@ impl Recorder {
             None => None,
         };
         let live_addr = live.as_ref().map(LiveView::addr);
-        let (tx, rx) = sync_channel::<Batch>(256);
-        let (spent_tx, spent) = std::sync::mpsc::channel::<Batch>();
+        let n = s.ugvs.len() + 1;
+        let names: Vec<String> = (0..n as u16).map(|i| VehicleId::from_index(i).name()).collect();
+        let mut enc = Encoder {
+            ch,
+            seq: BTreeMap::new(),
+            batch: Batch::default(),
+            trail_ids: names.iter().map(|n| format!("{n}/trail")).collect(),
+            names: names.clone(),
+            trails: vec![(Vec::new(), 0); n],
+            s: s.clone(),
+            last_static_ns: None,
+        };
+        let (tx, rx) = sync_channel::<Vec<Job>>(64);
+        let (spent_tx, spent) = std::sync::mpsc::channel::<Vec<Job>>();
         let thread_part = part.clone();
         let thread_path = path.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || -> Result<(), RecordError> {
+                idle_priority();
                 let err = mcap_err(&thread_part);
-                let spent_tx: Sender<Batch> = spent_tx;
-                for mut batch in rx {
+                let spent_tx: Sender<Vec<Job>> = spent_tx;
+                for mut jobs in rx {
+                    for job in jobs.drain(..) {
+                        enc.encode(job);
+                    }
+                    // (the recorder may be gone: then the vector is simply freed here)
+                    let _ = spent_tx.send(jobs);
+                    let batch = &mut enc.batch;
                     for r in &batch.recs {
                         let h = MessageHeader {
                             channel_id: r.channel,
@@ -243,8 +311,6 @@ impl Recorder {
                     }
                     batch.bytes.clear();
                     batch.recs.clear();
-                    // (the recorder may be gone: then the buffer is simply freed here)
-                    let _ = spent_tx.send(batch);
                 }
                 w.finish().map_err(&err)?;
                 drop(w);
@@ -257,46 +323,36 @@ impl Recorder {
                 path: part.clone(),
                 source: e,
             })?;
-        let n = s.ugvs.len() + 1;
-        let names: Vec<String> = (0..n as u16).map(|i| VehicleId::from_index(i).name()).collect();
         Ok((
             Self {
                 tx: Some(tx),
                 spent,
                 thread: Some(thread),
-                ch,
-                seq: BTreeMap::new(),
-                batch: Batch::default(),
-                trail_ids: names.iter().map(|n| format!("{n}/trail")).collect(),
+                jobs: Vec::new(),
                 names,
                 rebuild: vec![false; n],
                 phases: vec![None; n],
                 events_seen: 0,
-                trails: vec![(Vec::new(), 0); n],
-                s: s.clone(),
                 rows: Vec::new(),
-                last_static_ns: None,
                 part,
                 path,
                 finished: false,
                 detail,
+                ticks_held: 0,
             },
             live_addr,
         ))
     }
 
-    fn push(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) {
-        push(&mut self.batch, &mut self.seq, channel, t_s, v);
-    }
-
     fn send_batch(&mut self) {
-        if self.batch.recs.is_empty() {
+        self.ticks_held = 0;
+        if self.jobs.is_empty() {
             return;
         }
         let next = self.spent.try_recv().unwrap_or_default();
-        let batch = std::mem::replace(&mut self.batch, next);
+        let jobs = std::mem::replace(&mut self.jobs, next);
         if let Some(tx) = &self.tx {
-            if tx.send(batch).is_err() {
+            if tx.send(jobs).is_err() {
                 // the writer thread stopped on an error: finish() reports it
                 self.tx = None;
             }
@@ -326,31 +382,154 @@ impl Recorder {
     }
 
     fn log(&mut self, t_s: f64, level: Level, name: &str, message: &str) {
-        let v = Log {
-            timestamp: Time::from_ns(ns(t_s)),
-            level: level as u8,
-            message,
-            name,
-            file: "",
-            line: 0,
-        };
-        self.push(self.ch.log, t_s, &v);
+        self.jobs.push(Job::Log {
+            t_s,
+            level,
+            name: name.to_string(),
+            message: message.to_string(),
+        });
     }
 
     fn sample(&mut self, world: &World) {
+        let mut rows = Vec::with_capacity(world.n_vehicles());
+        world.rows_now(&mut rows);
+        let (uav, _) = world.uav();
+        let f = world.formation();
         let t = world.t_s();
-        let t_ns = ns(t);
+        self.jobs.push(Job::Sample(Box::new(Snapshot {
+            t_s: t,
+            rows,
+            uav_att: [uav.att.x, uav.att.y, uav.att.z],
+            formation: FormationRec {
+                t_s: t,
+                radius_error_max_m: f.radius_error_max_m,
+                spacing_error_max_deg: f.spacing_error_max_deg,
+                heading_error_max_deg: f.heading_error_max_deg,
+                uav_hover_error_m: f.uav_hover_error_m,
+                uav_speed_mps: f.uav_speed_mps,
+                all_parked: f.all_parked,
+                ok: f.ok,
+            },
+            links: world.link_stats(),
+        })));
+    }
+
+    fn events(&mut self, world: &World) {
+        let events = world.events();
+        if events.len() > self.events_seen {
+            let new: Vec<_> = events[self.events_seen..].to_vec();
+            self.events_seen = events.len();
+            for e in new {
+                let level = if e.event.starts_with("rejected") || e.event.contains("fail") {
+                    Level::Error
+                } else {
+                    Level::Warning
+                };
+                self.log(e.t_s, level, &e.vehicle, &e.event);
+            }
+        }
+    }
+
+    fn phase_changes(&mut self, world: &World) {
         let mut rows = std::mem::take(&mut self.rows);
         rows.clear();
         world.rows_now(&mut rows);
-        let (uav, _) = world.uav();
+        let t = world.t_s();
+        for r in &rows {
+            let i = r.id.index() as usize;
+            if r.phase.is_some() && self.phases.get(i).copied().flatten() != r.phase {
+                let was = self.phases[i];
+                self.phases[i] = r.phase;
+                if let (Some(was), Some(now)) = (was, r.phase) {
+                    let name = self.names[i].clone();
+                    self.log(t, Level::Info, &name, &format!("phase {} → {}", was.name(), now.name()));
+                }
+            }
+        }
+        self.rows = rows;
+    }
+}
+
+impl Encoder {
+    fn push(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) {
+        push(&mut self.batch, &mut self.seq, channel, t_s, v);
+    }
+
+    fn encode(&mut self, job: Job) {
+        match job {
+            Job::Sample(snap) => self.sample(&snap),
+            Job::Log {
+                t_s,
+                level,
+                name,
+                message,
+            } => {
+                let v = Log {
+                    timestamp: Time::from_ns(ns(t_s)),
+                    level: level as u8,
+                    message: &message,
+                    name: &name,
+                    file: "",
+                    line: 0,
+                };
+                self.push(self.ch.log, t_s, &v);
+            }
+            Job::Input { i, rebuilt, input } => {
+                let t = input.t_s;
+                for d in &input.inbox {
+                    let rec = DeliveredRec {
+                        t_s: t,
+                        sender: Cow::Borrowed(self.names.get(d.sender as usize).map_or("?", String::as_str)),
+                        recipient: Cow::Borrowed(self.names.get(i).map_or("?", String::as_str)),
+                        kind: Cow::Borrowed(schema::payload_kind(&d.payload)),
+                        sent_s: d.sent_s,
+                        delivered_s: d.delivered_s,
+                    };
+                    push(&mut self.batch, &mut self.seq, self.ch.delivered, t, &rec);
+                }
+                if let Some(c) = self.ch.per_vehicle.get(i).map(|c| c[1]) {
+                    self.push(c, t, &InputRec::new(&input, rebuilt));
+                }
+            }
+            Job::Output { i, tick, t_s, out } => {
+                if let Some(c) = self.ch.per_vehicle.get(i).map(|c| c[2]) {
+                    self.push(c, t_s, &OutputRec::new(tick, t_s, &out));
+                }
+            }
+            Job::Radio(copies) => {
+                for c in &copies {
+                    let name = |v: u16| Cow::Borrowed(self.names.get(v as usize).map_or("?", String::as_str));
+                    let rec = CopyRec {
+                        t_s: c.sent_s,
+                        link: Cow::Borrowed(c.class.name()),
+                        sender: name(c.sender),
+                        recipient: name(c.recipient),
+                        kind: Cow::Borrowed(schema::payload_kind(&c.payload)),
+                        dropped: c.dropped.map(Cow::Borrowed),
+                        delivered_s: (c.dropped.is_none()).then_some(c.delivered_s),
+                        copies: c.copies,
+                    };
+                    push(&mut self.batch, &mut self.seq, self.ch.sent, c.sent_s, &rec);
+                    if c.dropped.is_some() {
+                        push(&mut self.batch, &mut self.seq, self.ch.dropped, c.sent_s, &rec);
+                    }
+                }
+            }
+        }
+    }
+
+    fn sample(&mut self, snap: &Snapshot) {
+        let t = snap.t_s;
+        let t_ns = ns(t);
+        let rows = &snap.rows;
+        let uav_att = snap.uav_att;
         let ugv_d = 2.0 * self.s.ugv.body.radius_m;
         let uav_d = 2.0 * self.s.uav.body.arm_m;
         let mut poses = Vec::with_capacity(rows.len());
-        for r in &rows {
+        for r in rows.iter() {
             let i = r.id.index() as usize;
             let (roll, pitch, yaw) = if r.id == VehicleId::Uav {
-                (uav.att.x, uav.att.y, uav.att.z)
+                (uav_att[0], uav_att[1], uav_att[2])
             } else {
                 (0.0, 0.0, r.heading_rad)
             };
@@ -397,7 +576,7 @@ impl Recorder {
                 rotation: q,
             })
             .collect();
-        for (&(i, p, q, yaw), r) in poses.iter().zip(&rows) {
+        for (&(i, p, q, yaw), r) in poses.iter().zip(rows.iter()) {
             let mut e = Entity::new(t_ns, &self.names[i]);
             let color = if i == 0 {
                 rgba(0.85, 0.2, 0.15, 1.0)
@@ -527,59 +706,12 @@ impl Recorder {
         );
         drop(entities);
         drop(transforms);
-        let f = world.formation();
-        let fr = FormationRec {
-            t_s: t,
-            radius_error_max_m: f.radius_error_max_m,
-            spacing_error_max_deg: f.spacing_error_max_deg,
-            heading_error_max_deg: f.heading_error_max_deg,
-            uav_hover_error_m: f.uav_hover_error_m,
-            uav_speed_mps: f.uav_speed_mps,
-            all_parked: f.all_parked,
-            ok: f.ok,
-        };
-        self.push(self.ch.formation, t, &fr);
+        self.push(self.ch.formation, t, &snap.formation);
         let stats = schema::RadioStatsRec {
             t_s: t,
-            links: world.link_stats(),
+            links: snap.links.clone(),
         };
         self.push(self.ch.stats, t, &stats);
-        self.rows = rows;
-    }
-
-    fn events(&mut self, world: &World) {
-        let events = world.events();
-        if events.len() > self.events_seen {
-            let new: Vec<_> = events[self.events_seen..].to_vec();
-            self.events_seen = events.len();
-            for e in new {
-                let level = if e.event.starts_with("rejected") || e.event.contains("fail") {
-                    Level::Error
-                } else {
-                    Level::Warning
-                };
-                self.log(e.t_s, level, &e.vehicle, &e.event);
-            }
-        }
-    }
-
-    fn phase_changes(&mut self, world: &World) {
-        let mut rows = std::mem::take(&mut self.rows);
-        rows.clear();
-        world.rows_now(&mut rows);
-        let t = world.t_s();
-        for r in &rows {
-            let i = r.id.index() as usize;
-            if r.phase.is_some() && self.phases.get(i).copied().flatten() != r.phase {
-                let was = self.phases[i];
-                self.phases[i] = r.phase;
-                if let (Some(was), Some(now)) = (was, r.phase) {
-                    let name = self.names[i].clone();
-                    self.log(t, Level::Info, &name, &format!("phase {} → {}", was.name(), now.name()));
-                }
-            }
-        }
-        self.rows = rows;
     }
 }
 
@@ -616,46 +748,23 @@ impl Observer for Recorder {
         let t = tick.t_s();
         for i in 0..tick.n_vehicles() {
             let id = VehicleId::from_index(i as u16);
-            let Some(chans) = self.ch.per_vehicle.get(i).copied() else {
-                continue;
-            };
             if let Some(input) = tick.input(id) {
-                let rebuilt = std::mem::take(&mut self.rebuild[i]);
-                for d in &input.inbox {
-                    let rec = DeliveredRec {
-                        t_s: t,
-                        sender: Cow::Borrowed(self.names.get(d.sender as usize).map_or("?", String::as_str)),
-                        recipient: Cow::Borrowed(&self.names[i]),
-                        kind: Cow::Borrowed(schema::payload_kind(&d.payload)),
-                        sent_s: d.sent_s,
-                        delivered_s: d.delivered_s,
-                    };
-                    push(&mut self.batch, &mut self.seq, self.ch.delivered, t, &rec);
-                }
-                self.push(chans[1], t, &InputRec::new(&input, rebuilt));
+                let rebuilt = self.rebuild.get_mut(i).map(std::mem::take).unwrap_or(false);
+                self.jobs.push(Job::Input { i, rebuilt, input });
             }
             if let Some(Some(a)) = answers.get(i) {
-                self.push(chans[2], t, &OutputRec::new(tick.tick(), t, a));
+                self.jobs.push(Job::Output {
+                    i,
+                    tick: tick.tick(),
+                    t_s: t,
+                    out: a.clone(),
+                });
             }
         }
     }
     fn radio(&mut self, copies: &[CopyRecord]) {
-        let name = |v: u16| Cow::Borrowed(self.names.get(v as usize).map_or("?", String::as_str));
-        for c in copies {
-            let rec = CopyRec {
-                t_s: c.sent_s,
-                link: Cow::Borrowed(c.class.name()),
-                sender: name(c.sender),
-                recipient: name(c.recipient),
-                kind: Cow::Borrowed(schema::payload_kind(&c.payload)),
-                dropped: c.dropped.map(Cow::Borrowed),
-                delivered_s: (c.dropped.is_none()).then_some(c.delivered_s),
-                copies: c.copies,
-            };
-            push(&mut self.batch, &mut self.seq, self.ch.sent, c.sent_s, &rec);
-            if c.dropped.is_some() {
-                push(&mut self.batch, &mut self.seq, self.ch.dropped, c.sent_s, &rec);
-            }
+        if !copies.is_empty() {
+            self.jobs.push(Job::Radio(copies.to_vec()));
         }
     }
     fn tick(&mut self, world: &World) {
@@ -664,7 +773,26 @@ impl Observer for Recorder {
         if world.is_sampling_tick() {
             self.sample(world);
         }
-        self.send_batch();
+        self.ticks_held += 1;
+        if self.jobs.len() >= FLUSH_JOBS || self.ticks_held >= FLUSH_TICKS {
+            self.send_batch();
+        }
+    }
+}
+
+/// Puts the calling thread (the writer) under SCHED_IDLE: it runs on what the run's
+/// processes leave of the cores, never in their way (a lockstep tick is a chain of
+/// wake-ups; a writer that takes a core from a vehicle about to answer delays the whole
+/// tick). Under a full load it runs slowly and the world waits on its queue: the
+/// recording is never dropped. Best effort: where the policy cannot be set, it stays
+/// as it is.
+fn idle_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid policy and
+        // a parameter struct that lives across the call; it changes no memory of ours.
+        let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
     }
 }
 
