@@ -167,6 +167,8 @@ fn smoke_sweep_writes_its_results_reproducibly_and_resumes() {
         "{summary}"
     );
     let svg = read(&a.join("plot.svg"));
+    let png = std::fs::read(a.join("plot.png")).expect("plot.png");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "plot.png is no PNG");
     check_svg(&svg);
     assert!(svg.contains("success rate") && svg.contains("median time to formation"));
 
@@ -411,7 +413,7 @@ fn sharded_sweeps_merge_into_the_unsharded_results_byte_for_byte() {
     );
     let full = dir.join("full");
     sweep_ok(&[&f, "--out", full.to_str().unwrap(), "-q"]);
-    let files = ["results.csv", "summary.md", "plot.svg"];
+    let files = ["results.csv", "summary.md", "plot.svg", "plot.png"];
     for n in [1usize, 2, 4, 7] {
         let shards: Vec<PathBuf> = (0..n).map(|i| dir.join(format!("n{n}/shard-{i}"))).collect();
         for (i, d) in shards.iter().enumerate() {
@@ -430,7 +432,8 @@ fn sharded_sweeps_merge_into_the_unsharded_results_byte_for_byte() {
         let a: Vec<&str> = args.iter().map(String::as_str).collect();
         sweep_ok(&a);
         for file in files {
-            assert_eq!(read(&full.join(file)), read(&merged.join(file)), "n = {n}: {file}");
+            let bytes = |d: &Path| std::fs::read(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert!(bytes(&full) == bytes(&merged), "n = {n}: {file} differs");
         }
     }
     // a retried shard runs nothing again

@@ -37,7 +37,9 @@ pub enum PlotError {
     NoData(String),
 }
 
-fn register_font() -> Result<(), PlotError> {
+/// Registers the built-in font (DejaVu Sans) as plotters' `sans-serif`, once per process:
+/// a bitmap backend needs it before it draws any text.
+pub fn register_font() -> Result<(), PlotError> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     ONCE.get_or_init(|| {
         plotters::style::register_font(SANS, FontStyle::Normal, FONT).map_err(|_| "DejaVu Sans".to_string())?;

@@ -508,7 +508,7 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     })
 }
 
-/// Writes `results.csv`, `summary.md` and `plot.svg` of a whole grid's results (grid
+/// Writes `results.csv`, `summary.md`, `plot.svg` and `plot.png` of a whole grid's results (grid
 /// order) into `out`; returns the summary.
 fn write_results(plan: &Plan, done: &[RunResult], out: &Path) -> Result<String, SweepError> {
     let csv_path = out.join("results.csv");
@@ -519,7 +519,7 @@ fn write_results(plan: &Plan, done: &[RunResult], out: &Path) -> Result<String, 
     let md = summary_md(plan, &stats);
     swarm_world::output::write_atomic(&md_path, md.as_bytes()).map_err(io_err(&md_path))?;
     let svg_path = out.join("plot.svg");
-    plot(&svg_path, plan, &stats).map_err(|message| SweepError::Plot {
+    plot(&svg_path, &out.join("plot.png"), plan, &stats).map_err(|message| SweepError::Plot {
         path: svg_path.clone(),
         message,
     })?;

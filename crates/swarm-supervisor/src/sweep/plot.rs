@@ -1,4 +1,5 @@
-//! A sweep's `plot.svg`: success rate and time to formation per cell.
+//! A sweep's `plot.svg` and `plot.png`: success rate and time to formation per cell (the
+//! PNG with the font swarm-plot builds in).
 
 use super::*;
 
@@ -21,7 +22,19 @@ pub(super) struct Series {
     ys: Vec<Option<f64>>,
 }
 
-pub(super) fn plot(path: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
+/// Draws the sweep's picture into `svg` and `png`.
+pub(super) fn plot(svg: &Path, png: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
+    // (both backends measure text with the registered font)
+    swarm_plot::register_font().map_err(|e| e.to_string())?;
+    draw(SVGBackend::new(svg, (1200, 480)).into_drawing_area(), plan, stats)?;
+    draw(BitMapBackend::new(png, (1200, 480)).into_drawing_area(), plan, stats)
+}
+
+fn err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String {
+    e.to_string()
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
     let params = &plan.file.parameters;
     // x: the first parameter's values (numbers where they all are, positions otherwise).
     let (xs, x_names, x_desc): (Vec<f64>, Vec<String>, String) = match params.first() {
@@ -62,8 +75,7 @@ pub(super) fn plot(path: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), 
     };
     let success = series(&|c| c.success_rate().map(|r| r * 100.0));
     let ttf = series(&|c| c.median_ttf_s);
-    let root = SVGBackend::new(path, (1200, 480)).into_drawing_area();
-    let e = |e: DrawingAreaErrorKind<std::io::Error>| e.to_string();
+    let e = err::<DB::ErrorType>;
     root.fill(&WHITE).map_err(e)?;
     let root = root
         .titled(&format!("sweep {}", plan.file.name), ("sans-serif", 20))
@@ -98,8 +110,8 @@ pub(super) fn plot(path: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), 
 }
 
 #[allow(clippy::too_many_arguments)]
-pub(super) fn panel(
-    area: &DrawingArea<SVGBackend<'_>, Shift>,
+pub(super) fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
     caption: &str,
     y_desc: &str,
     y: (f64, f64),
@@ -108,7 +120,7 @@ pub(super) fn panel(
     x_desc: &str,
     lines: &[Series],
 ) -> Result<(), String> {
-    let e = |e: DrawingAreaErrorKind<std::io::Error>| e.to_string();
+    let e = err::<DB::ErrorType>;
     let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let pad = if hi > lo { (hi - lo) * 0.06 } else { 0.5 };
