@@ -171,9 +171,16 @@ fn swarm_top_shows_a_live_realtime_run_and_the_profile_is_written_on_interrupt()
     let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime", "--profile"], &dir);
     let live = wait_for(Duration::from_secs(15), || {
         let n = files_starting(&dir, "live-");
-        ["live-world.json", "live-uav-0.json", "live-ugv-1.json"]
-            .iter()
-            .all(|f| n.iter().any(|x| x == f))
+        // every process whose row the table must show (ugv-0 was missing here once: the
+        // test waited for the others only)
+        [
+            "live-world.json",
+            "live-uav-0.json",
+            "live-ugv-0.json",
+            "live-ugv-1.json",
+        ]
+        .iter()
+        .all(|f| n.iter().any(|x| x == f))
     });
     let top = swarm()
         .args(["top", "--once", dir.to_str().unwrap()])

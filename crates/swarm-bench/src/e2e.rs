@@ -156,6 +156,30 @@ fn median(v: Vec<f64>) -> f64 {
     swarm_profile::median(v).unwrap_or(f64::NAN)
 }
 
+/// One `swarm run file --out dir -q` with `flags`: its wall time, the CPU of all its
+/// processes, its metrics.json.
+fn timed_run(file: &Path, dir: &Path, flags: &[&str]) -> Result<(f64, f64, serde_json::Value)> {
+    let _ = std::fs::remove_dir_all(dir);
+    let mut args = vec![
+        "run".to_string(),
+        file.display().to_string(),
+        "--out".into(),
+        dir.display().to_string(),
+        "-q".into(),
+    ];
+    args.extend(flags.iter().map(|f| f.to_string()));
+    let c0 = children_cpu_s();
+    let t0 = Instant::now();
+    let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = children_cpu_s() - c0;
+    if !status.success() {
+        return Err(anyhow!("swarm run {} {flags:?} failed: {status}", file.display()));
+    }
+    let m = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json"))?)?;
+    Ok((wall, cpu, m))
+}
+
 pub fn profile_cost(file: &Path, out: &Path, pairs: usize) -> Result<ProfileCost> {
     let s = swarm_scenario::load(file)?;
     let (mut wp, mut wq, mut cp, mut cq) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -163,26 +187,12 @@ pub fn profile_cost(file: &Path, out: &Path, pairs: usize) -> Result<ProfileCost
     for k in 0..pairs {
         for profiled in [false, true] {
             let dir = out.join(format!("profile-cost-{k}-{profiled}"));
-            let _ = std::fs::remove_dir_all(&dir);
-            let mut args = vec![
-                "run".to_string(),
-                file.display().to_string(),
-                "--out".into(),
-                dir.display().to_string(),
-                "-q".into(),
-            ];
-            if profiled {
-                args.push("--profile".into());
-            }
-            let c0 = children_cpu_s();
-            let t0 = Instant::now();
-            let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
-            let wall = t0.elapsed().as_secs_f64();
-            let cpu = children_cpu_s() - c0;
-            if !status.success() {
-                return Err(anyhow!("swarm run {} failed: {status}", file.display()));
-            }
-            let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json"))?)?;
+            let flags: &[&str] = if profiled {
+                &["--no-plot", "--profile"]
+            } else {
+                &["--no-plot"]
+            };
+            let (wall, cpu, m) = timed_run(file, &dir, flags)?;
             ticks = m["ticks"].as_u64().unwrap_or(0);
             let _ = std::fs::remove_dir_all(&dir);
             if profiled {
@@ -248,25 +258,9 @@ pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> 
     for k in 0..pairs {
         for (i, (name, flags)) in variants.iter().enumerate() {
             let dir = out.join(format!("record-cost-{k}-{name}"));
-            let _ = std::fs::remove_dir_all(&dir);
-            let mut args = vec![
-                "run".to_string(),
-                file.display().to_string(),
-                "--out".into(),
-                dir.display().to_string(),
-                "-q".into(),
-                "--no-plot".into(),
-            ];
-            args.extend(flags.iter().map(|f| f.to_string()));
-            let c0 = children_cpu_s();
-            let t0 = Instant::now();
-            let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
-            let wall = t0.elapsed().as_secs_f64();
-            let cpu = children_cpu_s() - c0;
-            if !status.success() {
-                return Err(anyhow!("swarm run {} {flags:?} failed: {status}", file.display()));
-            }
-            let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json"))?)?;
+            let mut with: Vec<&str> = vec!["--no-plot"];
+            with.extend(flags.iter());
+            let (wall, cpu, m) = timed_run(file, &dir, &with)?;
             ticks = m["ticks"].as_u64().unwrap_or(0);
             sim = m["sim_time_s"].as_f64().unwrap_or(f64::NAN);
             sizes[i] = std::fs::metadata(dir.join("run.mcap")).map(|m| m.len()).unwrap_or(0);
