@@ -203,9 +203,9 @@ pub fn main() -> i32 {
             let result = crate::run_with(&req, &instr, &shutdown);
             // a run that ended (well or not) is plotted from its recording
             let dir = match &result {
-                Ok((_, dir, _)) => Some(dir.clone()),
-                Err(SwarmError::Runtime(_)) | Err(SwarmError::Interrupted(_)) => None,
-                Err(SwarmError::Invalid(_)) => None,
+                Ok((_, dir, _)) | Err(SwarmError::Interrupted(dir)) => Some(dir.clone()),
+                // (a failed run says why; `swarm plot` draws what its recording holds)
+                Err(SwarmError::Runtime(_)) | Err(SwarmError::Invalid(_)) => None,
             };
             if let (Some(dir), false, false) = (&dir, no_record, no_plot) {
                 match swarm_plot::plot_run(dir) {
