@@ -375,6 +375,13 @@ fn every_vehicle_of_a_recorded_run_replays_bit_for_bit_and_a_changed_gain_diverg
     let (code, text) = replay(&view, "ugv-1", None);
     assert_eq!(code, Some(2), "{text}");
     assert!(text.contains("--record"), "{text}");
+    // a realtime recording is refused: its answers are not one per input
+    let mut m = metrics(&dir);
+    m["mode"] = "realtime".into();
+    std::fs::write(dir.join("metrics.json"), m.to_string()).unwrap();
+    let (code, text) = replay(&dir, "ugv-1", None);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("realtime"), "{text}");
     for d in [dir, view] {
         let _ = std::fs::remove_dir_all(d);
     }

@@ -339,6 +339,18 @@ pub fn replay_vehicle(
             c.command
         )));
     }
+    // In realtime a vehicle steps on its own clock, on whatever input it last got: its
+    // answers are not one per recorded input, and a replay could only diverge.
+    if let Ok(text) = std::fs::read_to_string(dir.join("metrics.json")) {
+        if let Ok(m) = serde_json::from_str::<serde_json::Value>(&text) {
+            if m["mode"] == "realtime" {
+                return Err(invalid(anyhow::anyhow!(
+                    "{} is a realtime run: replay needs a lockstep (or in-process) recording, where every answer is to one recorded input",
+                    dir.display()
+                )));
+            }
+        }
+    }
     let path = dir.join(swarm_record::RECORDING_FILE);
     let rec = swarm_record::Recording::open(&path)
         .context("reading the recording (was the run made with --no-record?)")
