@@ -401,6 +401,23 @@ fn every_vehicle_of_a_crash_and_restart_run_replays_bit_for_bit() {
         "no restart in {:?}",
         m["events"]
     );
+    // the supervisor's account of the processes is in the log: started, the crash's
+    // SIGKILL, the restart
+    let rec = swarm_record::Recording::open(&dir.join("run.mcap")).unwrap();
+    let log: Vec<serde_json::Value> = rec.decode("/log").unwrap().into_iter().map(|(_, v)| v).collect();
+    let said = |name: &str, what: &str| {
+        log.iter().any(|l| {
+            l["name"] == name
+                && l["message"]
+                    .as_str()
+                    .is_some_and(|m| m.starts_with("supervisor: ") && m.contains(what))
+        })
+    };
+    for v in ["uav-0", "ugv-0", "ugv-4"] {
+        assert!(said(v, "as pid"), "no start of {v} in {log:?}");
+    }
+    assert!(said("ugv-0", "SIGKILL sent to pid"), "{log:?}");
+    assert!(said("ugv-0", "restarted as pid"), "{log:?}");
     for v in ["uav-0", "ugv-0", "ugv-1", "ugv-2", "ugv-3", "ugv-4"] {
         let (code, text) = replay(&dir, v, None);
         assert_eq!(code, Some(0), "{v}: {text}");

@@ -175,6 +175,8 @@ pub struct Recorder {
     detail: Detail,
     /// Ticks since the jobs were last handed over.
     ticks_held: u32,
+    /// What the supervisor did to the processes (`swarm_supervisor::child::note_line`).
+    notes: Option<Receiver<(VehicleId, String)>>,
 }
 
 fn ns(t_s: f64) -> u64 {
@@ -339,9 +341,25 @@ impl Recorder {
                 finished: false,
                 detail,
                 ticks_held: 0,
+                notes: None,
             },
             live_addr,
         ))
+    }
+
+    /// Logs what arrives on `notes` (the supervisor's account of the processes: started,
+    /// signalled, restarted, exited) at the sim time it is taken, as `foxglove.Log` lines
+    /// named after the vehicle and starting `supervisor:`.
+    pub fn set_notes(&mut self, notes: Receiver<(VehicleId, String)>) {
+        self.notes = Some(notes);
+    }
+
+    fn take_notes(&mut self, t_s: f64) {
+        let Some(rx) = &self.notes else { return };
+        let got: Vec<_> = rx.try_iter().collect();
+        for (id, text) in got {
+            self.log(t_s, Level::Info, &id.name(), &format!("supervisor: {text}"));
+        }
     }
 
     fn send_batch(&mut self) {
@@ -768,6 +786,7 @@ impl Observer for Recorder {
         }
     }
     fn tick(&mut self, world: &World) {
+        self.take_notes(world.t_s());
         self.events(world);
         self.phase_changes(world);
         if world.is_sampling_tick() {

@@ -338,34 +338,43 @@ pub fn death_line(id: VehicleId, why: &str) -> String {
     format!("died {} {}\n", id.name(), why.replace('\n', " "))
 }
 
-/// Reads the supervisor's death reports from standard input ([`death_line`]) on a thread
-/// of their own; lines that are not one, or name no vehicle of the scenario, are said on
-/// stderr and dropped.
-fn death_reports(n_ugvs: usize) -> swarm_ipc_world::DeathReports {
+/// The line by which the supervisor tells the world what it did to a vehicle's process
+/// (started, signalled, restarted, exited), for the recording's log only: `note <vehicle>
+/// <text>` on the world's standard input. It never changes the run.
+pub fn note_line(id: VehicleId, text: &str) -> String {
+    format!("note {} {}\n", id.name(), text.replace('\n', " "))
+}
+
+/// The supervisor's notes ([`note_line`]) as the world's reader thread passes them on.
+type Notes = std::sync::mpsc::Receiver<(VehicleId, String)>;
+
+/// Reads the supervisor's death reports ([`death_line`]) and notes ([`note_line`]) from
+/// standard input on a thread of their own; lines that are neither, or name no vehicle of
+/// the scenario, are said on stderr and dropped.
+fn death_reports(n_ugvs: usize) -> (swarm_ipc_world::DeathReports, Notes) {
     use std::io::BufRead;
     let (tx, rx) = std::sync::mpsc::channel();
+    let (notes_tx, notes_rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let stdin = std::io::stdin();
         for line in stdin.lock().lines() {
             let Ok(line) = line else { return };
             let mut words = line.splitn(3, ' ');
-            let parsed = match (words.next(), words.next().and_then(VehicleId::parse), words.next()) {
+            match (words.next(), words.next().and_then(VehicleId::parse), words.next()) {
                 (Some("died"), Some(id), why) if id.index() as usize <= n_ugvs => {
-                    Some((id, why.unwrap_or("").to_string()))
-                }
-                _ => None,
-            };
-            match parsed {
-                Some(r) => {
-                    if tx.send(r).is_err() {
+                    if tx.send((id, why.unwrap_or("").to_string())).is_err() {
                         return;
                     }
                 }
-                None => eprintln!("world: ignored a line from the supervisor: {line:?}"),
+                (Some("note"), Some(id), Some(text)) if id.index() as usize <= n_ugvs => {
+                    // (nobody listens when the run records nothing)
+                    let _ = notes_tx.send((id, text.to_string()));
+                }
+                _ => eprintln!("world: ignored a line from the supervisor: {line:?}"),
             }
         }
     });
-    std::sync::Arc::new(std::sync::Mutex::new(rx))
+    (std::sync::Arc::new(std::sync::Mutex::new(rx)), notes_rx)
 }
 
 fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Result<()> {
@@ -374,13 +383,14 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
         signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
     }
     let s = swarm_scenario::load(&args.run_dir.join("scenario.toml")).context("scenario")?;
+    let (deaths, notes) = death_reports(s.ugvs.len());
     let mut ports = WorldPorts::create(&args.prefix, s.ugvs.len() + 1).context("creating the run's services")?;
     say(WorldLine::Ready);
     let opts = WorldOptions {
         mode: args.mode,
         startup_timeout: Duration::from_secs_f64(args.startup_timeout_s),
         spin: Duration::from_micros(args.spin_us),
-        deaths: Some(death_reports(s.ugvs.len())),
+        deaths: Some(deaths),
         ..WorldOptions::default()
     };
     ports.wait_for_vehicles(opts.startup_timeout, &shutdown)?;
@@ -396,6 +406,8 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
                 // (stderr: stdout is the protocol pipe to the supervisor)
                 eprintln!("swarm: live view on ws://{a} (Foxglove: Open connection → Foxglove WebSocket)");
             }
+            let mut r = r;
+            r.set_notes(notes);
             Some(r)
         }
         None => None,

@@ -419,6 +419,8 @@ fn supervise(
         let vexe = vehicle_exe(s, id, exe);
         let vargs = with_controller_args(s, id, vehicle_args(id, false));
         procs.push(spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false).map_err(rt)?);
+        let text = format!("started {} as pid {}", vexe.display(), procs[procs.len() - 1].pid());
+        note(procs, id, &text);
     }
     // Handshake 2: every vehicle is connected; the world starts t = 0.
     wait_line(
@@ -539,23 +541,46 @@ fn inject(
     let Some(i) = procs.iter().rposition(|p| p.name == name) else {
         return Ok(());
     };
-    match a {
+    let pid = procs[i].pid();
+    let text = match a {
         Action::Kill | Action::Crash => {
             // A crash is an abrupt death too (SIGKILL: no core file, no clean-up).
             procs[i].expected_exit = true;
             procs[i].signal(libc::SIGKILL);
+            format!("SIGKILL sent to pid {pid} ({})", a.name())
         }
-        Action::Freeze => procs[i].signal(libc::SIGSTOP),
-        Action::Resume => procs[i].signal(libc::SIGCONT),
+        Action::Freeze => {
+            procs[i].signal(libc::SIGSTOP);
+            format!("SIGSTOP sent to pid {pid} (freeze)")
+        }
+        Action::Resume => {
+            procs[i].signal(libc::SIGCONT);
+            format!("SIGCONT sent to pid {pid} (resume)")
+        }
         Action::Restart => {
             if procs[i].status.is_none() {
                 procs[i].status = procs[i].child.wait().ok();
             }
+            let was = procs[i].status.map(describe).unwrap_or_else(|| "status unknown".into());
             let vargs = with_controller_args(s, id, args(id));
             procs.push(spawn(&vehicle_exe(s, id, exe), &vargs, &name, libc::SIGKILL, false)?);
+            format!(
+                "restarted as pid {} (pid {pid} ended: {was})",
+                procs[procs.len() - 1].pid()
+            )
         }
-    }
+    };
+    note(procs, id, &text);
     Ok(())
+}
+
+/// Tells the world (its stdin) what the supervisor did to a vehicle's process, for the
+/// recording's log; a world that is gone is no error here.
+fn note(procs: &mut [Proc], id: VehicleId, text: &str) {
+    let line = crate::child::note_line(id, text);
+    if let Some(w) = procs.first_mut().and_then(|p| p.child.stdin.as_mut()) {
+        let _ = std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w));
+    }
 }
 
 fn describe(st: ExitStatus) -> String {
