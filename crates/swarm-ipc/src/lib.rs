@@ -8,8 +8,11 @@
 //! in lockstep, when every process of a run has a core of its own, the world and the
 //! vehicles poll up to [`SPIN_US`] for their next sample before they block (a round trip
 //! of ~8 µs instead of ~75 µs on a KVM guest, where waking a process on an idle core is
-//! dear); see [`auto_spin_us`].
+//! dear); see [`auto_spin_us`]. In lockstep, a vehicle that joins the run's [`barrier`]
+//! (the built-in vehicle loop does) is woken by one futex broadcast per tick and wakes
+//! the world only with the last reply, instead of an event each way.
 
+pub mod barrier;
 pub mod cleanup;
 pub mod clock;
 pub mod timeouts;
@@ -49,6 +52,8 @@ pub enum IpcError {
         free_kib: u64,
         total_kib: u64,
     },
+    #[error(transparent)]
+    Barrier(#[from] barrier::BarrierError),
     #[error("the run's directory {}: {why}", .path.display())]
     UnsafeRoot { path: std::path::PathBuf, why: String },
 }

@@ -1,0 +1,500 @@
+//! The lockstep wake-up barrier: a few futex words in a small shared-memory file of the
+//! run (`/dev/shm/<prefix>swarm.barrier`), so that a lockstep tick costs the world O(1)
+//! system calls whatever the number of vehicles — one broadcast `FUTEX_WAKE` starts a tick,
+//! one wake-up comes back when the last reply is in — instead of one event datagram per
+//! vehicle each way.
+//!
+//! The words are only a hint of *when* to look: every sample still travels over the run's
+//! iceoryx2 services, and the world decides from those samples which replies of this tick
+//! arrived (waiting again, up to its deadline, when some are missing). Everything read
+//! from the words is untrusted (any process of the user can map the file and write them):
+//! a scribbled word can cause a spurious wake-up or a late one (every wait has a timeout
+//! bounded by the caller's deadline), never a hang or a different result.
+//!
+//! Protocol (one tick):
+//! 1. world: [`Barrier::begin`] (`done` = 0, `target` = the vehicles it waits for through
+//!    the barrier), then publishes the frame and every input on iceoryx2, then
+//!    [`Barrier::release`] (`gen` += 1, `FUTEX_WAKE` every waiter on `gen`);
+//! 2. vehicle: waits on `gen` ([`Barrier::wait_generation`], having read it before looking
+//!    at its subscriber, so no release is lost), takes its input, sends its reply on
+//!    iceoryx2, then [`Barrier::arrive`] (`done` += 1; the arrival that reaches `target`,
+//!    and every one after it, wakes the waiter on `done`);
+//! 3. world: reads `done` before it drains the replies; while some are missing it waits on
+//!    `done` with that value ([`Barrier::wait_done`]), which returns at once if an arrival
+//!    came meanwhile.
+//!
+//! A reply that comes late (a vehicle that missed its deadline answering the previous
+//! tick) only counts `done` up early: the world drains, finds a reply missing and waits
+//! again, and every arrival past `target` wakes it. [`Barrier::stop`] sets the `stop` word
+//! and releases: a vehicle that sees it looks at its stop event (the word itself is a
+//! hint: only the event stops it).
+//!
+//! The file is created exclusively (`O_EXCL`, `O_NOFOLLOW`) with mode 0600 by the world;
+//! a vehicle maps it only when it is a regular file of this user that nobody else may
+//! open, of the right size and magic. The world removes it when its [`Barrier`] drops;
+//! after a crash its name starts with the run's prefix, so the run clean-up
+//! (`cleanup::remove_prefix`) removes it with iceoryx2's files.
+
+use std::fs::File;
+use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+use std::os::unix::io::AsRawFd;
+use std::path::PathBuf;
+use std::ptr::NonNull;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
+
+/// What the file's first word must hold ("SWBR", protocol 1).
+pub const MAGIC: u32 = 0x5357_4201;
+/// The name of the file after the run's prefix.
+pub const SUFFIX: &str = "swarm.barrier";
+
+/// The shared words, each group on a cache line of its own (the vehicles read `gen` and
+/// write `done`; the world writes `gen` and reads `done`).
+#[repr(C, align(64))]
+struct Line<T>(T);
+
+#[repr(C)]
+struct Words {
+    magic: Line<AtomicU32>,
+    gen: Line<AtomicU32>,
+    /// `done` and `target` together: an arrival reads both.
+    count: Line<[AtomicU32; 2]>,
+    stop: Line<AtomicU32>,
+}
+
+/// The size of the file (one page).
+pub const SIZE: usize = 4096;
+const _: () = assert!(std::mem::size_of::<Words>() <= SIZE);
+
+#[derive(Debug, thiserror::Error)]
+pub enum BarrierError {
+    #[error("the barrier {}: {source}", .path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("the barrier {} is not the run's: {why}", .path.display())]
+    Foreign { path: PathBuf, why: String },
+}
+
+impl BarrierError {
+    /// The file does not exist (a world without a barrier: use the events).
+    pub fn is_not_found(&self) -> bool {
+        matches!(self, BarrierError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound)
+    }
+}
+
+/// How a wait on a word ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// Woken (or the word no longer held the value seen: something changed meanwhile).
+    Woken,
+    /// The timeout passed.
+    TimedOut,
+    /// A signal interrupted the wait.
+    Interrupted,
+}
+
+/// One mapping of a run's barrier file.
+#[derive(Debug)]
+pub struct Barrier {
+    words: NonNull<Words>,
+    /// The owner (the world) removes the file when it drops.
+    owned: Option<PathBuf>,
+}
+
+// SAFETY: the mapping is only ever accessed through atomics, and it lives (is unmapped)
+// exactly as long as the Barrier; any thread may use or drop it.
+unsafe impl Send for Barrier {}
+// SAFETY: as above: every access is an atomic operation on shared memory.
+unsafe impl Sync for Barrier {}
+
+/// Where the barrier file of the run of `prefix` is.
+pub fn path(prefix: &str) -> PathBuf {
+    PathBuf::from(crate::cleanup::SHM).join(format!("{prefix}{SUFFIX}"))
+}
+
+fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> BarrierError + '_ {
+    move |source| BarrierError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+impl Barrier {
+    /// Creates the barrier of the run of `prefix` (the world; exclusive, mode 0600).
+    pub fn create(prefix: &str) -> Result<Self, BarrierError> {
+        let path = path(prefix);
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(&path)
+            .map_err(io(&path))?;
+        let b = file
+            .set_len(SIZE as u64)
+            .map_err(io(&path))
+            .and_then(|()| Self::map(&file, &path));
+        match b {
+            Ok(mut b) => {
+                b.w().magic.0.store(MAGIC, Ordering::Release);
+                b.owned = Some(path);
+                Ok(b)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&path);
+                Err(e)
+            }
+        }
+    }
+
+    /// Opens the barrier of the run of `prefix` (a vehicle): only a regular file of this
+    /// user, mode 0600 or stricter, of the barrier's size and magic.
+    pub fn open(prefix: &str) -> Result<Self, BarrierError> {
+        let path = path(prefix);
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC | libc::O_NONBLOCK)
+            .open(&path)
+            .map_err(io(&path))?;
+        let m = file.metadata().map_err(io(&path))?;
+        let foreign = |why: String| BarrierError::Foreign {
+            path: path.clone(),
+            why,
+        };
+        // SAFETY: getuid has no preconditions and cannot fail.
+        let me = unsafe { libc::getuid() };
+        if !m.file_type().is_file() {
+            return Err(foreign("not a regular file".into()));
+        }
+        if m.uid() != me {
+            return Err(foreign(format!("it belongs to uid {}, not {me}", m.uid())));
+        }
+        if m.mode() & 0o077 != 0 {
+            return Err(foreign(format!("mode {:o}: others may open it", m.mode() & 0o777)));
+        }
+        if m.len() != SIZE as u64 {
+            return Err(foreign(format!("{} bytes, not {SIZE}", m.len())));
+        }
+        let b = Self::map(&file, &path)?;
+        let magic = b.w().magic.0.load(Ordering::Acquire);
+        if magic != MAGIC {
+            return Err(foreign(format!("magic {magic:#x}, not {MAGIC:#x}")));
+        }
+        Ok(b)
+    }
+
+    fn map(file: &File, path: &std::path::Path) -> Result<Self, BarrierError> {
+        // SAFETY: a fresh shared mapping of SIZE bytes of a file we hold open (its size is
+        // SIZE, checked or set by the caller); the kernel picks the address. The mapping
+        // outlives the descriptor, which may close after this call.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                SIZE,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(io(path)(std::io::Error::last_os_error()));
+        }
+        let words = NonNull::new(p.cast::<Words>()).ok_or_else(|| BarrierError::Foreign {
+            path: path.to_path_buf(),
+            why: "mapped at address 0".into(),
+        })?;
+        Ok(Self { words, owned: None })
+    }
+
+    fn w(&self) -> &Words {
+        // SAFETY: `words` points to a live mapping of SIZE ≥ size_of::<Words>() bytes,
+        // page-aligned (so aligned for Words), for as long as `self`; Words holds only
+        // atomics, for which any bit pattern is valid and shared mutation is sound.
+        unsafe { self.words.as_ref() }
+    }
+
+    fn done_word(&self) -> &AtomicU32 {
+        &self.w().count.0[0]
+    }
+
+    fn target_word(&self) -> &AtomicU32 {
+        &self.w().count.0[1]
+    }
+
+    /// World: a tick begins; `target` vehicles are expected to arrive. Call before
+    /// publishing the tick's inputs.
+    pub fn begin(&self, target: u32) {
+        self.target_word().store(target, Ordering::Relaxed);
+        self.done_word().store(0, Ordering::Release);
+    }
+
+    /// World: the tick's inputs are published; wake every vehicle waiting on the barrier.
+    pub fn release(&self) {
+        self.w().gen.0.fetch_add(1, Ordering::AcqRel);
+        futex_wake(&self.w().gen.0, i32::MAX);
+    }
+
+    /// World: how many arrivals the word counts now (read before draining the replies,
+    /// handed to [`Barrier::wait_done`]).
+    pub fn done(&self) -> u32 {
+        self.done_word().load(Ordering::Acquire)
+    }
+
+    /// World: waits at most `timeout` until `done` no longer holds `seen` and an arrival
+    /// woke it (at once when it changed already).
+    pub fn wait_done(&self, seen: u32, timeout: Duration) -> Wake {
+        futex_wait(self.done_word(), seen, timeout)
+    }
+
+    /// World: the run is over; wake every vehicle so that it looks at its stop event.
+    pub fn stop(&self) {
+        self.w().stop.0.store(1, Ordering::Release);
+        self.release();
+    }
+
+    /// Vehicle: the current generation (read before looking for an input).
+    pub fn generation(&self) -> u32 {
+        self.w().gen.0.load(Ordering::Acquire)
+    }
+
+    /// Vehicle: waits at most `timeout` for a release after generation `seen` (at once
+    /// when there was one already).
+    pub fn wait_generation(&self, seen: u32, timeout: Duration) -> Wake {
+        futex_wait(&self.w().gen.0, seen, timeout)
+    }
+
+    /// Vehicle: its reply is sent; the last expected arrival (and any after it) wakes
+    /// the world.
+    pub fn arrive(&self) {
+        let prev = self.done_word().fetch_add(1, Ordering::AcqRel);
+        let target = self.target_word().load(Ordering::Acquire);
+        if prev.wrapping_add(1) >= target {
+            // every waiter: a process of the user waiting on the word too cannot take the
+            // world's wake-up
+            futex_wake(self.done_word(), i32::MAX);
+        }
+    }
+
+    /// Vehicle: the stop word is set (a hint: the stop event decides).
+    pub fn stopping(&self) -> bool {
+        self.w().stop.0.load(Ordering::Acquire) != 0
+    }
+}
+
+impl Drop for Barrier {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the mapping `map` made; nothing refers to it after this
+        // (every reference borrows `self`).
+        unsafe {
+            libc::munmap(self.words.as_ptr().cast(), SIZE);
+        }
+        if let Some(p) = &self.owned {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+fn futex_wait(word: &AtomicU32, seen: u32, timeout: Duration) -> Wake {
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: FUTEX_WAIT (shared: the word may be mapped by other processes) reads the
+    // aligned u32 behind `word`, valid for the call, and the timespec we own; it blocks
+    // at most `timeout` (relative, CLOCK_MONOTONIC).
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_futex,
+            word.as_ptr(),
+            libc::FUTEX_WAIT,
+            seen,
+            &ts as *const libc::timespec,
+            std::ptr::null::<u32>(),
+            0u32,
+        )
+    };
+    if r == 0 {
+        return Wake::Woken;
+    }
+    match std::io::Error::last_os_error().raw_os_error() {
+        Some(libc::ETIMEDOUT) => Wake::TimedOut,
+        Some(libc::EINTR) => Wake::Interrupted,
+        // EAGAIN: the word no longer held `seen`
+        _ => Wake::Woken,
+    }
+}
+
+fn futex_wake(word: &AtomicU32, n: i32) {
+    // SAFETY: FUTEX_WAKE only looks up waiters on the address of `word` (valid for the
+    // call); it reads and writes no memory of ours.
+    unsafe {
+        libc::syscall(
+            libc::SYS_futex,
+            word.as_ptr(),
+            libc::FUTEX_WAKE,
+            n,
+            std::ptr::null::<libc::timespec>(),
+            std::ptr::null::<u32>(),
+            0u32,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+    use std::time::Instant;
+
+    fn prefix(tag: &str) -> String {
+        crate::new_prefix(std::process::id(), tag.len() as u64 ^ 0x5eed)
+    }
+
+    #[test]
+    fn created_exclusively_0600_removed_on_drop() {
+        let p = prefix("create");
+        let b = Barrier::create(&p).unwrap();
+        let m = std::fs::symlink_metadata(path(&p)).unwrap();
+        assert_eq!(m.mode() & 0o777, 0o600);
+        assert_eq!(m.len(), SIZE as u64);
+        assert!(Barrier::create(&p).is_err(), "a second creation must fail");
+        assert!(
+            crate::cleanup::leftovers(&p).contains(&path(&p)),
+            "the run clean-up must find it"
+        );
+        let v = Barrier::open(&p).unwrap();
+        drop(v);
+        assert!(path(&p).exists(), "a vehicle's mapping does not remove it");
+        drop(b);
+        assert!(!path(&p).exists());
+        assert!(Barrier::open(&p).unwrap_err().is_not_found());
+    }
+
+    #[test]
+    fn open_refuses_what_is_not_the_runs() {
+        let p = prefix("refuse");
+        let f = path(&p);
+        std::fs::write(&f, vec![0u8; SIZE]).unwrap();
+        std::fs::set_permissions(&f, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+        assert!(
+            matches!(Barrier::open(&p), Err(BarrierError::Foreign { .. })),
+            "no magic"
+        );
+        std::fs::set_permissions(&f, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+        assert!(matches!(Barrier::open(&p), Err(BarrierError::Foreign { .. })), "mode");
+        std::fs::write(&f, vec![0u8; 10]).unwrap();
+        std::fs::set_permissions(&f, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+        assert!(matches!(Barrier::open(&p), Err(BarrierError::Foreign { .. })), "size");
+        std::fs::remove_file(&f).unwrap();
+        std::os::unix::fs::symlink("/dev/null", &f).unwrap();
+        assert!(Barrier::open(&p).is_err(), "a link is never followed");
+        assert!(Barrier::create(&p).is_err(), "nor created through");
+        std::fs::remove_file(&f).unwrap();
+    }
+
+    /// The world's loop of one tick against `n` waiter threads, each its own mapping.
+    #[test]
+    fn one_release_wakes_every_waiter_and_the_last_arrival_wakes_the_world() {
+        let p = prefix("ticks");
+        let world = Barrier::create(&p).unwrap();
+        let n = 8;
+        let ticks = 200u32;
+        let replies = Arc::new(AtomicU32::new(0));
+        let mut kids = Vec::new();
+        for _ in 0..n {
+            let v = Barrier::open(&p).unwrap();
+            let replies = Arc::clone(&replies);
+            kids.push(std::thread::spawn(move || {
+                let mut seen = 0;
+                let mut steps = 0;
+                loop {
+                    let g = v.generation();
+                    if g == seen {
+                        v.wait_generation(g, Duration::from_secs(5));
+                        continue;
+                    }
+                    seen = g;
+                    if v.stopping() {
+                        return steps;
+                    }
+                    // the "reply" goes out before the arrival
+                    replies.fetch_add(1, Ordering::AcqRel);
+                    v.arrive();
+                    steps += 1;
+                }
+            }));
+        }
+        let mut wakes = 0u64;
+        for k in 1..=ticks {
+            world.begin(n);
+            world.release();
+            loop {
+                let d = world.done();
+                // the data decides, the word only wakes
+                if replies.load(Ordering::Acquire) == k * n {
+                    break;
+                }
+                if world.wait_done(d, Duration::from_secs(5)) == Wake::TimedOut {
+                    panic!("tick {k}: no wake-up");
+                }
+                wakes += 1;
+            }
+        }
+        world.stop();
+        for k in kids {
+            assert_eq!(k.join().unwrap(), ticks);
+        }
+        // at most a wake-up per arrival; with a barrier, far fewer
+        assert!(wakes <= u64::from(ticks * n), "{wakes}");
+    }
+
+    #[test]
+    fn a_missing_arrival_times_out_and_a_late_one_only_wakes_early() {
+        let p = prefix("late");
+        let world = Barrier::create(&p).unwrap();
+        let v = Barrier::open(&p).unwrap();
+        world.begin(2);
+        // nobody arrives: the wait ends at its timeout
+        let t = Instant::now();
+        assert_eq!(world.wait_done(world.done(), Duration::from_millis(20)), Wake::TimedOut);
+        assert!(t.elapsed() >= Duration::from_millis(20));
+        // one arrival of two does not wake (it counts), a changed word returns at once
+        let d = world.done();
+        v.arrive();
+        assert_eq!(world.done(), d + 1);
+        assert_eq!(world.wait_done(d, Duration::from_secs(5)), Wake::Woken);
+        // a late arrival of an earlier tick (done past target) and scribbles: every wait
+        // still ends, by a wake-up or its timeout
+        world.begin(1);
+        v.arrive();
+        v.arrive();
+        world.done_word().store(u32::MAX, Ordering::Release);
+        v.arrive();
+        assert_eq!(world.done(), 0, "wrapped");
+        assert_eq!(world.wait_done(7, Duration::from_secs(5)), Wake::Woken);
+        world.target_word().store(u32::MAX, Ordering::Release);
+        let d = world.done();
+        assert_eq!(world.wait_done(d, Duration::from_millis(10)), Wake::TimedOut);
+        // a waiter woken across threads by an arrival that reaches the target
+        world.begin(1);
+        let d = world.done();
+        std::thread::scope(|s| {
+            s.spawn(|| v.arrive());
+            let mut r = world.wait_done(d, Duration::from_secs(5));
+            while r == Wake::Interrupted {
+                r = world.wait_done(d, Duration::from_secs(5));
+            }
+            assert_eq!(r, Wake::Woken);
+        });
+        // generation waits end on a release, or at their timeout
+        let g = v.generation();
+        assert_eq!(v.wait_generation(g, Duration::from_millis(5)), Wake::TimedOut);
+        world.release();
+        assert_eq!(v.wait_generation(g, Duration::from_secs(5)), Wake::Woken);
+        assert!(!v.stopping());
+        world.stop();
+        assert!(v.stopping());
+    }
+}
