@@ -93,7 +93,7 @@ fn main() {
         vehicle,
         kind,
         n_outbox: n as u32,
-        _pad: 0,
+        flags: 0,
         command,
     };
     send(header(swarm_wire::TICK_HELLO, me, KIND_UGV, [0.0; 4], 0), &[]);

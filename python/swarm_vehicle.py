@@ -217,7 +217,8 @@ class OutHeader(ctypes.Structure):
         ("vehicle", ctypes.c_uint32),
         ("kind", ctypes.c_uint32),
         ("n_outbox", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
+        # the hello's flags (0: this vehicle uses the events, not the futex barrier)
+        ("flags", ctypes.c_uint32),
         ("command", ctypes.c_double * 4),
     ]
 
@@ -881,7 +882,7 @@ class Vehicle:
         h.sent_mono_ns = time.monotonic_ns()
         h.vehicle = self.index
         h.n_outbox = len(outbox)
-        h._pad = 0
+        h.flags = 0  # events, not the futex barrier (swarm_wire::HELLO_BARRIER)
         if own is None:
             h.kind = 0
             h.command[:] = (0.0, 0.0, 0.0, 0.0)

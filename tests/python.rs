@@ -114,7 +114,7 @@ fn the_python_wire_types_have_the_rust_layout_type_names_and_constants() {
             "WireRef": layout!(WireRef, [frame_index, _pad, delivered_s]),
             "FrameHeader": layout!(FrameHeader, [tick, sent_mono_ns, n_messages, _pad]),
             "InHeader": layout!(InHeader, [tick, t_s, sent_mono_ns, kind, n_inbox, state]),
-            "OutHeader": layout!(OutHeader, [tick, sent_mono_ns, vehicle, kind, n_outbox, _pad, command]),
+            "OutHeader": layout!(OutHeader, [tick, sent_mono_ns, vehicle, kind, n_outbox, flags, command]),
         },
         "constants": {
             "EVENT_DATA": swarm_wire::EVENT_DATA,

@@ -7,9 +7,13 @@
 //! * **lockstep**: each tick it writes the tick's radio frame (every message due to some
 //!   vehicle, once) into one sample that every vehicle reads (`swarm/radio`), then every
 //!   live vehicle's state and inbox (references into the frame) in place into a loaned
-//!   sample of its own, sends and notifies, then blocks on the reply event until every live
-//!   vehicle answered that tick; answers are applied in vehicle-index order, which makes
-//!   the run bit-for-bit the in-process run.
+//!   sample of its own and sends it, then wakes every vehicle that joined the run's futex
+//!   barrier ([`swarm_ipc::barrier`]) with one broadcast (the others with an input event
+//!   each) and blocks until every live vehicle answered that tick — on the barrier's reply
+//!   counter, which the last reply wakes, or on the reply event while a vehicle without
+//!   the barrier is missing; which replies arrived is always read from the samples.
+//!   Answers are applied in vehicle-index order, which makes the run bit-for-bit the
+//!   in-process run.
 //! * **realtime**: it advances on the wall clock, applying whatever command each vehicle
 //!   sent last (a late command leaves the last one in force), and publishes each tick.
 
@@ -19,6 +23,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_ipc::barrier::{Barrier, Wake};
 use swarm_ipc::{clock, iox, radio_capacity, service_name, IpcError, FRAME_BUFFER};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
@@ -26,6 +31,7 @@ use swarm_scenario::Scenario;
 use swarm_seam::{Mode, VehicleOutput};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
 use swarm_world::faults::Action;
+use swarm_world::metrics::WakeStats;
 use swarm_world::stepper::{self, Flow, Observer, StepError, Transport};
 use swarm_world::{Metrics, Tick, World};
 
@@ -109,6 +115,13 @@ pub struct WorldPorts {
     rejections: Vec<(VehicleId, &'static str, String)>,
     /// Vehicles that answered (any tick) since the last look.
     heard: Vec<bool>,
+    /// The run's lockstep wake-up barrier (the world created it; removed when dropped).
+    barrier: Barrier,
+    /// Vehicles whose hello said they wait on the barrier (no input events for them, no
+    /// reply event from them).
+    on_barrier: Vec<bool>,
+    /// How ticks were started and replies waited for.
+    wakeups: WakeStats,
 }
 
 /// The input service of vehicle `index` (`swarm/in/<index>`, pub/sub + event), as the
@@ -217,6 +230,8 @@ impl WorldPorts {
     /// Creates every service of the run (the world is their only creator).
     pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
         let cfg = swarm_ipc::config(prefix)?;
+        // first: a vehicle that finds the services finds the barrier
+        let barrier = Barrier::create(prefix)?;
         let node = swarm_ipc::node(&cfg, "world")?;
         // (the node created the prefix's global_mgmt counter, mode 0666)
         swarm_ipc::cleanup::restrict_modes(prefix);
@@ -248,7 +263,20 @@ impl WorldPorts {
             rejections: Vec::new(),
             rejected_answer: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
+            barrier,
+            on_barrier: vec![false; n_vehicles],
+            wakeups: WakeStats::default(),
         })
+    }
+
+    /// How ticks were started and replies waited for so far.
+    pub fn wakeups(&self) -> WakeStats {
+        self.wakeups
+    }
+
+    /// Whether vehicle `i` said in its hello that it waits on the barrier.
+    pub fn on_barrier(&self, i: usize) -> bool {
+        self.on_barrier.get(i).copied().unwrap_or(false)
     }
 
     /// Waits until every vehicle has connected (subscribed to its input, publishing on
@@ -334,17 +362,23 @@ impl WorldPorts {
         *sample.user_header_mut() = header;
         let sample = sample.write_from_fn(|k| swarm_wire::encode_ref(&inbox[k]));
         sample.send().map_err(iox("send input"))?;
-        port.notifier
-            .notify_with_custom_event_id(EventId::new(EVENT_DATA))
-            .map_err(iox("notify input"))?;
+        if !self.on_barrier[i] {
+            // (a vehicle on the barrier is woken with all the others once every input is out)
+            port.notifier
+                .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+                .map_err(iox("notify input"))?;
+            self.wakeups.input_events += 1;
+        }
         Ok(())
     }
 
-    /// Tells every vehicle to stop.
+    /// Tells every vehicle to stop (the event, then a wake-up of those on the barrier,
+    /// which then look at their event).
     pub fn stop_all(&self) {
         for p in &self.ports {
             let _ = p.notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
         }
+        self.barrier.stop();
     }
 
     /// Drains the reply subscriber into `replies` (the latest reply per vehicle for `tick`,
@@ -373,6 +407,7 @@ impl WorldPorts {
         if let Some(o) = self.owner[v].take() {
             self.by_origin.remove(&o);
         }
+        self.on_barrier[v] = false;
     }
 
     /// [`WorldPorts::drain`] without a tick: rejected samples wait in `self.rejections`.
@@ -398,13 +433,18 @@ impl WorldPorts {
             }
             let id = VehicleId::from_index(v as u16);
             if h.tick == swarm_wire::TICK_HELLO {
+                let on_barrier = h.flags & swarm_wire::HELLO_BARRIER != 0;
                 match (self.owner[v], by) {
                     (None, None) => {
                         self.owner[v] = Some(origin);
                         self.by_origin.insert(origin, v);
                         self.hello[v] = true;
+                        self.on_barrier[v] = on_barrier;
                     }
-                    (Some(o), _) if o == origin => self.hello[v] = true,
+                    (Some(o), _) if o == origin => {
+                        self.hello[v] = true;
+                        self.on_barrier[v] = on_barrier;
+                    }
                     (_, Some(w)) => {
                         let detail = format!("claimed to be {id} as well");
                         self.rejections
@@ -560,12 +600,35 @@ impl<'a> IoxTransport<'a> {
                 self.rejoining[i] = false;
             }
         }
+        // The barrier's count of this tick: the vehicles on it that the world waits for
+        // (one that missed a deadline still gets its input, but is not waited for).
+        let mut target = 0u32;
+        let mut any_on_barrier = false;
+        let mut any_on_events = false;
+        for i in 0..n {
+            if tick.expects_answer(VehicleId::from_index(i as u16)) {
+                if self.ports.on_barrier[i] {
+                    any_on_barrier = true;
+                    target += u32::from(!self.silent[i]);
+                } else {
+                    any_on_events = true;
+                }
+            }
+        }
+        // reset before any input is out: an arrival for this tick is never lost
+        self.ports.barrier.begin(target);
         self.publish_all(tick)?;
+        if any_on_barrier {
+            self.ports.barrier.release();
+            self.ports.wakeups.barrier_ticks += 1;
+        }
         self.t[1] = self.probe.now();
         let deadline = Instant::now() + self.opts.reply_timeout;
         let spin_until = Instant::now() + self.opts.spin;
         self.ports.rejected_answer.iter_mut().for_each(|r| *r = false);
         loop {
+            // read before draining: an arrival after this makes the wait below return
+            let seen = self.ports.barrier.done();
             self.ports.drain(tick, Some(tick.tick()), replies, self.probe)?;
             for (i, (quiet, heard)) in self.silent.iter_mut().zip(self.ports.heard.iter_mut()).enumerate() {
                 if *quiet && *heard {
@@ -602,12 +665,24 @@ impl<'a> IoxTransport<'a> {
                     continue;
                 }
             }
-            // Wake on a reply, or every so often to look at the shutdown flag.
-            swarm_ipc::wait_at_most(
-                &self.ports.out_listener,
-                (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL),
-                |_| {},
-            )?;
+            // Wake on a reply, or every so often to look at the shutdown flag: on the reply
+            // event while a vehicle without the barrier is missing, else on the barrier's
+            // count (its last arrival wakes the world).
+            let on_events = (0..n).any(|i| waits_for(i) && !self.ports.on_barrier[i]);
+            let wait = (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL);
+            if on_events {
+                swarm_ipc::wait_at_most(&self.ports.out_listener, wait, |_| {})?;
+                self.ports.wakeups.event_waits += 1;
+            } else {
+                // (woken, timed out or interrupted: the loop looks at the samples again)
+                let _: Wake = self.ports.barrier.wait_done(seen, wait);
+                self.ports.wakeups.barrier_waits += 1;
+            }
+        }
+        if any_on_events && any_on_barrier {
+            // take the reply events not waited for (their samples are drained), so that
+            // they do not pile up in the listener
+            swarm_ipc::wait_at_most(&self.ports.out_listener, Duration::ZERO, |_| {})?;
         }
         if self.shutdown.load(Ordering::Relaxed) {
             return Ok(Flow::Interrupted);
@@ -745,8 +820,10 @@ pub fn run(
 ) -> Result<Metrics, IpcError> {
     probe.set_phase("running");
     let mut t = IoxTransport::new(ports, opts, shutdown, probe, s.time.dt_s());
-    stepper::run(s, &mut t, shutdown, obs).map_err(|e| match e {
+    let mut m = stepper::run(s, &mut t, shutdown, obs).map_err(|e| match e {
         StepError::Transport(e) => e,
         StepError::Io(e) => IpcError::Io(e),
-    })
+    })?;
+    m.wakeups = Some(ports.wakeups);
+    Ok(m)
 }

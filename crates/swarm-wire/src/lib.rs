@@ -35,6 +35,12 @@ pub const FRAME_SERVICE: &str = "swarm/radio";
 /// `OutHeader::tick` of a restarted vehicle's first sample: "I am connected again".
 pub const TICK_HELLO: u64 = u64::MAX;
 
+/// [`OutHeader::flags`] of a hello: this vehicle waits for its lockstep inputs on the
+/// run's wake-up barrier (`swarm_ipc::barrier`) and counts its replies there, so the world
+/// sends it no input event and expects no reply event from it. A vehicle whose hello
+/// lacks it (a Python vehicle, any other client) gets and sends events as before.
+pub const HELLO_BARRIER: u32 = 1;
+
 /// What kind of body a state or command belongs to.
 pub const KIND_UAV: u32 = 1;
 pub const KIND_UGV: u32 = 2;
@@ -137,7 +143,8 @@ pub struct OutHeader {
     pub vehicle: u32,
     pub kind: u32,
     pub n_outbox: u32,
-    pub _pad: u32,
+    /// The hello's flags ([`HELLO_BARRIER`]); 0 in every other sample.
+    pub flags: u32,
     /// UAV: rotor speeds (rad/s). UGV: u1 (m/s), u2 (rad/s), 0, 0.
     pub command: [f64; 4],
 }
@@ -378,7 +385,7 @@ pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_m
         vehicle: vehicle as u32,
         kind,
         n_outbox: out.outbox.len() as u32,
-        _pad: 0,
+        flags: 0,
         command,
     }
 }

@@ -88,14 +88,34 @@ pub struct Metrics {
     /// run against another).
     #[serde(default)]
     pub state_digest: String,
+    /// How a multi-process lockstep run's ticks were started and their replies collected
+    /// (`null` / left out in process). Not a figure of the run: left out of [`Metrics::digest`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wakeups: Option<WakeStats>,
+}
+
+/// How the world woke its vehicles and was woken by them (multi-process runs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct WakeStats {
+    /// Lockstep ticks started by one broadcast on the futex barrier.
+    pub barrier_ticks: u64,
+    /// The world's waits on the barrier's reply counter (one per tick when nothing is late).
+    pub barrier_waits: u64,
+    /// Input events sent (to vehicles that do not wait on the barrier, and in realtime).
+    pub input_events: u64,
+    /// The world's waits on the reply event.
+    pub event_waits: u64,
 }
 
 impl Metrics {
-    /// XXH3-64 (hex) of every figure but `mode` (which names the kind of run): equal for
+    /// XXH3-64 (hex) of every figure but `mode` (which names the kind of run) and `wakeups`
+    /// (how the transport woke the vehicles): equal for
     /// an in-process and a multi-process run of the same scenario.
     pub fn digest(&self) -> String {
         let mut m = self.clone();
         m.mode.clear();
+        m.wakeups = None;
         let json = serde_json::to_vec(&m).unwrap_or_default();
         format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
     }

@@ -789,6 +789,7 @@ impl World {
             faults_not_applied: not_applied,
             rejected: self.rejected.clone(),
             state_digest: format!("{:016x}", self.digest.digest()),
+            wakeups: None,
         }
     }
 }
