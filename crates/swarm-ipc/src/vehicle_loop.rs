@@ -2,8 +2,13 @@
 //! service (the world created them), then answers each input with its command and radio messages — in
 //! lockstep as each input arrives, in realtime on its own control-rate timer using the
 //! latest state it has. Blocks on its input event (in lockstep, with a core of its own, after
-//! polling briefly: [`VehicleOptions::spin`]).
+//! polling briefly: [`VehicleOptions::spin`]) — or, in lockstep, on the run's wake-up
+//! barrier ([`crate::barrier`]) when it can open it: it says so in its hello, waits for
+//! the world's one broadcast per tick instead of an event and counts its reply on the
+//! barrier instead of notifying (the data still comes and goes on the services).
+//! `SWARM_BARRIER=0` in its environment keeps it on the events.
 
+use crate::barrier::{Barrier, Wake};
 use crate::{clock, iox, radio_capacity, service_name, IpcError};
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,6 +31,22 @@ pub struct VehicleOptions {
     /// Lockstep: how long to poll for the next input after answering before blocking on
     /// the input event (see [`crate::auto_spin_us`]; zero: block at once).
     pub spin: Duration,
+}
+
+/// The run's barrier, when this vehicle waits on it: lockstep, not turned off by
+/// `SWARM_BARRIER=0`, and the file is the run's (a world without one: the events).
+fn join_barrier(prefix: &str, id: VehicleId, mode: Mode) -> Option<Barrier> {
+    if mode != Mode::Lockstep || std::env::var("SWARM_BARRIER").is_ok_and(|v| v == "0") {
+        return None;
+    }
+    match Barrier::open(prefix) {
+        Ok(b) => Some(b),
+        Err(e) if e.is_not_found() => None,
+        Err(e) => {
+            eprintln!("{}: {e}; waiting on the events instead", id.name());
+            None
+        }
+    }
 }
 
 fn alive(pid: i32) -> bool {
@@ -128,6 +149,7 @@ pub fn run_profiled(
         .create()
         .map_err(iox("output publisher"))?;
     let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
+    let barrier = join_barrier(prefix, id, opts.mode);
     // Hello: registers this process's output port as this vehicle's (the world takes the
     // sender of every later sample from the port, never from its header).
     {
@@ -136,6 +158,11 @@ pub fn run_profiled(
             tick: swarm_wire::TICK_HELLO,
             vehicle: id.index() as u32,
             sent_mono_ns: clock::mono_ns(),
+            flags: if barrier.is_some() {
+                swarm_wire::HELLO_BARRIER
+            } else {
+                0
+            },
             ..OutHeader::default()
         };
         sample.write_from_slice(&[]).send().map_err(iox("send hello"))?;
@@ -179,8 +206,27 @@ pub fn run_profiled(
             }
         };
         let w0 = probe.now();
-        if sleep.is_zero() {
-            crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+        // whether this iteration waited in vain (then the world's pid is looked at)
+        let mut idle = false;
+        if let (Mode::Lockstep, Some(b)) = (opts.mode, &barrier) {
+            // read before looking for the input: a release after this ends the wait
+            let g = b.generation();
+            if b.stopping() {
+                // (a hint anyone may set: only the stop event stops)
+                crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+            }
+            // (a zero wait: the spin above saw the input)
+            let ready = wait.is_zero() || subscriber.has_samples().unwrap_or(true);
+            if !ready && !stop {
+                if b.wait_generation(g, wait) == Wake::TimedOut {
+                    idle = true;
+                    crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+                } else if b.stopping() {
+                    crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
+                }
+            }
+        } else if sleep.is_zero() {
+            idle = crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)? == 0;
         } else {
             std::thread::sleep(sleep);
             crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
@@ -243,7 +289,11 @@ pub fn run_profiled(
                     None => input,
                 });
             } else {
-                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, &notifier, probe)?;
+                let wake = match &barrier {
+                    Some(b) => Reply::Barrier(b),
+                    None => Reply::Event(&notifier),
+                };
+                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, wake, probe)?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(issued_ns), 0);
@@ -257,7 +307,16 @@ pub fn run_profiled(
         }
         if opts.mode == Mode::Realtime && Instant::now() >= next_step {
             if let Some(input) = pending.take() {
-                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, &notifier, probe)?;
+                let (s0, out) = answer(
+                    &mut vehicle,
+                    factory,
+                    s,
+                    id,
+                    &input,
+                    &publisher,
+                    Reply::Event(&notifier),
+                    probe,
+                )?;
                 steps += 1;
                 if probe.on() {
                     probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
@@ -281,7 +340,7 @@ pub fn run_profiled(
         if stop {
             return Ok(steps);
         }
-        if let Some(pid) = opts.world_pid {
+        if let Some(pid) = opts.world_pid.filter(|_| idle) {
             if !alive(pid) {
                 return Err(IpcError::WorldGone { pid });
             }
@@ -423,19 +482,28 @@ fn answer(
     id: VehicleId,
     input: &VehicleInput,
     publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
-    notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    wake: Reply<'_>,
     probe: &Probe,
 ) -> Result<(u64, swarm_seam::VehicleOutput), IpcError> {
     let s0 = probe.now();
     let v = ensure_built(vehicle, factory, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
-    send(publisher, notifier, id, input.tick, &out)?;
+    send(publisher, wake, id, input.tick, &out)?;
     Ok((s0, out))
+}
+
+/// How the world learns that a reply was sent.
+#[derive(Clone, Copy)]
+enum Reply<'a> {
+    /// A reply event.
+    Event(&'a iceoryx2::port::notifier::Notifier<ipc::Service>),
+    /// An arrival on the barrier (the last one of a tick wakes the world).
+    Barrier(&'a Barrier),
 }
 
 fn send(
     publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
-    notifier: &iceoryx2::port::notifier::Notifier<ipc::Service>,
+    wake: Reply<'_>,
     id: VehicleId,
     tick: u64,
     out: &swarm_seam::VehicleOutput,
@@ -447,6 +515,12 @@ fn send(
     // written in place
     let sample = sample.write_from_fn(|k| swarm_wire::encode_payload(id.index(), 0.0, 0.0, &out.outbox[k]));
     sample.send().map_err(iox("send reply"))?;
-    notifier.notify().map_err(iox("notify reply"))?;
+    match wake {
+        Reply::Event(notifier) => {
+            notifier.notify().map_err(iox("notify reply"))?;
+        }
+        // after the send: the world that counts this arrival finds the sample
+        Reply::Barrier(b) => b.arrive(),
+    }
     Ok(())
 }
