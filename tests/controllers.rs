@@ -194,6 +194,10 @@ fn a_user_controller_that_hangs_misses_its_deadline_and_the_run_still_ends_clean
         .find(|e| e["vehicle"] == "ugv-2" && e["event"] == "missed_deadline")
         .unwrap_or_else(|| panic!("no missed deadline: {events:?}"));
     assert!((missed["t_s"].as_f64().unwrap() - 20.0).abs() < 0.05, "{missed}");
+    // the deadline held on the futex barrier (the user's Rust vehicles join it too)
+    let w = &m["wakeups"];
+    assert!(w["barrier_ticks"].as_u64().unwrap() > 0, "{w}");
+    assert_eq!(w["input_events"], 0, "{w}");
     // the others went on: parked in their slots
     assert!(m["sim_time_s"].as_f64().unwrap() > 30.0);
     // the hung process was killed at the end, nothing of the run is left

@@ -37,6 +37,11 @@ fn run_both(name: &str) -> (std::path::PathBuf, serde_json::Value) {
     let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
     assert!(a == b, "{name}: processes and in-process runs differ");
     let m = metrics(&dir);
+    // the faults did not push anyone off the futex barrier: a restarted vehicle joins
+    // it again with its hello, a frozen or killed one is only not waited for
+    let w = &m["wakeups"];
+    assert!(w["barrier_ticks"].as_u64().unwrap() > 0, "{name}: {w}");
+    assert_eq!(w["input_events"], 0, "{name}: {w}");
     println!("{name}: {m}");
     (dir, m)
 }
@@ -151,4 +156,60 @@ fn a_vehicle_stopped_by_hand_is_noticed_within_two_periods_and_recovers() {
         .collect();
     assert!(gaps.iter().any(|g| *g > 0.3 && *g < 0.8), "episodes {gaps:?}");
     assert_eq!(m["success"], true, "{m}");
+}
+
+#[test]
+fn a_lockstep_vehicle_stopped_by_hand_misses_its_deadline_recovers_and_stalls_nothing() {
+    // lockstep on the futex barrier: the world waits 2 s for the stopped vehicle, records
+    // a missed deadline, goes on without it, and takes it back when it answers again
+    let dir = out_dir("lockstep-stopped");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("long.toml");
+    let text = std::fs::read_to_string(repo().join("tests/data/short.toml"))
+        .unwrap()
+        .replace(
+            "time_limit_s = 40.0",
+            "time_limit_s = 3000.0\nstop_on_formation = false\nstall_timeout_s = 5000.0",
+        );
+    std::fs::write(&file, text).unwrap();
+    let run = dir.join("run");
+    let mut child = spawn_run(&[file.to_str().unwrap()], &run);
+    let sup = child.id() as i32;
+    let mut ugv = None;
+    assert!(wait_for(Duration::from_secs(20), || {
+        ugv = children_of(sup).into_iter().find(|p| comm(*p) == "ugv-1");
+        ugv.is_some() && trajectory_rows(&run) > 30
+    }));
+    let pid = ugv.unwrap();
+    // SAFETY: signalling a child of our child.
+    unsafe {
+        libc::kill(pid, libc::SIGSTOP);
+    }
+    // the fault itself: a stop of 2.5 s wall, past the 2 s deadline (not a wait for anything)
+    std::thread::sleep(Duration::from_millis(2500));
+    let rows = trajectory_rows(&run);
+    // SAFETY: as above.
+    unsafe {
+        libc::kill(pid, libc::SIGCONT);
+    }
+    // the run went on without it, and goes on with it
+    assert!(wait_for(Duration::from_secs(30), || trajectory_rows(&run) > rows + 300));
+    signal(&child, libc::SIGINT);
+    let (status, _) = wait_exit(&mut child, Duration::from_secs(20));
+    println!("{status}");
+    let m = metrics(&run);
+    let ev: Vec<String> = m["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["vehicle"] == "ugv-1")
+        .map(|e| e["event"].as_str().unwrap().to_string())
+        .collect();
+    let missed = ev.iter().position(|e| e == "missed_deadline");
+    assert!(missed.is_some(), "{ev:?}");
+    assert!(ev[missed.unwrap()..].iter().any(|e| e == "recovered"), "{ev:?}");
+    let w = &m["wakeups"];
+    assert!(w["barrier_ticks"].as_u64().unwrap() > 0, "{w}");
+    assert_eq!(w["input_events"], 0, "{w}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -270,11 +270,14 @@ fn every_file_of_a_run_is_private() {
     let _ = wait_exit(&mut child, Duration::from_secs(20));
     assert!(files.len() > 10, "{files:?}");
     let mut seen_mgmt = false;
+    let mut seen_barrier = false;
     for (f, mode) in &files {
         seen_mgmt |= f.to_string_lossy().ends_with("global_mgmt");
+        seen_barrier |= f.to_string_lossy().ends_with("swarm.barrier");
         assert_eq!(mode & 0o077, 0, "{} is mode {:o}", f.display(), mode & 0o777);
     }
     assert!(seen_mgmt, "the global_mgmt counter was looked at");
+    assert!(seen_barrier, "the wake-up barrier was looked at");
     // SAFETY: getuid has no preconditions.
     let root = std::fs::metadata(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() })).unwrap();
     assert_eq!(root.mode() & 0o777, 0o700);
@@ -350,4 +353,81 @@ fn a_full_disk_names_the_file_and_leaves_no_temporary_file() {
         "{stderr}"
     );
     assert!(!stdout.contains(".tmp"), "{stdout}");
+}
+
+#[test]
+fn scribbling_on_the_wake_up_barrier_changes_no_result_and_hangs_nothing() {
+    // Any process of the user can map the run's barrier file and write its words: that
+    // may wake the world or a vehicle early or late, never change what the run computes.
+    let dir = out_dir("scribble");
+    let dir_in = out_dir("scribble-inproc");
+    let file = thesis("kinematic-5");
+    let mut child = spawn_run(&[file.to_str().unwrap()], &dir);
+    let sup = child.id();
+    let mut found = None;
+    assert!(wait_for(Duration::from_secs(20), || {
+        found = shm_of_supervisor(sup)
+            .into_iter()
+            .find(|f| f.to_string_lossy().ends_with("swarm.barrier"));
+        found.is_some()
+    }));
+    let path = found.unwrap();
+    let f = std::fs::OpenOptions::new().read(true).write(true).open(&path).unwrap();
+    let len = 256usize;
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: a fresh shared mapping of the first bytes of a file we hold open (its size is
+    // a page); only written through volatile u32 stores below, unmapped at the end.
+    let p = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            len,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED,
+            f.as_raw_fd(),
+            0,
+        )
+    };
+    assert_ne!(p, libc::MAP_FAILED);
+    let words = p.cast::<u32>();
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    let mut scribbles = 0;
+    // a bounded number of scribbles (each may cost a tick one wait's timeout), paced
+    while scribbles < 100 && child.try_wait().unwrap().is_none() {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let k = (x % (len as u64 / 4)) as usize;
+        let v = (x >> 32) as u32;
+        // SAFETY: k < len / 4, inside the mapping; the words are shared u32s, written
+        // whole; the futex wake only looks up waiters on that address.
+        unsafe {
+            std::ptr::write_volatile(words.add(k), v);
+            libc::syscall(libc::SYS_futex, words.add(k), libc::FUTEX_WAKE, i32::MAX, 0, 0, 0);
+        }
+        scribbles += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: the mapping made above; nothing refers to it after this.
+    unsafe {
+        libc::munmap(p, len);
+    }
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(120));
+    println!("{scribbles} scribbles; the run took {took:?}");
+    assert!(scribbles > 0);
+    assert!(status.success(), "{status}");
+    run_ok(&[
+        "run",
+        file.to_str().unwrap(),
+        "--in-process",
+        "-q",
+        "--out",
+        dir_in.to_str().unwrap(),
+    ]);
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(a == b, "a scribbled barrier changed the run");
+    let m = metrics(&dir);
+    assert_eq!(m["state_digest"], metrics(&dir_in)["state_digest"]);
+    assert_eq!(m["wakeups"]["barrier_ticks"], m["ticks"], "{}", m["wakeups"]);
+    assert!(shm_of_supervisor(sup).is_empty(), "the barrier file is removed");
 }

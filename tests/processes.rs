@@ -27,6 +27,16 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
     let m = metrics(&dir);
     assert_eq!(m["success"], true, "{m}");
     assert_eq!(m["mode"], "lockstep");
+    // every tick was started by one broadcast on the futex barrier, no input event sent
+    let w = &m["wakeups"];
+    assert_eq!(w["barrier_ticks"], m["ticks"], "{w}");
+    assert_eq!(w["input_events"], 0, "{w}");
+    assert_eq!(w["event_waits"], 0, "{w}");
+    assert!(w["barrier_waits"].as_u64().unwrap() > 0, "{w}");
+    assert!(
+        metrics(&dir_in).get("wakeups").is_none(),
+        "in process there is no transport"
+    );
     let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
     let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
     assert!(a.len() > 10_000);
@@ -54,6 +64,35 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
     ] {
         assert_eq!(m[k], mi[k], "{k}");
     }
+}
+
+#[test]
+fn vehicles_that_keep_the_events_give_the_same_run() {
+    // SWARM_BARRIER=0 (inherited by every vehicle): no vehicle joins the barrier, the
+    // world wakes each with an input event and waits on the reply event, as before it
+    let dir = out_dir("k5-events");
+    let dir_in = out_dir("k5-events-inproc");
+    let out = swarm()
+        .args(["run", "--out", dir.to_str().unwrap(), "-q"])
+        .env("SWARM_BARRIER", "0")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run_ok(&["run", "--in-process", "--out", dir_in.to_str().unwrap(), "-q"]);
+    let m = metrics(&dir);
+    let w = &m["wakeups"];
+    let ticks = m["ticks"].as_u64().unwrap();
+    assert_eq!(w["barrier_ticks"], 0, "{w}");
+    assert_eq!(w["barrier_waits"], 0, "{w}");
+    assert_eq!(w["input_events"].as_u64(), Some(6 * ticks), "{w}");
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(
+        a == b,
+        "the lockstep trajectory over events differs from the in-process one"
+    );
+    assert_eq!(m["state_digest"], metrics(&dir_in)["state_digest"]);
 }
 
 #[test]

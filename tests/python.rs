@@ -360,6 +360,12 @@ fn the_python_goto_slot_runs_as_processes_reproducibly_and_equals_the_rust_one()
             sent as f64 > 2.0 * 5.0 * 4.0 * (sim - 20.0) * 10.0 * 0.9,
             "sent {sent} in {sim} s"
         );
+        // mixed wake-ups: the Python UGVs on the events (an input event each per tick),
+        // the built-in UAV on the futex barrier (a broadcast per tick)
+        let w = &m["wakeups"];
+        let ticks = m["ticks"].as_u64().unwrap();
+        assert_eq!(w["barrier_ticks"].as_u64(), Some(ticks), "{w}");
+        assert_eq!(w["input_events"].as_u64(), Some(5 * ticks), "{w}");
         let trajectory = std::fs::read(run.join("trajectory.csv")).unwrap();
         assert!(trajectory_rows(&run) > 1000);
         runs.push((m["state_digest"].as_str().unwrap().to_string(), trajectory));
