@@ -159,10 +159,14 @@ fn run(cli: &Cli) -> Result<()> {
             let file = scaling::write_scenario(&s, &tmp)?;
             step(&format!("scaling N={n}: bare iceoryx2"));
             res.bare_scaling.push(bare::lockstep(n, ticks, warmup, None)?);
-            step(&format!("scaling N={n}: swarm, trivial controllers"));
-            res.swarm_scaling.push(scaling::swarm(&s, &file, true, warmup)?);
+            step(&format!("scaling N={n}: swarm, trivial controllers (futex barrier)"));
+            res.swarm_scaling.push(scaling::swarm(&s, &file, true, false, warmup)?);
+            step(&format!(
+                "scaling N={n}: swarm, trivial controllers on events (SWARM_BARRIER=0, the protocol before the barrier)"
+            ));
+            res.swarm_scaling.push(scaling::swarm(&s, &file, true, true, warmup)?);
             step(&format!("scaling N={n}: swarm, real controllers"));
-            res.swarm_scaling.push(scaling::swarm(&s, &file, false, warmup)?);
+            res.swarm_scaling.push(scaling::swarm(&s, &file, false, false, warmup)?);
             step(&format!("scaling N={n}: in-process compute"));
             res.compute.push(scaling::compute(&s, ticks)?);
         }

@@ -203,14 +203,27 @@ pub fn markdown(r: &Results) -> String {
 
     if !r.bare_scaling.is_empty() {
         md += "#### Lockstep scaling (N vehicle processes, tick time in µs)\n\n";
-        md += "| N | bare ticks/s | bare p50 / p99 | swarm trivial ticks/s | trivial p50 / p99 | ratio (p50, 1/ticks·s⁻¹) | swarm real ticks/s | real p50 / p99 | real × real time @ 50 Hz |\n";
-        md += "|---|---|---|---|---|---|---|---|---|\n";
+        md += "Swarm's vehicles wait on the futex barrier (one broadcast per tick; `on events`: \
+                `SWARM_BARRIER=0`, one event per vehicle per tick each way, as before the barrier). \
+                Ratio: swarm trivial / bare, of the p50 tick and of the ticks per second.\n\n";
+        md += "| N | bare ticks/s | bare p50 / p99 | swarm trivial ticks/s | trivial p50 / p99 | ratio to bare (p50, 1/ticks·s⁻¹) | trivial on events ticks/s | barrier / events (ticks/s) | swarm real ticks/s | real p50 / p99 | real × real time @ 50 Hz | start-up of N s |\n";
+        md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for b in &r.bare_scaling {
             let t = r
                 .swarm_scaling
                 .iter()
                 .find(|s| s.n == b.n && s.controllers == "trivial");
             let re = r.swarm_scaling.iter().find(|s| s.n == b.n && s.controllers == "real");
+            let ev = r
+                .swarm_scaling
+                .iter()
+                .find(|s| s.n == b.n && s.controllers == "trivial, events");
+            let evs = ev.map(|e| f(e.ticks_per_s)).unwrap_or_else(|| "-".into());
+            let speedup = match (t, ev) {
+                (Some(t), Some(e)) => format!("{:.2}×", t.ticks_per_s / e.ticks_per_s),
+                _ => "-".into(),
+            };
+            let startup = t.map(|t| format!("{:.2}", t.startup_s)).unwrap_or_else(|| "-".into());
             let cell = |s: Option<&SwarmScaling>| {
                 s.map(|s| (f(s.ticks_per_s), format!("{} / {}", f(s.tick.p50_us), f(s.tick.p99_us))))
                     .unwrap_or_else(|| ("-".into(), "-".into()))
@@ -228,7 +241,7 @@ pub fn markdown(r: &Results) -> String {
                 .unwrap_or_else(|| "-".into());
             let _ = writeln!(
                 md,
-                "| {} | {} | {} / {} | {tt} | {tp} | {ratio} | {rt} | {rp} | {} |",
+                "| {} | {} | {} / {} | {tt} | {tp} | {ratio} | {evs} | {speedup} | {rt} | {rp} | {} | {startup} |",
                 b.n,
                 f(b.ticks_per_s),
                 f(b.tick.p50_us),
@@ -371,12 +384,37 @@ pub fn markdown(r: &Results) -> String {
             .find(|s| s.n == b.n && s.controllers == "trivial")
         {
             let ratio = t.tick.p50_us / b.tick.p50_us;
-            let _ = writeln!(
-                tg,
-                "| swarm lockstep tick ≤ 1.3× bare iceoryx2, N = {} | {ratio:.2}× (p50) | {} |",
-                b.n,
-                verdict(ratio <= 1.3)
-            );
+            let per_s = b.ticks_per_s / t.ticks_per_s;
+            if b.n >= 64 {
+                let _ = writeln!(
+                    tg,
+                    "| swarm lockstep tick ≤ 0.5× bare iceoryx2, N = {} (trivial controllers) | {ratio:.2}× (p50), {per_s:.2}× (1/ticks·s⁻¹) | {} |",
+                    b.n,
+                    verdict(ratio <= 0.5 && per_s <= 0.5)
+                );
+            } else {
+                let _ = writeln!(
+                    tg,
+                    "| swarm lockstep tick ≤ 1.3× bare iceoryx2, N = {} | {ratio:.2}× (p50) | {} |",
+                    b.n,
+                    verdict(ratio <= 1.3)
+                );
+            }
+            if let Some(e) = r
+                .swarm_scaling
+                .iter()
+                .find(|s| s.n == b.n && s.controllers == "trivial, events")
+            {
+                if b.n <= 16 {
+                    let slower = e.ticks_per_s / t.ticks_per_s;
+                    let _ = writeln!(
+                        tg,
+                        "| N = {}: the barrier within 1.1× of the events (ticks/s events / barrier) | {slower:.2}× | {} |",
+                        b.n,
+                        verdict(slower <= 1.1)
+                    );
+                }
+            }
         }
     }
     // Broadcasts: a UGV's status goes to the N − 2 other UGVs, the UAV's beacon to N − 1;
@@ -419,9 +457,9 @@ pub fn markdown(r: &Results) -> String {
     if let Some(k) = r.thesis.iter().find(|t| t.scenario == "kinematic-5") {
         let _ = writeln!(
             tg,
-            "| kinematic-5 ≥ 100× real time in lockstep | {}× | {} |",
+            "| kinematic-5 ≥ 150× real time in lockstep | {}× | {} |",
             f(k.realtime_factor),
-            verdict(k.realtime_factor >= 100.0)
+            verdict(k.realtime_factor >= 150.0)
         );
     }
     if let Some(s) = r.swarm_scaling.iter().find(|s| s.n == 256 && s.controllers == "real") {

@@ -99,6 +99,8 @@ pub struct SwarmScaling {
     pub tick: Pcts,
     /// Spawn of N vehicle processes until all connected.
     pub startup_s: f64,
+    /// Ticks the world started with one broadcast on the futex barrier.
+    pub barrier_ticks: u64,
 }
 
 impl Compute {
@@ -110,17 +112,20 @@ impl Compute {
     }
 }
 
-/// Runs the world loop for `s` against its vehicle processes.
-pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<SwarmScaling> {
+/// Runs the world loop for `s` against its vehicle processes (`events`: the vehicles
+/// keep the per-vehicle events, `SWARM_BARRIER=0`, instead of the futex barrier).
+pub fn swarm(s: &Scenario, file: &Path, trivial: bool, events: bool, warmup: u64) -> Result<SwarmScaling> {
     let n = s.ugvs.len() + 1;
     let mut procs = Procs::new();
     let mut ports = WorldPorts::create(&procs.prefix, n)?;
     let exe = sibling_exe("swarm")?;
-    let env: &[(&str, &str)] = if trivial {
-        &[("SWARM_TRIVIAL_CONTROLLER", "1")]
-    } else {
-        &[]
-    };
+    let mut env: Vec<(&str, &str)> = Vec::new();
+    if trivial {
+        env.push(("SWARM_TRIVIAL_CONTROLLER", "1"));
+    }
+    if events {
+        env.push(("SWARM_BARRIER", "0"));
+    }
     let t0 = Instant::now();
     for i in 0..n as u16 {
         let args = vec![
@@ -137,7 +142,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
             "--connect-timeout-s".into(),
             "120".into(),
         ];
-        procs.kids.push(spawn(&exe, &args, env)?);
+        procs.kids.push(spawn(&exe, &args, &env)?);
     }
     let shutdown = AtomicBool::new(false);
     ports.wait_for_vehicles(Duration::from_secs(180), &shutdown)?;
@@ -172,10 +177,16 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, warmup: u64) -> Result<Sw
     ports.stop_all();
     procs.finish(Duration::from_secs(10));
     let ticks_per_s = recorded as f64 / wall;
-    let _ = m;
     Ok(SwarmScaling {
         n,
-        controllers: if trivial { "trivial" } else { "real" }.into(),
+        controllers: match (trivial, events) {
+            (true, false) => "trivial",
+            (true, true) => "trivial, events",
+            (false, false) => "real",
+            (false, true) => "real, events",
+        }
+        .into(),
+        barrier_ticks: m.wakeups.map(|w| w.barrier_ticks).unwrap_or(0),
         ticks: recorded,
         ticks_per_s,
         realtime_factor: ticks_per_s * s.time.dt_s(),
