@@ -79,6 +79,11 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     // everything of the prefix at the end.
     cfg.global.node.cleanup_dead_nodes_on_creation = false;
     cfg.global.service.cleanup_dead_nodes_on_open = false;
+    // The same scan when a node is dropped: at the end of a run every process listed and
+    // probed every node of the run (257 × 257 at N = 256, 3–7 s of a 256-vehicle run's
+    // shutdown on 2 cores, `perf`); the supervisor's `cleanup::remove_prefix` removes
+    // whatever a dead node left.
+    cfg.global.node.cleanup_dead_nodes_on_destruction = false;
     // iceoryx2's own files (node and service descriptions) go to tmpfs next to the
     // shared memory rather than to /tmp, which may be a disk: starting 256 vehicles took
     // 4.7 s with the default root on this machine's ext4 /tmp and 3.5 s on tmpfs.
