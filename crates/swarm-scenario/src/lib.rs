@@ -205,7 +205,14 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
             message,
         });
     }
-    let s: Scenario = toml::from_str(text).map_err(parse_err)?;
+    // Deserialised from the tree already parsed (every process of a run parses the
+    // scenario: a second parse of the text was 40 % of a vehicle's start-up parse at
+    // N = 256); only a scenario that does not deserialise is parsed again, for the error's
+    // line and column.
+    let s: Scenario = match toml::Value::Table(tree).try_into() {
+        Ok(s) => s,
+        Err(_) => toml::from_str(text).map_err(parse_err)?,
+    };
     s.validate(origin).map_err(|e| match e {
         ScenarioError::Invalid {
             path, field, message, ..
