@@ -238,7 +238,9 @@ pub fn run_profiled(
         }
         // Drain every sample: lockstep answers each; realtime merges them (latest state,
         // every inbox message).
+        let mut received = false;
         while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
+            received = true;
             let h = sample.user_header();
             let refs = sample.payload();
             let messages: Option<&[WireRadio]> = if h.n_inbox == 0 {
@@ -340,7 +342,9 @@ pub fn run_profiled(
         if stop {
             return Ok(steps);
         }
-        if let Some(pid) = opts.world_pid.filter(|_| idle) {
+        // (also after a wake-up that brought nothing: a process of the user bumping the
+        // barrier's words cannot keep a vehicle of a dead world alive)
+        if let Some(pid) = opts.world_pid.filter(|_| idle || !received) {
             if !alive(pid) {
                 return Err(IpcError::WorldGone { pid });
             }
