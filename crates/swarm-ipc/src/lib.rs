@@ -8,8 +8,11 @@
 //! in lockstep, when every process of a run has a core of its own, the world and the
 //! vehicles poll up to [`SPIN_US`] for their next sample before they block (a round trip
 //! of ~8 µs instead of ~75 µs on a KVM guest, where waking a process on an idle core is
-//! dear); see [`auto_spin_us`].
+//! dear); see [`auto_spin_us`]. In lockstep, a vehicle that joins the run's [`barrier`]
+//! (the built-in vehicle loop does) is woken by one futex broadcast per tick and wakes
+//! the world only with the last reply, instead of an event each way.
 
+pub mod barrier;
 pub mod cleanup;
 pub mod clock;
 pub mod timeouts;
@@ -49,6 +52,8 @@ pub enum IpcError {
         free_kib: u64,
         total_kib: u64,
     },
+    #[error(transparent)]
+    Barrier(#[from] barrier::BarrierError),
     #[error("the run's directory {}: {why}", .path.display())]
     UnsafeRoot { path: std::path::PathBuf, why: String },
 }
@@ -74,6 +79,11 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     // everything of the prefix at the end.
     cfg.global.node.cleanup_dead_nodes_on_creation = false;
     cfg.global.service.cleanup_dead_nodes_on_open = false;
+    // The same scan when a node is dropped: at the end of a run every process listed and
+    // probed every node of the run (257 × 257 at N = 256, 3–7 s of a 256-vehicle run's
+    // shutdown on 2 cores, `perf`); the supervisor's `cleanup::remove_prefix` removes
+    // whatever a dead node left.
+    cfg.global.node.cleanup_dead_nodes_on_destruction = false;
     // iceoryx2's own files (node and service descriptions) go to tmpfs next to the
     // shared memory rather than to /tmp, which may be a disk: starting 256 vehicles took
     // 4.7 s with the default root on this machine's ext4 /tmp and 3.5 s on tmpfs.
