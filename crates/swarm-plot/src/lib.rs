@@ -238,6 +238,10 @@ fn range_of(values: impl Iterator<Item = f64>, pad_frac: f64) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
+    // (a recording is input like any other: figures too large to draw are clipped, never
+    // handed to the plotting library as infinities)
+    const LIMIT: f64 = 1e12;
+    let (lo, hi) = (lo.clamp(-LIMIT, LIMIT), hi.clamp(-LIMIT, LIMIT));
     let span = (hi - lo).max(1e-3);
     (lo - pad_frac * span, hi + pad_frac * span)
 }
