@@ -77,7 +77,8 @@ fn a_foxglove_client_gets_the_channels_and_the_scene_of_a_running_swarm() {
     let mut scene_messages = 0;
     let mut times = 0;
     let deadline = Instant::now() + Duration::from_secs(30);
-    while scene_messages < 3 && Instant::now() < deadline {
+    // (the time message follows each batch of messages: wait for both)
+    while (scene_messages < 3 || times == 0) && Instant::now() < deadline {
         match ws.read().expect("read from the live view") {
             Message::Text(t) => {
                 let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
