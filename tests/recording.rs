@@ -16,6 +16,7 @@ mod common;
 use common::*;
 use std::path::Path;
 use std::process::Stdio;
+use std::time::Duration;
 
 fn record_run(scenario: Option<&Path>, extra: &[&str], name: &str) -> std::path::PathBuf {
     let dir = out_dir(name);
@@ -426,5 +427,44 @@ fn every_vehicle_of_a_crash_and_restart_run_replays_bit_for_bit() {
             assert!(text.contains("1 restart(s) rebuilt the controller"), "{text}");
         }
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A world that dies (SIGKILL) cannot finish its recording: the run directory keeps
+/// `run.mcap.part` with every whole second written (a chunk is closed every second of sim
+/// time), and `swarm plot` draws it, saying it is unfinished.
+#[test]
+fn a_world_that_dies_leaves_a_recording_that_still_plots() {
+    let dir = out_dir("rec-world-dies");
+    let mut run = spawn_run(&["--mode", "realtime", "--no-plot"], &dir);
+    let part = dir.join("run.mcap.part");
+    // a few seconds recorded (about 11 KiB per second)
+    let recorded = wait_for(Duration::from_secs(30), || {
+        std::fs::metadata(&part).is_ok_and(|m| m.len() > 30_000)
+    });
+    let world = children_of(run.id() as i32).into_iter().find(|p| comm(*p) == "world");
+    if let Some(w) = world {
+        // SAFETY: kill with a pid we just read and a valid signal.
+        unsafe {
+            libc::kill(w, libc::SIGKILL);
+        }
+    }
+    let (status, _) = wait_exit(&mut run, Duration::from_secs(30));
+    assert!(recorded, "run.mcap.part never grew");
+    assert!(world.is_some(), "no world process");
+    assert_eq!(status.code(), Some(1), "a dead world is a failed run: {status}");
+    assert!(!dir.join("run.mcap").exists());
+    assert!(part.exists(), "the unfinished recording was not kept");
+    let out = swarm().args(["plot", &dir.display().to_string()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("unfinished recording"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec = swarm_record::Recording::open_run(&dir).unwrap();
+    let states = rec.topic("/vehicle/ugv-0/state");
+    assert!(states.len() >= 10, "{} states of ugv-0 survived", states.len());
+    assert!(dir.join("xy.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }

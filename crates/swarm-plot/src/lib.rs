@@ -64,6 +64,8 @@ pub struct RunData {
     /// (t, attitude reference) of the UAV: the built-in controller replayed over the
     /// recorded inputs (a `--record` recording; else none).
     pub uav_att_refs: Vec<(f64, [f64; 3])>,
+    /// Why the recording ends early, when it is an unfinished one.
+    pub truncated: Option<String>,
 }
 
 impl RunData {
@@ -74,7 +76,7 @@ impl RunData {
             path: sp.clone(),
             message: e.to_string(),
         })?;
-        let rec = Recording::open(&dir.join(swarm_record::RECORDING_FILE))?;
+        let rec = Recording::open_run(dir)?;
         let mut states = Vec::new();
         for i in 0..=s.ugvs.len() as u16 {
             let name = VehicleId::from_index(i).name();
@@ -107,7 +109,9 @@ impl RunData {
             .filter_map(|(_, s)| s.last().map(|r| r.t_s))
             .fold(0.0, f64::max);
         let (uav_pos_refs, uav_att_refs) = uav_references(&rec, &s, t_end)?;
+        let truncated = rec.truncated.clone();
         Ok(Self {
+            truncated,
             s,
             states,
             formation,
@@ -159,9 +163,17 @@ fn uav_references(rec: &Recording, s: &Scenario, t_end: f64) -> Result<Refs, Plo
     Ok((pos, att))
 }
 
-/// Draws every picture of the run in `dir` into `dir` (`xy.png`, `xy.svg`, …); returns
-/// the file names written.
-pub fn plot_run(dir: &Path) -> Result<Vec<String>, PlotError> {
+/// What [`plot_run`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plotted {
+    /// The file names written into the run directory.
+    pub files: Vec<String>,
+    /// Set when the recording was an unfinished one (drawn as far as it goes).
+    pub truncated: Option<String>,
+}
+
+/// Draws every picture of the run in `dir` into `dir` (`xy.png`, `xy.svg`, …).
+pub fn plot_run(dir: &Path) -> Result<Plotted, PlotError> {
     register_font()?;
     let d = RunData::load(dir)?;
     let mut written = Vec::new();
@@ -198,7 +210,10 @@ pub fn plot_run(dir: &Path) -> Result<Vec<String>, PlotError> {
         written.push(format!("{name}.png"));
         written.push(format!("{name}.svg"));
     }
-    Ok(written)
+    Ok(Plotted {
+        files: written,
+        truncated: d.truncated,
+    })
 }
 
 fn draw<DB: DrawingBackend>(name: &str, d: &RunData, root: &DrawingArea<DB, Shift>) -> Result<(), String> {

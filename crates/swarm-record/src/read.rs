@@ -23,11 +23,31 @@ pub struct Recording {
     pub schemas: BTreeMap<String, String>,
     /// Topic → its messages, in the order written.
     pub messages: BTreeMap<String, Vec<Msg>>,
+    /// Set when this is what an unfinished recording holds (`run.mcap.part`: the world
+    /// died before it finished it): why it ends where it does.
+    pub truncated: Option<String>,
 }
 
 impl Recording {
+    /// A run directory's recording: `run.mcap`, or, when the world died before it
+    /// finished it, what `run.mcap.part` holds up to its last whole chunk (then
+    /// [`Recording::truncated`] says so).
+    pub fn open_run(dir: &Path) -> Result<Self, RecordError> {
+        let path = dir.join(crate::RECORDING_FILE);
+        let part = dir.join(format!("{}.part", crate::RECORDING_FILE));
+        if !path.exists() && part.exists() {
+            return Self::read(&part, true);
+        }
+        Self::open(&path)
+    }
+
     /// Reads `path` (a `run.mcap`).
     pub fn open(path: &Path) -> Result<Self, RecordError> {
+        Self::read(path, false)
+    }
+
+    /// Reads `path`; `unfinished`: it is a `.part` file, read as far as it goes.
+    fn read(path: &Path, unfinished: bool) -> Result<Self, RecordError> {
         let bytes = std::fs::read(path).map_err(|e| RecordError::Io {
             path: path.to_path_buf(),
             source: e,
@@ -40,8 +60,24 @@ impl Recording {
             path: path.to_path_buf(),
             ..Self::default()
         };
+        if unfinished {
+            rec.truncated = Some(format!(
+                "{} is an unfinished recording (the world did not finish it)",
+                path.display()
+            ));
+        }
         for m in mcap::MessageStream::new(&bytes).map_err(mcap_err)? {
-            let m = m.map_err(mcap_err)?;
+            let m = match m {
+                Ok(m) => m,
+                Err(e) if unfinished => {
+                    rec.truncated = Some(format!(
+                        "{} is an unfinished recording (the world did not finish it); read up to its last whole chunk ({e})",
+                        path.display()
+                    ));
+                    break;
+                }
+                Err(e) => return Err(mcap_err(e)),
+            };
             let topic = m.channel.topic.clone();
             if !rec.schemas.contains_key(&topic) {
                 let name = m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();

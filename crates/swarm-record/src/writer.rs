@@ -46,6 +46,10 @@ const TRAIL_SEGMENT: usize = 10;
 const FLUSH_JOBS: usize = 512;
 const FLUSH_TICKS: u32 = 25;
 
+/// The writer closes its chunk (zstd, indexed) every this much sim time (ns), so that the
+/// file on disk holds every whole second recorded even if the world dies.
+const CHUNK_EVERY_NS: u64 = 1_000_000_000;
+
 /// The static scene (T, the circle, the obstacles) is sent again this often, so that a
 /// viewer that seeks sees it (ns of sim time).
 const STATIC_EVERY_NS: u64 = 1_000_000_000;
@@ -288,6 +292,9 @@ impl Recorder {
                 idle_priority();
                 let err = mcap_err(&thread_part);
                 let spent_tx: Sender<Vec<Job>> = spent_tx;
+                // a chunk is closed (and on disk) every CHUNK_EVERY_NS of sim time: a world
+                // that dies loses at most that much of its recording
+                let mut chunk_end_ns = CHUNK_EVERY_NS;
                 for mut jobs in rx {
                     for job in jobs.drain(..) {
                         enc.encode(job);
@@ -310,6 +317,12 @@ impl Recorder {
                     }
                     if let (Some(l), Some(last)) = (&live, batch.recs.last()) {
                         l.time(last.log_time);
+                    }
+                    if let Some(last) = batch.recs.last() {
+                        if last.log_time >= chunk_end_ns {
+                            w.flush().map_err(&err)?;
+                            chunk_end_ns = (last.log_time / CHUNK_EVERY_NS + 1) * CHUNK_EVERY_NS;
+                        }
                     }
                     batch.bytes.clear();
                     batch.recs.clear();

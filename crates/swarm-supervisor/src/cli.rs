@@ -209,9 +209,9 @@ pub fn main() -> i32 {
             };
             if let (Some(dir), false, false) = (&dir, no_record, no_plot) {
                 match swarm_plot::plot_run(dir) {
-                    Ok(files) => {
+                    Ok(p) => {
                         if !quiet {
-                            println!("  plots: {}", files.join(", "));
+                            println!("  plots: {}", p.files.join(", "));
                         }
                     }
                     Err(e) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
@@ -285,8 +285,11 @@ pub fn main() -> i32 {
             }
         }
         Command::Plot { run_dir } => match swarm_plot::plot_run(&run_dir) {
-            Ok(files) => {
-                println!("wrote {} in {}", files.join(", "), run_dir.display());
+            Ok(p) => {
+                if let Some(why) = &p.truncated {
+                    eprintln!("swarm: warning: {why}: the pictures end where it does");
+                }
+                println!("wrote {} in {}", p.files.join(", "), run_dir.display());
                 crate::EXIT_OK
             }
             Err(e) => {

@@ -351,10 +351,12 @@ pub fn replay_vehicle(
             }
         }
     }
-    let path = dir.join(swarm_record::RECORDING_FILE);
-    let rec = swarm_record::Recording::open(&path)
+    let rec = swarm_record::Recording::open_run(dir)
         .context("reading the recording (was the run made with --no-record?)")
         .map_err(invalid)?;
+    if let Some(why) = &rec.truncated {
+        eprintln!("swarm: warning: {why}: the replay ends where it does");
+    }
     swarm_record::replay(&rec, &s, id, &mut swarm_seam::Builtin)
         .context("replay")
         .map_err(invalid)
