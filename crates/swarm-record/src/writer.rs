@@ -172,7 +172,6 @@ pub struct Recorder {
     rebuild: Vec<bool>,
     phases: Vec<Option<Phase>>,
     events_seen: usize,
-    rows: Vec<TrajectoryRow>,
     part: PathBuf,
     path: PathBuf,
     finished: bool,
@@ -236,7 +235,7 @@ impl Recorder {
             .chunk_size(Some(1 << 20))
             .library(format!("swarm {}", env!("CARGO_PKG_VERSION")));
         let mut w = opts.create(BufWriter::new(file)).map_err(mcap_err(&part))?;
-        let toml_text = toml_of(s);
+        let toml_text = s.to_toml();
         let meta = BTreeMap::from([
             ("scenario".to_string(), s.name.clone()),
             ("seed".to_string(), s.seed.to_string()),
@@ -348,7 +347,6 @@ impl Recorder {
                 rebuild: vec![false; n],
                 phases: vec![None; n],
                 events_seen: 0,
-                rows: Vec::new(),
                 part,
                 path,
                 finished: false,
@@ -462,22 +460,17 @@ impl Recorder {
     }
 
     fn phase_changes(&mut self, world: &World) {
-        let mut rows = std::mem::take(&mut self.rows);
-        rows.clear();
-        world.rows_now(&mut rows);
         let t = world.t_s();
-        for r in &rows {
-            let i = r.id.index() as usize;
-            if r.phase.is_some() && self.phases.get(i).copied().flatten() != r.phase {
-                let was = self.phases[i];
-                self.phases[i] = r.phase;
-                if let (Some(was), Some(now)) = (was, r.phase) {
+        for i in 0..world.n_vehicles().min(self.phases.len()) {
+            let now = world.phase(VehicleId::from_index(i as u16));
+            if now.is_some() && self.phases[i] != now {
+                let was = std::mem::replace(&mut self.phases[i], now);
+                if let (Some(was), Some(now)) = (was, now) {
                     let name = self.names[i].clone();
                     self.log(t, Level::Info, &name, &format!("phase {} → {}", was.name(), now.name()));
                 }
             }
         }
-        self.rows = rows;
     }
 }
 
@@ -858,10 +851,6 @@ fn trail_line(points: &[V3], color: Color, thickness: f64) -> Line<'_> {
         colors: [],
         indices: [],
     }
-}
-
-fn toml_of(s: &Scenario) -> String {
-    s.to_toml()
 }
 
 fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<(Channels, Vec<ChannelInfo>), mcap::McapError> {

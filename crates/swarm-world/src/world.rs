@@ -725,6 +725,14 @@ impl World {
         self.radio.stats()
     }
 
+    /// A UGV's coordination phase as it last said (None for the UAV).
+    pub fn phase(&self, id: VehicleId) -> Option<Phase> {
+        match id {
+            VehicleId::Uav => None,
+            VehicleId::Ugv(k) => self.ugvs.get(k as usize).map(|u| u.phase),
+        }
+    }
+
     /// The UAV's true state and the rotor speeds in force.
     pub fn uav(&self) -> (&QuadState, [f64; 4]) {
         (&self.uav, self.uav_rotors)
