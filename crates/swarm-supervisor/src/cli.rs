@@ -69,7 +69,15 @@ enum Command {
         /// Write no plots at the end (`swarm plot RUN_DIR` writes them later).
         #[arg(long)]
         no_plot: bool,
+        /// Place vehicles on other hosts (TOML: each host's name, its agent's endpoint and
+        /// its vehicles; see docs/HOSTS.md). Needs a swarm built with `--features hosts`
+        /// and `swarm agent` running on each host.
+        #[arg(long, value_name = "FILE", conflicts_with = "in_process")]
+        hosts: Option<PathBuf>,
     },
+    /// Serve a host's vehicles to supervisors on other hosts (`swarm run --hosts`), over
+    /// Zenoh; runs until SIGINT/SIGTERM. Needs a swarm built with `--features hosts`.
+    Agent(AgentCli),
     /// Live view of a running run's processes (rate, lag, CPU, phase); the run must be
     /// started with --live or --profile.
     Top {
@@ -109,6 +117,17 @@ enum Command {
     /// One vehicle process of a run (started by `swarm run`).
     #[command(hide = true)]
     Vehicle(VehicleArgs),
+}
+
+#[cfg(feature = "hosts")]
+type AgentCli = crate::agent::AgentArgs;
+
+/// `swarm agent`'s options (the build has no multi-host feature: it says so).
+#[cfg(not(feature = "hosts"))]
+#[derive(clap::Args)]
+struct AgentCli {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    _rest: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -178,6 +197,7 @@ pub fn main() -> i32 {
             no_record,
             live_view,
             no_plot,
+            hosts,
         } => {
             let shutdown = shutdown_flag();
             let req = RunRequest {
@@ -188,6 +208,7 @@ pub fn main() -> i32 {
                 in_process,
                 quiet,
                 parallel_runs: 1,
+                hosts,
             };
             let instr = crate::Instrument {
                 profile,
@@ -312,9 +333,26 @@ pub fn main() -> i32 {
             }
             Err(e) => report(&e),
         },
+        Command::Agent(args) => agent(args),
         Command::World(args) => crate::child::world_main(&args),
         Command::Vehicle(args) => crate::child::vehicle_main(&args),
     }
+}
+
+#[cfg(feature = "hosts")]
+fn agent(args: AgentCli) -> i32 {
+    if let Err(e) = crate::agent::check_args(&args) {
+        eprintln!("swarm agent: invalid input: {e}");
+        return crate::EXIT_INVALID;
+    }
+    let shutdown = shutdown_flag();
+    crate::agent::agent_main(&args, &shutdown)
+}
+
+#[cfg(not(feature = "hosts"))]
+fn agent(_: AgentCli) -> i32 {
+    eprintln!("swarm agent: invalid input: this swarm was built without the multi-host feature: cargo build --release --features hosts");
+    crate::EXIT_INVALID
 }
 
 /// SIGINT/SIGTERM set the returned flag (the run stops cleanly and keeps its results).

@@ -1,10 +1,14 @@
 //! The supervisor of swarm: resolves a scenario, prepares the run directory, runs the
 //! swarm (as processes, or in this process) and writes the results and a summary.
 
+#[cfg(feature = "hosts")]
+pub mod agent;
 pub mod child;
 pub mod cli;
 pub mod procs;
 pub mod progress;
+#[cfg(feature = "hosts")]
+pub mod remote;
 pub mod rundir;
 pub mod sweep;
 pub mod top;
@@ -72,6 +76,8 @@ pub struct RunRequest {
     /// How many runs this process runs side by side (a sweep's jobs; 1 for `swarm run`):
     /// lockstep processes poll briefly before blocking only when each has a core.
     pub parallel_runs: usize,
+    /// `--hosts FILE`: vehicles on other hosts, through their `swarm agent`s.
+    pub hosts: Option<PathBuf>,
 }
 
 /// The lockstep spin (µs) of a run of `n_processes` world + vehicle processes: the
@@ -166,6 +172,11 @@ pub fn run_with(
             )));
         }
     }
+    if req.hosts.is_some() && req.in_process {
+        return Err(SwarmError::Invalid(anyhow::anyhow!(
+            "--hosts places vehicle processes on other hosts: it does not go with --in-process"
+        )));
+    }
     let mut instr = *instr;
     // a profiled run also writes live status, so `swarm top` can follow it
     instr.live |= instr.profile;
@@ -180,6 +191,30 @@ pub fn run_with(
     } else {
         procs::check_controllers(&s)?;
     }
+    let hosts = match &req.hosts {
+        Some(p) => {
+            let h = swarm_hosts::HostsFile::load(p, &s).map_err(|e| SwarmError::Invalid(e.into()))?;
+            for host in &h.hosts {
+                for id in host.ids() {
+                    if let Some(c) = s.controller_for(id) {
+                        return Err(SwarmError::Invalid(anyhow::anyhow!(
+                            "{}: {id} is placed on host {} but runs the user controller `{}`; an agent runs swarm's own vehicles only: place it beside the world",
+                            p.display(),
+                            host.name,
+                            c.command
+                        )));
+                    }
+                }
+            }
+            if !cfg!(feature = "hosts") {
+                return Err(SwarmError::Invalid(anyhow::anyhow!(
+                    "--hosts needs a swarm built with the multi-host feature: cargo build --release --features hosts"
+                )));
+            }
+            Some(h)
+        }
+        None => None,
+    };
     let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
     let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(|e| SwarmError::Invalid(e.into()))?;
     // From here on the run directory exists: a failure says what happened in error.txt.
@@ -191,6 +226,7 @@ pub fn run_with(
         "metrics.json",
         ERROR_FILE,
         "processes.json",
+        "hosts.json",
         swarm_record::RECORDING_FILE,
         "run.mcap.part",
     ] {
@@ -205,7 +241,7 @@ pub fn run_with(
         run_here(&s, req, instr.record, shutdown, &mut out, &dir)
     } else {
         drop(out);
-        run_as_processes(&s, req, &instr, spin, shutdown, &dir)
+        run_as_processes(&s, req, &instr, spin, shutdown, &dir, hosts.as_ref())
     };
     let result = ended.and_then(|e| results(&dir, e));
     if let Err(SwarmError::Runtime(e)) = &result {
@@ -273,10 +309,37 @@ fn run_as_processes(
     spin: u64,
     shutdown: &AtomicBool,
     dir: &Path,
+    hosts: Option<&swarm_hosts::HostsFile>,
 ) -> Result<Ended, SwarmError> {
+    #[cfg(feature = "hosts")]
+    let mut cluster = match hosts {
+        Some(h) => Some(
+            remote::Cluster::connect(h)
+                .context("connecting to the hosts")
+                .map_err(SwarmError::Runtime)?,
+        ),
+        None => None,
+    };
+    #[cfg(feature = "hosts")]
+    let hosts: Option<&mut (dyn procs::Hosts + 'static)> =
+        cluster.as_mut().map(|c| c as &mut (dyn procs::Hosts + 'static));
+    #[cfg(not(feature = "hosts"))]
+    let hosts: Option<&mut (dyn procs::Hosts + 'static)> = {
+        let _ = hosts;
+        None
+    };
     let mut sink = swarm_world::stepper::NullObserver;
     let mut bar = progress::Progress::new(s, req.quiet, &mut sink);
-    let outcome = procs::run_processes_with(s, dir, req.mode, shutdown, &mut |t| bar.update(t, ""), instr, spin);
+    let outcome = procs::run_processes_with(
+        s,
+        dir,
+        req.mode,
+        shutdown,
+        &mut |t| bar.update(t, ""),
+        instr,
+        spin,
+        hosts,
+    );
     bar.finish();
     let outcome = outcome?;
     Ok(Ended {

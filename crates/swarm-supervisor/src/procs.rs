@@ -27,57 +27,156 @@ use swarm_world::faults::Action;
 #[derive(Debug, Clone, Serialize)]
 pub struct ProcessRecord {
     pub name: String,
+    /// The host it ran on: `local` (the world's), or a hosts file's name (`--hosts`).
+    pub host: String,
     pub pid: u32,
     /// What runs it: `swarm`, or the user controller's command (`[controllers]`).
     pub executable: String,
-    /// `exited 0`, `exited 1`, `killed by signal 9`, or `running`.
+    /// `exited 0`, `exited 1`, `killed by signal 9`, `running`, or `unreachable: …` (its
+    /// host was lost: what became of it is unknown here).
     pub exit_status: String,
     pub exit_code: Option<i32>,
     pub signal: Option<i32>,
-    /// Ended by a scheduled fault (kill, crash).
+    /// Ended by a scheduled fault (kill, crash), or cut off with its host.
     pub by_fault: bool,
+}
+
+/// The agent of another host, as the supervisor's processes see it (`--hosts`; the
+/// Zenoh side is `crate::remote`, with the `hosts` feature).
+pub trait RemoteHost: Send + Sync {
+    fn name(&self) -> &str;
+    /// Starts (or restarts) the vehicle's process there; its pid.
+    fn spawn(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<u32>;
+    /// Sends a signal to the vehicle's latest process there.
+    fn signal(&self, id: VehicleId, sig: i32) -> anyhow::Result<()>;
+    /// The raw wait status of process `pid` there, once it was reaped.
+    fn exit_of(&self, pid: u32) -> Option<i32>;
+    /// Why the host is lost (unreachable), once it is.
+    fn lost(&self) -> Option<String>;
+}
+
+/// The other hosts of a run (`--hosts`), as the supervisor's process loop uses them.
+pub trait Hosts {
+    /// Starts the run on every host, once the world's services exist (`prefix`).
+    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> anyhow::Result<()>;
+    /// The host that runs vehicle `id`, if not this one.
+    fn host_of(&self, id: VehicleId) -> Option<std::sync::Arc<dyn RemoteHost>>;
+    /// Hosts lost since the last call, and why.
+    fn newly_lost(&mut self) -> Vec<(String, String)>;
+    /// Ends the run on every host still reachable: what was left behind, said in words,
+    /// and what crossed each host's link.
+    fn end(&mut self) -> (Vec<String>, Vec<swarm_hosts::HostFigures>);
+}
+
+enum Handle {
+    Local(Child),
+    Remote {
+        pid: u32,
+        vehicle: VehicleId,
+        host: std::sync::Arc<dyn RemoteHost>,
+    },
 }
 
 struct Proc {
     name: String,
     executable: String,
-    child: Child,
+    handle: Handle,
     status: Option<ExitStatus>,
     /// Killed by a scheduled fault: its exit is no failure.
     expected_exit: bool,
+    /// Cut off with its host: why (no failure either; its fate is unknown).
+    lost: Option<String>,
 }
 
 impl Proc {
     fn pid(&self) -> u32 {
-        self.child.id()
+        match &self.handle {
+            Handle::Local(c) => c.id(),
+            Handle::Remote { pid, .. } => *pid,
+        }
     }
+    fn host(&self) -> &str {
+        match &self.handle {
+            Handle::Local(_) => "local",
+            Handle::Remote { host, .. } => host.name(),
+        }
+    }
+    fn remote(&self) -> Option<&std::sync::Arc<dyn RemoteHost>> {
+        match &self.handle {
+            Handle::Local(_) => None,
+            Handle::Remote { host, .. } => Some(host),
+        }
+    }
+    fn stdin(&mut self) -> Option<&mut std::process::ChildStdin> {
+        match &mut self.handle {
+            Handle::Local(c) => c.stdin.as_mut(),
+            Handle::Remote { .. } => None,
+        }
+    }
+    /// Its exit status once it ended (None while it runs, or while its host is lost).
     fn poll(&mut self) -> Option<ExitStatus> {
         if self.status.is_none() {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                self.status = Some(s);
-            }
+            self.status = match &mut self.handle {
+                Handle::Local(c) => c.try_wait().ok().flatten(),
+                Handle::Remote { pid, host, .. } => host.exit_of(*pid).map(ExitStatus::from_raw),
+            };
         }
         self.status
     }
     fn signal(&self, sig: i32) {
-        if self.status.is_none() {
-            // SAFETY: sending a signal to our own, not yet reaped, child.
-            unsafe {
-                libc::kill(self.child.id() as i32, sig);
+        if self.status.is_some() || self.lost.is_some() {
+            return;
+        }
+        match &self.handle {
+            Handle::Local(c) => {
+                // SAFETY: sending a signal to our own, not yet reaped, child.
+                unsafe {
+                    libc::kill(c.id() as i32, sig);
+                }
+            }
+            Handle::Remote { vehicle, host, .. } => {
+                if let Err(e) = host.signal(*vehicle, sig) {
+                    eprintln!(
+                        "swarm: {} on host {}: cannot send signal {sig}: {e:#}",
+                        self.name,
+                        host.name()
+                    );
+                }
+            }
+        }
+    }
+    /// Waits for it to end (a remote one: until its agent reports it, at most `limit`).
+    fn wait(&mut self, limit: std::time::Duration) {
+        if self.status.is_some() {
+            return;
+        }
+        match &mut self.handle {
+            Handle::Local(c) => self.status = c.wait().ok(),
+            Handle::Remote { .. } => {
+                let until = Instant::now() + limit;
+                while self.poll().is_none() && self.lost.is_none() && Instant::now() < until {
+                    if let Some(why) = self.remote().and_then(|h| h.lost()) {
+                        self.lost = Some(why);
+                        break;
+                    }
+                    std::thread::sleep(timeouts::RETRY_FAST);
+                }
             }
         }
     }
     fn record(&self) -> ProcessRecord {
-        let (exit_status, exit_code, signal) = match self.status {
-            Some(s) => match (s.code(), s.signal()) {
+        let (exit_status, exit_code, signal) = match (self.status, &self.lost) {
+            (Some(s), _) => match (s.code(), s.signal()) {
                 (Some(c), _) => (format!("exited {c}"), Some(c), None),
                 (None, Some(sig)) => (format!("killed by signal {sig}"), None, Some(sig)),
                 _ => ("unknown".into(), None, None),
             },
-            None => ("running".into(), None, None),
+            (None, Some(why)) => (format!("unreachable: {why}"), None, None),
+            (None, None) => ("running".into(), None, None),
         };
         ProcessRecord {
             name: self.name.clone(),
+            host: self.host().to_string(),
             pid: self.pid(),
             executable: self.executable.clone(),
             exit_status,
@@ -192,10 +291,21 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
     Ok(Proc {
         name: name.to_string(),
         executable: exe.display().to_string(),
-        child,
+        handle: Handle::Local(child),
         status: None,
         expected_exit: false,
+        lost: None,
     })
+}
+
+/// Starts a vehicle process of an agent's run (a child of the agent: SIGKILLed when the
+/// agent dies).
+#[cfg(feature = "hosts")]
+pub(crate) fn spawn_child(exe: &Path, args: &[String], name: &str) -> anyhow::Result<Child> {
+    match spawn(exe, args, name, libc::SIGKILL, false)?.handle {
+        Handle::Local(c) => Ok(c),
+        Handle::Remote { .. } => Err(anyhow!("not a local process")),
+    }
 }
 
 /// The result of a multi-process run.
@@ -215,7 +325,7 @@ pub fn run_processes(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<ProcsOutcome, SwarmError> {
-    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default(), 0)
+    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default(), 0, None)
 }
 
 /// [`run_processes`] with profiling, tracing and live status as `instr` asks: every child
@@ -223,6 +333,7 @@ pub fn run_processes(
 /// `trace.json` (with the supervisor's own entry) and the live files are removed. In
 /// lockstep the world and the vehicles poll `spin_us` µs for their next sample before
 /// they block (see [`swarm_ipc::auto_spin_us`]).
+#[allow(clippy::too_many_arguments)]
 pub fn run_processes_with(
     s: &Scenario,
     dir: &Path,
@@ -231,6 +342,7 @@ pub fn run_processes_with(
     progress: &mut dyn FnMut(f64),
     instr: &Instrument,
     spin_us: u64,
+    mut hosts: Option<&mut (dyn Hosts + 'static)>,
 ) -> Result<ProcsOutcome, SwarmError> {
     let mut probe = Probe::new(ProbeConfig {
         name: "supervisor".into(),
@@ -261,15 +373,61 @@ pub fn run_processes_with(
     let exe = swarm_exe()?;
     let mut procs: Vec<Proc> = Vec::new();
     let result = supervise(
-        s, dir, mode, shutdown, progress, &prefix, &exe, &mut procs, instr, spin_us, &mut probe,
+        s,
+        dir,
+        mode,
+        shutdown,
+        progress,
+        &prefix,
+        &exe,
+        &mut procs,
+        instr,
+        spin_us,
+        &mut probe,
+        hosts.as_deref_mut(),
     );
-    // Whatever happened: nothing of the run survives.
+    // Whatever happened: nothing of the run survives. (Remote vehicles got the world's
+    // stop; each agent kills what is left when the run ends there.)
     for p in &procs {
-        p.signal(libc::SIGKILL);
+        if p.remote().is_none() {
+            p.signal(libc::SIGKILL);
+        }
     }
     for p in &mut procs {
-        if p.status.is_none() {
-            p.status = p.child.wait().ok();
+        if p.remote().is_none() {
+            p.wait(timeouts::STOP_GRACE);
+        }
+    }
+    if let Some(h) = hosts {
+        let (notes, figures) = h.end();
+        for note in notes {
+            eprintln!("swarm: {note}");
+        }
+        for f in &figures {
+            let a = &f.input_to_reply_us;
+            eprintln!(
+                "swarm: host {}: {} replies; input → reply p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms{}",
+                f.host,
+                f.replies,
+                a.p50 / 1e3,
+                a.p99 / 1e3,
+                a.max / 1e3,
+                if f.refused > 0 {
+                    format!("; {} refused", f.refused)
+                } else {
+                    String::new()
+                }
+            );
+        }
+        let _ = swarm_world::output::write_atomic(
+            &dir.join("hosts.json"),
+            serde_json::to_string_pretty(&figures).unwrap_or_default().as_bytes(),
+        );
+        for p in &mut procs {
+            p.wait(timeouts::RETRY);
+            if let (None, None, Some(why)) = (p.status, &p.lost, p.remote().and_then(|r| r.lost())) {
+                p.lost = Some(why);
+            }
         }
     }
     let leftovers = swarm_ipc::cleanup::remove_prefix(&prefix);
@@ -351,6 +509,7 @@ fn supervise(
     instr: &Instrument,
     spin_us: u64,
     probe: &mut Probe,
+    mut hosts: Option<&mut (dyn Hosts + 'static)>,
 ) -> Result<bool, SwarmError> {
     let rt = |e: anyhow::Error| {
         if shutdown.load(Ordering::Relaxed) {
@@ -374,7 +533,10 @@ fn supervise(
     }
     .to_args();
     let mut world = spawn(exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
-    let stdout = world.child.stdout.take();
+    let stdout = match &mut world.handle {
+        Handle::Local(c) => c.stdout.take(),
+        Handle::Remote { .. } => None,
+    };
     procs.push(world);
     let (tx, rx) = mpsc::channel::<WorldLine>();
     if let Some(out) = stdout {
@@ -414,12 +576,25 @@ fn supervise(
         }
         .to_args()
     };
+    if let Some(h) = hosts.as_deref_mut() {
+        h.start(s, mode, prefix).map_err(rt)?;
+    }
     for i in 0..=s.ugvs.len() as u16 {
         let id = VehicleId::from_index(i);
-        let vexe = vehicle_exe(s, id, exe);
-        let vargs = with_controller_args(s, id, vehicle_args(id, false));
-        procs.push(spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false).map_err(rt)?);
-        let text = format!("started {} as pid {}", vexe.display(), procs[procs.len() - 1].pid());
+        if let Some(host) = hosts.as_deref().and_then(|h| h.host_of(id)) {
+            procs.push(spawn_remote(host, id, false).map_err(rt)?);
+        } else {
+            let vexe = vehicle_exe(s, id, exe);
+            let vargs = with_controller_args(s, id, vehicle_args(id, false));
+            procs.push(spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false).map_err(rt)?);
+        }
+        let last = &procs[procs.len() - 1];
+        let text = format!(
+            "started {} as pid {} on host {}",
+            last.executable,
+            last.pid(),
+            last.host()
+        );
         note(procs, id, &text);
     }
     // Handshake 2: every vehicle is connected; the world starts t = 0.
@@ -442,6 +617,11 @@ fn supervise(
         // supervisor "steps": rounds of this watch loop (every 10 ms), for the live view
         let now = probe.now();
         probe.step_done(now, now, sim_t_s);
+        if let Some(h) = hosts.as_deref_mut() {
+            for (host, why) in h.newly_lost() {
+                cut_off(procs, &host, &why);
+            }
+        }
         while let Ok(line) = rx.try_recv() {
             match line {
                 WorldLine::Progress(t) => {
@@ -461,7 +641,7 @@ fn supervise(
         if let Some(st) = procs[0].poll() {
             // The world is done: vehicles got their stop event; give them a moment.
             let until = Instant::now() + timeouts::STOP_GRACE;
-            while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none()) {
+            while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none() && p.lost.is_none()) {
                 std::thread::sleep(timeouts::RETRY_FAST);
             }
             if !st.success() && !interrupted {
@@ -474,7 +654,7 @@ fn supervise(
         }
         for i in 1..procs.len() {
             if let Some(st) = procs[i].poll() {
-                if interrupted || world_done || procs[i].expected_exit {
+                if interrupted || world_done || procs[i].expected_exit || procs[i].lost.is_some() {
                     continue;
                 }
                 // A vehicle exits 0 only when the world stopped it: the world's `done`
@@ -496,7 +676,7 @@ fn supervise(
                             procs[i].pid(),
                             describe(st)
                         );
-                        let told = procs[0].child.stdin.as_mut().map(|w| {
+                        let told = procs[0].stdin().map(|w| {
                             std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w))
                         });
                         if matches!(told, Some(Ok(()))) {
@@ -558,12 +738,14 @@ fn inject(
             format!("SIGCONT sent to pid {pid} (resume)")
         }
         Action::Restart => {
-            if procs[i].status.is_none() {
-                procs[i].status = procs[i].child.wait().ok();
-            }
+            procs[i].wait(timeouts::STOP_GRACE);
             let was = procs[i].status.map(describe).unwrap_or_else(|| "status unknown".into());
-            let vargs = with_controller_args(s, id, args(id));
-            procs.push(spawn(&vehicle_exe(s, id, exe), &vargs, &name, libc::SIGKILL, false)?);
+            if let Some(host) = procs[i].remote().cloned() {
+                procs.push(spawn_remote(host, id, true)?);
+            } else {
+                let vargs = with_controller_args(s, id, args(id));
+                procs.push(spawn(&vehicle_exe(s, id, exe), &vargs, &name, libc::SIGKILL, false)?);
+            }
             format!(
                 "restarted as pid {} (pid {pid} ended: {was})",
                 procs[procs.len() - 1].pid()
@@ -574,11 +756,56 @@ fn inject(
     Ok(())
 }
 
+/// Starts vehicle `id` through its host's agent.
+fn spawn_remote(host: std::sync::Arc<dyn RemoteHost>, id: VehicleId, rejoin: bool) -> anyhow::Result<Proc> {
+    let pid = host
+        .spawn(id, rejoin)
+        .with_context(|| format!("cannot start {id} on host {}", host.name()))?;
+    Ok(Proc {
+        name: id.name(),
+        executable: "swarm (agent)".into(),
+        handle: Handle::Remote { pid, vehicle: id, host },
+        status: None,
+        expected_exit: false,
+        lost: None,
+    })
+}
+
+/// Host `host` is lost: each of its vehicles still running is cut off from the run — the
+/// world takes it out (`died <vehicle> lost: …`, see `swarm_world::LOST_PREFIX`), and it
+/// is said loudly here and in processes.json. Its agent ends the processes there when it
+/// misses this supervisor.
+fn cut_off(procs: &mut [Proc], host: &str, why: &str) {
+    let mut names = Vec::new();
+    for k in 1..procs.len() {
+        if procs[k].host() != host || procs[k].status.is_some() || procs[k].lost.is_some() {
+            continue;
+        }
+        procs[k].lost = Some(why.to_string());
+        procs[k].expected_exit = true;
+        if let Some(id) = VehicleId::parse(&procs[k].name) {
+            names.push(procs[k].name.clone());
+            let line = crate::child::death_line(id, &format!("{}{why}", swarm_world::LOST_PREFIX));
+            if let Some(w) = procs[0].stdin() {
+                let _ = std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w));
+            }
+        }
+    }
+    eprintln!(
+        "swarm: WARNING: {why}: {} cut off from the run (lost: the others go on without them)",
+        if names.is_empty() {
+            "no vehicle".to_string()
+        } else {
+            names.join(", ")
+        }
+    );
+}
+
 /// Tells the world (its stdin) what the supervisor did to a vehicle's process, for the
 /// recording's log; a world that is gone is no error here.
 fn note(procs: &mut [Proc], id: VehicleId, text: &str) {
     let line = crate::child::note_line(id, text);
-    if let Some(w) = procs.first_mut().and_then(|p| p.child.stdin.as_mut()) {
+    if let Some(w) = procs.first_mut().and_then(|p| p.stdin()) {
         let _ = std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w));
     }
 }
@@ -609,8 +836,8 @@ fn wait_line(
             Ok(line) if line == want => return Ok(()),
             Ok(_) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => {
-                let st = procs[0].child.wait().ok();
-                procs[0].status = st;
+                procs[0].wait(timeouts::STOP_GRACE);
+                let st = procs[0].status;
                 return Err(anyhow!(
                     "the world process exited during start-up ({}); see its message above",
                     st.map(describe).unwrap_or_default()

@@ -75,7 +75,7 @@ pub fn user_bytes(words: &[f64; 4]) -> [u8; USER_PAYLOAD_MAX] {
 
 /// One radio message on the wire (sent or delivered).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("swarm.WireRadio.v1")]
 pub struct WireRadio {
     pub sender: u32,
@@ -93,7 +93,7 @@ pub struct WireRadio {
 /// One message of a vehicle's inbox: a reference into the tick's radio frame (the
 /// content is written once per tick for all recipients) and this copy's arrival time.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("swarm.WireRef.v1")]
 pub struct WireRef {
     /// Index into the frame of the same tick.
@@ -105,7 +105,7 @@ pub struct WireRef {
 /// Header of a radio frame; its messages (each once, `delivered_s` unused) follow as
 /// the slice payload. Published once per tick that has a message due, before the inputs.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("swarm.FrameHeader.v1")]
 pub struct FrameHeader {
     pub tick: u64,
@@ -117,7 +117,7 @@ pub struct FrameHeader {
 /// Header of the world's sample to one vehicle; the inbox ([`WireRef`]s into the radio
 /// frame of the same tick) follows as the slice payload.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("swarm.InHeader.v2")]
 pub struct InHeader {
     pub tick: u64,
@@ -134,7 +134,7 @@ pub struct InHeader {
 
 /// Header of a vehicle's reply; its outbox follows as the slice payload.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("swarm.OutHeader.v1")]
 pub struct OutHeader {
     pub tick: u64,

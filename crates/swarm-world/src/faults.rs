@@ -228,6 +228,21 @@ impl Faults {
         }
     }
 
+    /// A vehicle cut off from the world: its host is unreachable (its link went down, a
+    /// partition). It is out of the run for good, like a killed vehicle (the world keeps
+    /// its body, stopped; the others, which hear it no more, re-form without it), and it is
+    /// recorded (`lost: <why>`), but it is no failure of the run: surviving the loss is what
+    /// such a run shows. Returns whether it was still in the run.
+    pub fn lost(&mut self, t_s: f64, id: VehicleId, why: &str) -> bool {
+        let i = id.index() as usize;
+        if i >= self.status.len() || self.status[i] == Status::Dead {
+            return false;
+        }
+        self.record(t_s, id, &format!("lost: {why}"));
+        self.status[i] = Status::Dead;
+        true
+    }
+
     /// A crash under `restart.policy = "on-failure"`: counted in its window; within the
     /// limit the vehicle is down for the backoff (false), over it dead for good and the
     /// run failed (true): "{id} {what} N times within W s{detail}; the restart limit is …".

@@ -15,4 +15,4 @@ pub mod world;
 pub use metrics::{EndReason, Metrics};
 pub use output::TrajectoryRow;
 pub use stepper::{run_in_process, run_in_process_with, Observer, RunError, Transport};
-pub use world::{Applied, Tick, World};
+pub use world::{Applied, Tick, World, LOST_PREFIX};

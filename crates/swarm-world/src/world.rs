@@ -32,6 +32,10 @@ struct UgvBody {
 /// From this many UGVs on, contacts are checked by sort-and-sweep instead of every pair.
 const SWEEP_MIN_UGVS: usize = 16;
 
+/// The start of a death report's reason that says the vehicle is cut off, not dead: its
+/// host is unreachable (`died <vehicle> lost: <why>` from the supervisor).
+pub const LOST_PREFIX: &str = "lost: ";
+
 pub struct World {
     s: Scenario,
     dt_s: f64,
@@ -242,9 +246,18 @@ impl World {
 
     /// The supervisor reports that `id`'s process died with no fault scheduled (`why`:
     /// its exit status): the restart policy applies as to a crash
-    /// ([`Faults::died_unexpectedly`]); a failure ends the run at the next advance.
+    /// ([`Faults::died_unexpectedly`]); a failure ends the run at the next advance. A
+    /// `why` that starts with [`LOST_PREFIX`] says instead that the vehicle is cut off (its
+    /// host unreachable): out of the run, recorded, no failure ([`Faults::lost`]).
     pub fn vehicle_died(&mut self, id: VehicleId, why: &str) {
         let t = self.t_s();
+        if let Some(why) = why.strip_prefix(LOST_PREFIX) {
+            // (the supervisor: its host is unreachable)
+            if self.faults.lost(t, id, why) {
+                self.kill(id);
+            }
+            return;
+        }
         if self.faults.died_unexpectedly(t, id, why) {
             self.kill(id);
         }

@@ -323,6 +323,7 @@ fn execute(
         in_process,
         quiet: true,
         parallel_runs: jobs,
+        hosts: None,
     };
     match crate::run(&req, shutdown) {
         Ok((m, _)) => Ok(Ran::Done(Box::new(m))),

@@ -1,0 +1,275 @@
+//! The vehicles' end of the bridge, in `swarm agent`: stands in for the world on this
+//! host's iceoryx2 services (see [`crate::net`]).
+
+use super::{z, NetError, Session};
+use crate::codec::{self, Down};
+use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use swarm_ipc::{clock, iox};
+use swarm_wire::{EVENT_DATA, EVENT_STOP, TICK_HELLO};
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+/// What a relay serves on this host.
+#[derive(Debug, Clone)]
+pub struct RelaySpec {
+    pub run: String,
+    pub host: String,
+    /// This host's iceoryx2 prefix for the run (its own, not the world's).
+    pub prefix: String,
+    pub vehicles: Vec<u16>,
+    pub n_vehicles: usize,
+}
+
+/// What crossed a relay, and what it refused.
+#[derive(Debug, Default)]
+pub struct RelayStats {
+    pub batches_down: AtomicU64,
+    pub replies_up: AtomicU64,
+    /// Samples refused: a vehicle not placed here, a second process claiming a vehicle, a
+    /// message that would not fit, undecodable bytes.
+    pub refused: AtomicU64,
+}
+
+/// A running relay (two threads); stopped when dropped.
+pub struct Relay {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    /// Set when the agent (re)starts a vehicle's process: its next hello registers the
+    /// new process's port.
+    expect_hello: Arc<Mutex<Vec<bool>>>,
+    vehicles: Vec<u16>,
+    pub stats: Arc<RelayStats>,
+}
+
+const POLL: Duration = Duration::from_millis(50);
+
+impl Relay {
+    /// Creates the run's services on this host and starts relaying; returns once they
+    /// exist (the vehicles can be started).
+    pub fn start(session: &Session, spec: RelaySpec) -> Result<Self, NetError> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let stats = Arc::new(RelayStats::default());
+        let expect_hello = Arc::new(Mutex::new(vec![true; spec.vehicles.len()]));
+        let (tx, rx) = std::sync::mpsc::channel::<Result<(), NetError>>();
+        let mut threads = Vec::new();
+        for up in [false, true] {
+            let (s, sp, stop, stats, tx, eh) = (
+                session.clone(),
+                spec.clone(),
+                stop.clone(),
+                stats.clone(),
+                tx.clone(),
+                expect_hello.clone(),
+            );
+            let t = std::thread::Builder::new()
+                .name(format!("relay-{}", if up { "up" } else { "down" }))
+                .spawn(move || {
+                    let r = if up {
+                        up_loop(&s, &sp, &stop, &stats, &eh, &tx)
+                    } else {
+                        down_loop(&s, &sp, &stop, &stats, &tx)
+                    };
+                    if let Err(e) = r {
+                        eprintln!("swarm agent: relay of run {}: {e}", sp.run);
+                        let _ = tx.send(Err(e));
+                    }
+                })
+                .map_err(|e| NetError::Other(e.to_string()))?;
+            threads.push(t);
+        }
+        let r = Relay {
+            stop,
+            threads,
+            expect_hello,
+            vehicles: spec.vehicles.clone(),
+            stats,
+        };
+        for _ in 0..2 {
+            match rx.recv_timeout(Duration::from_secs(10)) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => return Err(e),
+                Err(_) => return Err(NetError::Other("the relay did not start within 10 s".into())),
+            }
+        }
+        Ok(r)
+    }
+
+    /// The agent (re)started vehicle `v`'s process: its hello is expected.
+    pub fn expect_hello(&self, v: u16) {
+        if let Some(k) = self.vehicles.iter().position(|&x| x == v) {
+            if let Ok(mut e) = self.expect_hello.lock() {
+                e[k] = true;
+            }
+        }
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+fn refuse(stats: &RelayStats, said: &mut bool, what: std::fmt::Arguments<'_>) {
+    stats.refused.fetch_add(1, Ordering::Relaxed);
+    if !std::mem::replace(said, true) {
+        eprintln!("swarm agent: {what} (refused; further refusals are counted only)");
+    }
+}
+
+fn down_loop(
+    session: &Session,
+    spec: &RelaySpec,
+    stop: &AtomicBool,
+    stats: &RelayStats,
+    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+) -> Result<(), NetError> {
+    let cfg = swarm_ipc::config(&spec.prefix)?;
+    let node = swarm_ipc::node(&cfg, "relay")?;
+    swarm_ipc::cleanup::restrict_modes(&spec.prefix);
+    let n_here = spec.vehicles.len();
+    let capacity = swarm_ipc::radio_capacity(spec.n_vehicles);
+    let (_frames, frame_pub) = swarm_ipc_world::create_frame(&node, n_here)?;
+    let mut inputs = Vec::new();
+    for &v in &spec.vehicles {
+        inputs.push(swarm_ipc_world::create_input(&node, v, capacity)?);
+    }
+    let sub = session
+        .declare_subscriber(crate::proto::down_key(&spec.run, &spec.host))
+        .wait()
+        .map_err(z)?;
+    let _ = ready.send(Ok(()));
+    let mut said = false;
+    while !stop.load(Ordering::Relaxed) {
+        let Some(sample) = sub.recv_timeout(POLL).map_err(z)? else {
+            continue;
+        };
+        stats.batches_down.fetch_add(1, Ordering::Relaxed);
+        let msgs = match codec::decode_down(&sample.payload().to_bytes()) {
+            Ok(m) => m,
+            Err(e) => {
+                refuse(
+                    stats,
+                    &mut said,
+                    format_args!("undecodable bytes from the world's host: {e}"),
+                );
+                continue;
+            }
+        };
+        for m in msgs {
+            match m {
+                Down::Frame(mut h, msgs) => {
+                    h.sent_mono_ns = clock::mono_ns();
+                    let Ok(mut s) = frame_pub.loan_slice_uninit(msgs.len()) else {
+                        refuse(stats, &mut said, format_args!("a frame of {} messages", msgs.len()));
+                        continue;
+                    };
+                    *s.user_header_mut() = h;
+                    s.write_from_fn(|i| msgs[i]).send().map_err(iox("send a frame"))?;
+                }
+                Down::Input(v, mut h, refs) => {
+                    let Some(k) = spec.vehicles.iter().position(|&x| x == v) else {
+                        refuse(
+                            stats,
+                            &mut said,
+                            format_args!("an input for vehicle index {v}, not placed here"),
+                        );
+                        continue;
+                    };
+                    let (_, publisher, notifier) = &inputs[k];
+                    h.sent_mono_ns = clock::mono_ns();
+                    let Ok(mut s) = publisher.loan_slice_uninit(refs.len()) else {
+                        refuse(stats, &mut said, format_args!("an input of {} messages", refs.len()));
+                        continue;
+                    };
+                    *s.user_header_mut() = h;
+                    s.write_from_fn(|i| refs[i]).send().map_err(iox("send an input"))?;
+                    notifier
+                        .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+                        .map_err(iox("notify an input"))?;
+                }
+                Down::Stop(v) => {
+                    if let Some(k) = spec.vehicles.iter().position(|&x| x == v) {
+                        let _ = inputs[k].2.notify_with_custom_event_id(EventId::new(EVENT_STOP));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn up_loop(
+    session: &Session,
+    spec: &RelaySpec,
+    stop: &AtomicBool,
+    stats: &RelayStats,
+    expect_hello: &Mutex<Vec<bool>>,
+    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+) -> Result<(), NetError> {
+    let cfg = swarm_ipc::config(&spec.prefix)?;
+    let node = swarm_ipc::node(&cfg, "relay-up")?;
+    let (_out, out_sub, listener) = swarm_ipc_world::create_output(&node, spec.vehicles.len())?;
+    let publisher = session
+        .declare_publisher(crate::proto::up_key(&spec.run, &spec.host))
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(z)?;
+    let _ = ready.send(Ok(()));
+    let mut owner: Vec<Option<UniquePublisherId>> = vec![None; spec.vehicles.len()];
+    let mut said = false;
+    let mut batch = Vec::with_capacity(16 * 1024);
+    while !stop.load(Ordering::Relaxed) {
+        swarm_ipc::wait_at_most(&listener, POLL, |_| {})?;
+        batch.clear();
+        while let Some(s) = out_sub.receive().map_err(iox("receive a reply"))? {
+            let h = *s.user_header();
+            let Some(k) = spec.vehicles.iter().position(|&x| u32::from(x) == h.vehicle) else {
+                refuse(
+                    stats,
+                    &mut said,
+                    format_args!("a reply as vehicle index {}, not placed here", h.vehicle),
+                );
+                continue;
+            };
+            let origin = s.origin();
+            if h.tick == TICK_HELLO {
+                let expected = expect_hello
+                    .lock()
+                    .map(|mut e| std::mem::replace(&mut e[k], false))
+                    .unwrap_or(false);
+                if expected || owner[k] == Some(origin) {
+                    owner[k] = Some(origin);
+                } else {
+                    refuse(
+                        stats,
+                        &mut said,
+                        format_args!("a second process claims vehicle index {}", h.vehicle),
+                    );
+                    continue;
+                }
+            } else if owner[k] != Some(origin) {
+                refuse(
+                    stats,
+                    &mut said,
+                    format_args!("a reply as vehicle index {} from a port that is not its own", h.vehicle),
+                );
+                continue;
+            }
+            codec::encode_up(&mut batch, &h, s.payload());
+            stats.replies_up.fetch_add(1, Ordering::Relaxed);
+        }
+        if !batch.is_empty() {
+            publisher.put(batch.clone()).wait().map_err(z)?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,403 @@
+//! `swarm agent`: runs on each host other than the world's (cargo feature `hosts`). It
+//! listens on a Zenoh endpoint, answers the supervisors' queries (`swarm/agent/<name>/ctl`:
+//! hello, start a run, start or signal a vehicle, end a run), relays each run's samples
+//! between the world's host and this host's iceoryx2 services
+//! ([`swarm_hosts::net::relay`]), reports every exit of its processes, and ends a run by
+//! itself when the run's supervisor vanishes (its liveliness token goes: it died, or the
+//! network is cut), so that nothing of a run outlives it on this host: its vehicles (also
+//! `PR_SET_PDEATHSIG` children of the agent), their shared memory and iceoryx2 files.
+//!
+//! An agent runs only swarm's own vehicle processes (never a scenario's `[controllers]`
+//! command), sends only stop, continue, terminate and kill, and only to processes it
+//! started for that run. Anyone who reaches its endpoint can start runs: listen on a
+//! trusted network (or give Zenoh TLS and authentication in `--zenoh-config`).
+
+use crate::child::VehicleArgs;
+use crate::{timeouts, Mode};
+use anyhow::{anyhow, bail, Context};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::Child;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use swarm_hosts::net::relay::{Relay, RelaySpec};
+use swarm_hosts::net::Session;
+use swarm_hosts::proto::{self, ExitReport, RemoteProcess, Reply, Request, StartRun};
+use swarm_model::VehicleId;
+use zenoh::Wait;
+
+/// `swarm agent`'s options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AgentArgs {
+    /// This host's name, as the hosts file calls it (a-z, 0-9, -).
+    #[arg(long)]
+    pub name: String,
+    /// The Zenoh endpoint to listen on (tcp/ADDRESS:PORT).
+    #[arg(long)]
+    pub listen: String,
+    /// Where each run's scenario goes (one directory per run).
+    #[arg(long, default_value = "agent-runs")]
+    pub dir: PathBuf,
+    /// A supervisor silent this long is gone (Zenoh's lease, seconds).
+    #[arg(long, default_value_t = 2.0)]
+    pub lease_s: f64,
+    /// A Zenoh configuration file (JSON5: TLS, authentication), applied first.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+struct VehicleProc {
+    id: VehicleId,
+    child: Child,
+    status: Option<i32>,
+}
+
+struct Run {
+    id: String,
+    prefix: String,
+    _lock: swarm_ipc::cleanup::RunLock,
+    dir: PathBuf,
+    scenario: PathBuf,
+    mode: Mode,
+    vehicles: Vec<VehicleId>,
+    relay: Option<Relay>,
+    procs: Vec<VehicleProc>,
+    seen: Arc<AtomicBool>,
+    gone: Arc<AtomicBool>,
+    started: Instant,
+    lease: Duration,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Runs the agent until SIGINT/SIGTERM; returns the exit status.
+pub fn agent_main(args: &AgentArgs, shutdown: &AtomicBool) -> i32 {
+    match agent(args, shutdown) {
+        Ok(()) => crate::EXIT_OK,
+        Err(e) => {
+            eprintln!("swarm agent: {e:#}");
+            crate::EXIT_RUNTIME
+        }
+    }
+}
+
+/// Checks the agent's options: exit status 2 with what is wrong.
+pub fn check_args(args: &AgentArgs) -> Result<(), String> {
+    if !swarm_hosts::valid_name(&args.name) {
+        return Err(format!("--name {:?}: 1 to 32 of a-z, 0-9 and -", args.name));
+    }
+    swarm_hosts::check_endpoint(&args.listen).map_err(|e| format!("--listen {e}"))?;
+    if !(args.lease_s.is_finite() && (0.2..=60.0).contains(&args.lease_s)) {
+        return Err(format!("--lease-s must be in [0.2, 60], got {}", args.lease_s));
+    }
+    Ok(())
+}
+
+fn agent(args: &AgentArgs, shutdown: &AtomicBool) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.dir).with_context(|| format!("cannot create {}", args.dir.display()))?;
+    // what crashed runs left on this host
+    swarm_ipc::cleanup::remove_orphaned_runs();
+    let lease = Duration::from_secs_f64(args.lease_s);
+    let session = swarm_hosts::net::open_session(Some(&args.listen), &[], lease, args.zenoh_config.as_deref())?;
+    let queries = session
+        .declare_queryable(proto::ctl_key(&args.name))
+        .wait()
+        .map_err(|e| anyhow!("zenoh: {e}"))?;
+    let _token = session
+        .liveliness()
+        .declare_token(proto::agent_alive_key(&args.name))
+        .wait()
+        .map_err(|e| anyhow!("zenoh: {e}"))?;
+    println!("swarm agent {}: listening on {}", args.name, args.listen);
+    let mut runs: HashMap<String, Run> = HashMap::new();
+    while !shutdown.load(Ordering::Relaxed) {
+        if let Ok(Some(q)) = queries.recv_timeout(timeouts::RETRY) {
+            let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+            let reply = match proto::parse::<Request>(&body) {
+                Ok(r) => handle(args, &session, &mut runs, r).unwrap_or_else(|e| Reply::Error {
+                    message: format!("{e:#}"),
+                }),
+                Err(e) => Reply::Error {
+                    message: format!("not a request: {e}"),
+                },
+            };
+            let bytes = serde_json::to_vec(&reply).unwrap_or_default();
+            if let Err(e) = q.reply(q.key_expr().clone(), bytes).wait() {
+                eprintln!("swarm agent: cannot answer a query: {e}");
+            }
+        }
+        let mut ended = Vec::new();
+        for run in runs.values_mut() {
+            reap(&session, &args.name, run);
+            let silent =
+                !run.seen.load(Ordering::Relaxed) && run.started.elapsed() > 3 * run.lease + Duration::from_secs(2);
+            if run.gone.load(Ordering::Relaxed) || silent {
+                eprintln!(
+                    "swarm agent {}: the supervisor of run {} is gone; ending the run here",
+                    args.name, run.id
+                );
+                ended.push(run.id.clone());
+            }
+        }
+        for id in ended {
+            if let Some(run) = runs.remove(&id) {
+                end_run(&session, &args.name, run);
+            }
+        }
+    }
+    for (_, run) in runs.drain() {
+        end_run(&session, &args.name, run);
+    }
+    Ok(())
+}
+
+fn handle(args: &AgentArgs, session: &Session, runs: &mut HashMap<String, Run>, r: Request) -> anyhow::Result<Reply> {
+    let run_of = |runs: &mut HashMap<String, Run>, run: &str| -> anyhow::Result<()> {
+        if runs.contains_key(run) {
+            Ok(())
+        } else {
+            bail!("no run {run:?} on host {}", args.name)
+        }
+    };
+    match r {
+        Request::Hello => Ok(Reply::Hello {
+            host: args.name.clone(),
+            protocol: proto::PROTOCOL,
+            version: env!("CARGO_PKG_VERSION").into(),
+        }),
+        Request::StartRun(start) => {
+            let run = start_run(args, session, &start)?;
+            runs.insert(start.run.clone(), run);
+            Ok(Reply::Started)
+        }
+        Request::Spawn { run, vehicle, rejoin } => {
+            run_of(runs, &run)?;
+            let r = runs.get_mut(&run).ok_or_else(|| anyhow!("no run"))?;
+            let id = own_vehicle(r, &vehicle)?;
+            if let Some(relay) = &r.relay {
+                relay.expect_hello(id.index());
+            }
+            let vargs = VehicleArgs {
+                name: id,
+                prefix: r.prefix.clone(),
+                scenario: Some(r.scenario.clone()),
+                mode: r.mode,
+                // (the agent stands in for the world here: the vehicle exits when it is gone)
+                world_pid: Some(std::process::id() as i32),
+                connect_timeout_s: timeouts::WORLD_CONNECT_SUPERVISED.as_secs_f64(),
+                rejoin,
+                run_dir: None,
+                spin_us: 0,
+                profile: false,
+                trace: false,
+                live: false,
+            }
+            .to_args();
+            let exe = crate::procs::swarm_exe()?;
+            let child = crate::procs::spawn_child(&exe, &vargs, &id.name())?;
+            let pid = child.id();
+            r.procs.push(VehicleProc {
+                id,
+                child,
+                status: None,
+            });
+            Ok(Reply::Spawned { pid })
+        }
+        Request::Signal { run, vehicle, signal } => {
+            run_of(runs, &run)?;
+            if !proto::allowed_signal(signal) {
+                bail!("signal {signal} is not one a supervisor may send (stop, continue, terminate, kill)");
+            }
+            let r = runs.get_mut(&run).ok_or_else(|| anyhow!("no run"))?;
+            let id = own_vehicle(r, &vehicle)?;
+            reap_quietly(r);
+            if let Some(p) = r.procs.iter().rev().find(|p| p.id == id && p.status.is_none()) {
+                // SAFETY: a signal to our own child, not yet reaped (so its pid is not reused).
+                unsafe {
+                    libc::kill(p.child.id() as i32, signal);
+                }
+            }
+            Ok(Reply::Signalled)
+        }
+        Request::EndRun { run } => {
+            run_of(runs, &run)?;
+            let r = runs.remove(&run).ok_or_else(|| anyhow!("no run"))?;
+            let (processes, leftovers) = end_run(session, &args.name, r);
+            Ok(Reply::Ended { processes, leftovers })
+        }
+    }
+}
+
+fn own_vehicle(r: &Run, vehicle: &str) -> anyhow::Result<VehicleId> {
+    VehicleId::parse(vehicle)
+        .filter(|id| r.vehicles.contains(id))
+        .ok_or_else(|| anyhow!("{vehicle:?} is no vehicle of run {} on this host", r.id))
+}
+
+fn start_run(args: &AgentArgs, session: &Session, st: &StartRun) -> anyhow::Result<Run> {
+    if !proto::valid_run(&st.run) {
+        bail!("{:?} is no run id", st.run);
+    }
+    if st.host != args.name {
+        bail!("this is host {:?}, not {:?}", args.name, st.host);
+    }
+    if st.little_endian != cfg!(target_endian = "little") || st.wire_sizes != proto::wire_sizes() {
+        bail!("the supervisor's wire types differ from this host's (byte order or sizes): run the same swarm on the same kind of machine");
+    }
+    let mode: Mode = st.mode.parse().map_err(|_| anyhow!("unknown mode {:?}", st.mode))?;
+    let s = swarm_scenario::parse(&st.scenario_toml, &format!("the scenario of run {}", st.run))?;
+    let n = s.ugvs.len() + 1;
+    let mut vehicles = Vec::new();
+    for v in &st.vehicles {
+        let id = VehicleId::parse(v)
+            .filter(|id| (id.index() as usize) < n && !vehicles.contains(id))
+            .ok_or_else(|| anyhow!("{v:?} is no vehicle of the scenario, or named twice"))?;
+        if let Some(c) = s.controller_for(id) {
+            bail!(
+                "{v} runs the user controller `{}`; an agent runs swarm's own vehicles only: place it beside the world",
+                c.command
+            );
+        }
+        vehicles.push(id);
+    }
+    if vehicles.is_empty() {
+        bail!("no vehicle to run");
+    }
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let prefix = swarm_ipc::new_prefix(std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
+    let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix)?;
+    let dir = args.dir.join(&st.run);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let scenario = dir.join("scenario.toml");
+    swarm_world::output::write_atomic(&scenario, st.scenario_toml.as_bytes())
+        .with_context(|| format!("cannot write {}", scenario.display()))?;
+    let relay = Relay::start(
+        session,
+        RelaySpec {
+            run: st.run.clone(),
+            host: args.name.clone(),
+            prefix: prefix.clone(),
+            vehicles: vehicles.iter().map(|id| id.index()).collect(),
+            n_vehicles: n,
+        },
+    )?;
+    let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+    let (s2, g2) = (seen.clone(), gone.clone());
+    let sub = session
+        .liveliness()
+        .declare_subscriber(proto::supervisor_alive_key(&st.run))
+        .history(true)
+        .callback(move |sample| match sample.kind() {
+            zenoh::sample::SampleKind::Put => s2.store(true, Ordering::Relaxed),
+            zenoh::sample::SampleKind::Delete => g2.store(true, Ordering::Relaxed),
+        })
+        .wait()
+        .map_err(|e| anyhow!("zenoh: {e}"))?;
+    eprintln!(
+        "swarm agent {}: run {} ({} mode): {}",
+        args.name,
+        st.run,
+        mode.name(),
+        st.vehicles.join(", ")
+    );
+    Ok(Run {
+        id: st.run.clone(),
+        prefix,
+        _lock: lock,
+        dir,
+        scenario,
+        mode,
+        vehicles,
+        relay: Some(relay),
+        procs: Vec::new(),
+        seen,
+        gone,
+        started: Instant::now(),
+        lease: Duration::from_secs_f64(st.lease_s.clamp(0.2, 60.0)),
+        _sub: sub,
+    })
+}
+
+fn reap_quietly(run: &mut Run) -> Vec<(VehicleId, u32, i32)> {
+    use std::os::unix::process::ExitStatusExt;
+    let mut out = Vec::new();
+    for p in &mut run.procs {
+        if p.status.is_none() {
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st.into_raw());
+                out.push((p.id, p.child.id(), st.into_raw()));
+            }
+        }
+    }
+    out
+}
+
+/// Reaps the run's ended processes and reports each exit to the supervisor.
+fn reap(session: &Session, host: &str, run: &mut Run) {
+    for (id, pid, ws) in reap_quietly(run) {
+        let r = ExitReport {
+            vehicle: id.name(),
+            pid,
+            wait_status: ws,
+        };
+        let body = serde_json::to_vec(&r).unwrap_or_default();
+        if let Err(e) = session.put(proto::exit_key(&run.id, host), body).wait() {
+            eprintln!("swarm agent: cannot report {}'s exit: {e}", id.name());
+        }
+    }
+}
+
+/// Ends a run here: terminates what still runs (killing it after the grace), reaps
+/// every process, stops the relay and removes the run's files.
+fn end_run(session: &Session, host: &str, mut run: Run) -> (Vec<RemoteProcess>, Vec<String>) {
+    reap(session, host, &mut run);
+    for p in run.procs.iter().filter(|p| p.status.is_none()) {
+        // SAFETY: a signal to our own child, not yet reaped.
+        unsafe {
+            libc::kill(p.child.id() as i32, libc::SIGTERM);
+        }
+    }
+    let until = Instant::now() + timeouts::STOP_GRACE;
+    while run.procs.iter().any(|p| p.status.is_none()) && Instant::now() < until {
+        reap(session, host, &mut run);
+        std::thread::sleep(timeouts::RETRY_FAST);
+    }
+    for p in run.procs.iter_mut().filter(|p| p.status.is_none()) {
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+    }
+    reap(session, host, &mut run);
+    for p in run.procs.iter_mut().filter(|p| p.status.is_none()) {
+        use std::os::unix::process::ExitStatusExt;
+        p.status = p.child.wait().ok().map(|s| s.into_raw());
+    }
+    run.relay.take();
+    // (what could not be removed: normally nothing)
+    let leftovers: Vec<String> = swarm_ipc::cleanup::remove_prefix(&run.prefix)
+        .iter()
+        .filter(|p| p.exists())
+        .map(|p| p.display().to_string())
+        .collect();
+    let _ = std::fs::remove_file(&run.scenario);
+    let _ = std::fs::remove_dir(&run.dir);
+    eprintln!(
+        "swarm agent {host}: run {} ended ({} processes{})",
+        run.id,
+        run.procs.len(),
+        if leftovers.is_empty() {
+            String::new()
+        } else {
+            format!(", left {}", leftovers.join(", "))
+        }
+    );
+    let processes = run
+        .procs
+        .iter()
+        .map(|p| RemoteProcess {
+            vehicle: p.id.name(),
+            pid: p.child.id(),
+            wait_status: p.status,
+        })
+        .collect();
+    (processes, leftovers)
+}
