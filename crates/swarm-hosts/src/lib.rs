@@ -98,6 +98,12 @@ pub struct HostFigures {
     /// and the vehicle's step). In realtime: also the wait for the vehicle's next control
     /// step (up to one period).
     pub input_to_reply_us: Percentiles,
+    /// Each input's age on arrival at the host, by the host's clock minus the world's
+    /// stamp (µs): the one-way lag, but only where both hosts read one monotonic clock
+    /// (network namespaces of one machine, as in the tests and `scripts/bench-hosts.sh`);
+    /// between real machines it means nothing and is left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub one_way_same_clock_us: Option<Percentiles>,
 }
 
 /// A distribution's summary (µs).

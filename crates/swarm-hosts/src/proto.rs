@@ -120,6 +120,9 @@ pub enum Reply {
     Ended {
         processes: Vec<RemoteProcess>,
         leftovers: Vec<String>,
+        /// Each input's age on arrival at the agent's host (µs), by that host's clock:
+        /// a one-way lag only where both hosts read one clock (namespaces of one machine).
+        input_age_us: Option<crate::Percentiles>,
     },
     Error {
         message: String,

@@ -222,8 +222,12 @@ fn handle(args: &AgentArgs, session: &Session, runs: &mut HashMap<String, Run>, 
         Request::EndRun { run } => {
             run_of(runs, &run)?;
             let r = runs.remove(&run).ok_or_else(|| anyhow!("no run"))?;
-            let (processes, leftovers) = end_run(session, &args.name, r);
-            Ok(Reply::Ended { processes, leftovers })
+            let (processes, leftovers, input_age_us) = end_run(session, &args.name, r);
+            Ok(Reply::Ended {
+                processes,
+                leftovers,
+                input_age_us,
+            })
         }
     }
 }
@@ -349,7 +353,11 @@ fn reap(session: &Session, host: &str, run: &mut Run) {
 
 /// Ends a run here: terminates what still runs (killing it after the grace), reaps
 /// every process, stops the relay and removes the run's files.
-fn end_run(session: &Session, host: &str, mut run: Run) -> (Vec<RemoteProcess>, Vec<String>) {
+fn end_run(
+    session: &Session,
+    host: &str,
+    mut run: Run,
+) -> (Vec<RemoteProcess>, Vec<String>, Option<swarm_hosts::Percentiles>) {
     reap(session, host, &mut run);
     for p in run.procs.iter().filter(|p| p.status.is_none()) {
         // SAFETY: a signal to our own child, not yet reaped.
@@ -371,6 +379,7 @@ fn end_run(session: &Session, host: &str, mut run: Run) -> (Vec<RemoteProcess>, 
         use std::os::unix::process::ExitStatusExt;
         p.status = p.child.wait().ok().map(|s| s.into_raw());
     }
+    let input_age = run.relay.as_ref().and_then(|r| r.stats.input_age());
     run.relay.take();
     // (what could not be removed: normally nothing)
     let leftovers: Vec<String> = swarm_ipc::cleanup::remove_prefix(&run.prefix)
@@ -399,5 +408,5 @@ fn end_run(session: &Session, host: &str, mut run: Run) -> (Vec<RemoteProcess>, 
             wait_status: p.status,
         })
         .collect();
-    (processes, leftovers)
+    (processes, leftovers, input_age)
 }

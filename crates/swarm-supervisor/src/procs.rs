@@ -461,8 +461,10 @@ fn finish_instruments(
     if !probe.on() {
         return None;
     }
+    // (the processes on this host: those on other hosts are not profiled)
     let infos: Vec<ProcInfo> = processes
         .iter()
+        .filter(|p| p.host == "local")
         .map(|p| ProcInfo {
             name: p.name.clone(),
             pid: p.pid,

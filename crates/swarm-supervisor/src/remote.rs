@@ -257,7 +257,7 @@ impl Hosts for Cluster {
 
     fn end(&mut self) -> (Vec<String>, Vec<swarm_hosts::HostFigures>) {
         let mut notes = Vec::new();
-        let figures = self.gateways.iter().map(Gateway::figures).collect();
+        let mut figures: Vec<swarm_hosts::HostFigures> = self.gateways.iter().map(Gateway::figures).collect();
         self.gateways.clear();
         for l in &self.links {
             if l.lost().is_some() {
@@ -268,7 +268,14 @@ impl Hosts for Cluster {
                 continue;
             }
             match l.ask(&Request::EndRun { run: l.run() }) {
-                Ok(Reply::Ended { processes, leftovers }) => {
+                Ok(Reply::Ended {
+                    processes,
+                    leftovers,
+                    input_age_us,
+                }) => {
+                    if let Some(f) = figures.iter_mut().find(|f| f.host == l.host.name) {
+                        f.one_way_same_clock_us = input_age_us;
+                    }
                     if let Ok(mut e) = l.exits.lock() {
                         for p in processes {
                             if let Some(ws) = p.wait_status {

@@ -947,6 +947,29 @@ mod tests {
     use swarm_model::Vector2;
 
     #[test]
+    fn a_vehicle_cut_off_with_its_host_is_out_of_the_run_recorded_and_no_failure() {
+        let s = swarm_scenario::default_scenario();
+        let mut w = World::new(&s);
+        let why = "host b unreachable: no keep-alive from its agent for 2 s";
+        w.vehicle_died(VehicleId::Ugv(3), &format!("{LOST_PREFIX}{why}"));
+        assert!(!w.is_alive(VehicleId::Ugv(3)));
+        assert!(!w.expects_answer(VehicleId::Ugv(3)));
+        assert!(w.is_alive(VehicleId::Ugv(2)));
+        let lost: Vec<_> = w.events().iter().filter(|e| e.event.starts_with("lost: ")).collect();
+        assert_eq!(lost.len(), 1);
+        assert_eq!(lost[0].event, format!("lost: {why}"));
+        // a second report changes nothing
+        w.vehicle_died(VehicleId::Ugv(3), &format!("{LOST_PREFIX}{why}"));
+        assert_eq!(w.events().len(), 1);
+        let m = w.metrics("test", EndReason::Interrupted);
+        assert_eq!(m.failure, None, "a lost vehicle is no failure of the run");
+        assert_eq!(m.n_ugvs_alive, s.ugvs.len() - 1);
+        // whereas a death with no fault scheduled, under restart.policy = never, is one
+        w.vehicle_died(VehicleId::Ugv(1), "exit status 1");
+        assert!(w.metrics("test", EndReason::Interrupted).failure.is_some());
+    }
+
+    #[test]
     fn a_broadcast_is_written_once_into_the_frame_and_referenced_by_each_recipient() {
         let mut s = swarm_scenario::default_scenario();
         s.radio.ugv_to_ugv.delay_s = 0.0;

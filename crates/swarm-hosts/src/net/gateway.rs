@@ -137,6 +137,7 @@ impl Gateway {
             replies: self.stats.replies.load(Ordering::Relaxed),
             refused: self.stats.refused.load(Ordering::Relaxed),
             input_to_reply_us: p,
+            one_way_same_clock_us: None,
         }
     }
 }

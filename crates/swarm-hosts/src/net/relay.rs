@@ -33,6 +33,26 @@ pub struct RelayStats {
     /// Samples refused: a vehicle not placed here, a second process claiming a vehicle, a
     /// message that would not fit, undecodable bytes.
     pub refused: AtomicU64,
+    /// Each input's age when it arrived here (µs): this host's monotonic clock minus the
+    /// world's stamp. Meaningful only where both read one clock (network namespaces of one
+    /// machine, as in the tests and benchmarks); ages out of [0, 60 s] are not counted.
+    pub input_age_us: Mutex<Option<hdrhistogram::Histogram<u64>>>,
+}
+
+impl RelayStats {
+    /// The one-way input ages, if any were counted.
+    pub fn input_age(&self) -> Option<crate::Percentiles> {
+        let h = self.input_age_us.lock().ok()?;
+        let h = h.as_ref().filter(|h| !h.is_empty())?;
+        Some(crate::Percentiles {
+            count: h.len(),
+            mean: h.mean(),
+            p50: h.value_at_quantile(0.5) as f64,
+            p90: h.value_at_quantile(0.9) as f64,
+            p99: h.value_at_quantile(0.99) as f64,
+            max: h.max() as f64,
+        })
+    }
 }
 
 /// A running relay (two threads); stopped when dropped.
@@ -54,6 +74,9 @@ impl Relay {
     pub fn start(session: &Session, spec: RelaySpec) -> Result<Self, NetError> {
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(RelayStats::default());
+        if let Ok(mut h) = stats.input_age_us.lock() {
+            *h = hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).ok();
+        }
         let expect_hello = Arc::new(Mutex::new(vec![true; spec.vehicles.len()]));
         let (tx, rx) = std::sync::mpsc::channel::<Result<(), NetError>>();
         let mut threads = Vec::new();
@@ -185,7 +208,15 @@ fn down_loop(
                         continue;
                     };
                     let (_, publisher, notifier) = &inputs[k];
-                    h.sent_mono_ns = clock::mono_ns();
+                    let now = clock::mono_ns();
+                    if let (Some(age), Ok(mut hist)) = (now.checked_sub(h.sent_mono_ns), stats.input_age_us.lock()) {
+                        if age < 60_000_000_000 {
+                            if let Some(hist) = hist.as_mut() {
+                                let _ = hist.record((age / 1000).max(1));
+                            }
+                        }
+                    }
+                    h.sent_mono_ns = now;
                     let Ok(mut s) = publisher.loan_slice_uninit(refs.len()) else {
                         refuse(stats, &mut said, format_args!("an input of {} messages", refs.len()));
                         continue;
