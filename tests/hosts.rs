@@ -438,3 +438,84 @@ fn a_host_whose_link_goes_down_is_a_partition_the_others_reform_and_nothing_is_o
     assert!(st.success(), "agent b: {st}");
     assert_eq!(left, Vec::<String>::new(), "host b kept files");
 }
+
+#[test]
+fn faults_on_remote_vehicles_act_as_on_local_ones_bit_for_bit() {
+    let dir = out_dir("hosts-faults");
+    std::fs::create_dir_all(&dir).unwrap();
+    let net = Net::new(&["b"]);
+    let b = Agent::start(&net, "b", &dir);
+    let hosts = write_hosts(&dir, &net, &[("b", &["ugv-0", "ugv-1", "ugv-2"])]);
+    // crash + restart of ugv-0 (SIGKILL, then a rejoining process started by the agent),
+    // a kill of ugv-2 (SIGKILL), a freeze of ugv-1 (SIGSTOP … SIGCONT)
+    for (name, victim, statuses) in [
+        (
+            "kinematic-5-crash-restart",
+            "ugv-0",
+            &["killed by signal 9", "exited 0"][..],
+        ),
+        ("kinematic-5-kill-ugv2", "ugv-2", &["killed by signal 9"][..]),
+        ("kinematic-5-freeze-ugv1", "ugv-1", &["exited 0"][..]),
+    ] {
+        let scenario = repo().join("configs/faults").join(format!("{name}.toml"));
+        let run = dir.join(name);
+        let shm = dir.join(format!("{name}.shm"));
+        let out = net
+            .command(
+                "w",
+                &shm,
+                &[
+                    "run",
+                    scenario.to_str().unwrap(),
+                    "--hosts",
+                    hosts.to_str().unwrap(),
+                    "--out",
+                    run.to_str().unwrap(),
+                    "--no-plot",
+                    "-q",
+                ],
+            )
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{name}: {}: {}\nagent: {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr),
+            b.stderr()
+        );
+        let reference = dir.join(format!("{name}-reference"));
+        run_ok(&[
+            "run",
+            scenario.to_str().unwrap(),
+            "--out",
+            reference.to_str().unwrap(),
+            "--no-plot",
+            "-q",
+        ]);
+        assert!(
+            std::fs::read(run.join("trajectory.csv")).unwrap()
+                == std::fs::read(reference.join("trajectory.csv")).unwrap(),
+            "{name}: the trajectory with {victim} on host b differs from the one-host run"
+        );
+        assert_eq!(metrics(&run)["events"], metrics(&reference)["events"], "{name}");
+        let got: Vec<String> = processes(&run)
+            .iter()
+            .filter(|p| p["name"] == victim)
+            .map(|p| {
+                assert_eq!(p["host"], "b", "{name}: {p}");
+                p["exit_status"].as_str().unwrap().to_string()
+            })
+            .collect();
+        assert_eq!(got, statuses, "{name}: {victim}'s processes");
+        assert_eq!(
+            shm_left(&shm),
+            Vec::<String>::new(),
+            "{name}: the world's host kept files"
+        );
+    }
+    let (st, left) = b.stop();
+    assert!(st.success(), "agent b: {st}");
+    assert_eq!(left, Vec::<String>::new(), "host b kept files");
+}

@@ -7,7 +7,6 @@ use iceoryx2::prelude::*;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 use swarm_ipc::{clock, iox, service_name, IpcError};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP, HELLO_BARRIER};
@@ -40,8 +39,7 @@ pub struct GatewayStats {
 /// A running gateway (two threads); stopped when dropped.
 pub struct Gateway {
     host: String,
-    stop: Arc<AtomicBool>,
-    threads: Vec<JoinHandle<()>>,
+    _threads: super::Threads,
     pub stats: Arc<GatewayStats>,
     timing: Arc<Timing>,
 }
@@ -62,75 +60,45 @@ impl Gateway {
     /// Opens the world's services for `spec`'s vehicles and starts relaying; returns once
     /// every port is in place (the world counts them when it waits for its vehicles).
     pub fn start(session: &Session, spec: GatewaySpec) -> Result<Self, NetError> {
-        let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(GatewayStats::default());
-        let hist =
-            hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).map_err(|e| NetError::Other(e.to_string()))?;
         let timing = Arc::new(Timing {
             sent: Mutex::new(vec![VecDeque::with_capacity(REMEMBERED); spec.vehicles.len()]),
-            ages_us: Mutex::new(hist),
+            ages_us: Mutex::new(super::micros()?),
         });
-        let (tx, rx) = std::sync::mpsc::channel::<Result<(), NetError>>();
-        let mut threads = Vec::new();
+        let mut loops: Vec<(String, super::Loop)> = Vec::new();
         for up in [false, true] {
-            let (s, spec, stop, stats, tx, timing) = (
-                session.clone(),
-                spec.clone(),
-                stop.clone(),
-                stats.clone(),
-                tx.clone(),
-                timing.clone(),
-            );
+            let (s, spec, stats, timing) = (session.clone(), spec.clone(), stats.clone(), timing.clone());
             let name = format!("gw-{}-{}", spec.host, if up { "up" } else { "down" });
-            let t = std::thread::Builder::new()
-                .name(name)
-                .spawn(move || {
-                    let r = if up {
-                        up_loop(&s, &spec, &stop, &stats, &timing, &tx)
+            loops.push((
+                name,
+                Box::new(move |stop: &AtomicBool, ready: &super::Ready| {
+                    if up {
+                        up_loop(&s, &spec, stop, &stats, &timing, ready)
                     } else {
-                        down_loop(&s, &spec, &stop, &stats, &timing, &tx)
-                    };
-                    if let Err(e) = r {
-                        // (after start-up: said, and the world sees the vehicles fall silent)
-                        eprintln!("swarm: gateway to host {}: {e}", spec.host);
-                        let _ = tx.send(Err(e));
+                        down_loop(&s, &spec, stop, &stats, &timing, ready)
                     }
-                })
-                .map_err(|e| NetError::Other(e.to_string()))?;
-            threads.push(t);
+                }),
+            ));
         }
-        let g = Gateway {
+        let threads = super::Threads::start(&format!("swarm: gateway to host {}", spec.host), loops)?;
+        Ok(Gateway {
             host: spec.host.clone(),
-            stop,
-            threads,
+            _threads: threads,
             stats,
             timing,
-        };
-        for _ in 0..2 {
-            match rx.recv_timeout(Duration::from_secs(10)) {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => return Err(e),
-                Err(_) => return Err(NetError::Other("the gateway did not start within 10 s".into())),
-            }
-        }
-        Ok(g)
+        })
     }
 }
 
 impl Gateway {
     /// What crossed the link so far.
     pub fn figures(&self) -> crate::HostFigures {
-        let p = match self.timing.ages_us.lock() {
-            Ok(h) if !h.is_empty() => crate::Percentiles {
-                count: h.len(),
-                mean: h.mean(),
-                p50: h.value_at_quantile(0.5) as f64,
-                p90: h.value_at_quantile(0.9) as f64,
-                p99: h.value_at_quantile(0.99) as f64,
-                max: h.max() as f64,
-            },
-            _ => crate::Percentiles::default(),
-        };
+        let p = self
+            .timing
+            .ages_us
+            .lock()
+            .map(|h| super::percentiles(&h))
+            .unwrap_or_default();
         crate::HostFigures {
             host: self.host.clone(),
             batches_down: self.stats.batches_down.load(Ordering::Relaxed),
@@ -138,15 +106,6 @@ impl Gateway {
             refused: self.stats.refused.load(Ordering::Relaxed),
             input_to_reply_us: p,
             one_way_same_clock_us: None,
-        }
-    }
-}
-
-impl Drop for Gateway {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        for t in self.threads.drain(..) {
-            let _ = t.join();
         }
     }
 }

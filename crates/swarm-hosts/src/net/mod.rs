@@ -25,6 +25,9 @@ pub mod gateway;
 pub mod relay;
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -106,4 +109,81 @@ pub fn ask(
 pub fn alive(session: &Session, key: &str, timeout: Duration) -> Result<bool, NetError> {
     let replies = session.liveliness().get(key).timeout(timeout).wait().map_err(z)?;
     Ok(matches!(replies.recv(), Ok(r) if r.result().is_ok()))
+}
+
+/// How a bridge thread says that its ports are in place (or that it failed).
+pub(crate) type Ready = std::sync::mpsc::Sender<Result<(), NetError>>;
+
+/// One loop of a bridge end, run on a thread of its own until the flag is set.
+pub(crate) type Loop = Box<dyn FnOnce(&AtomicBool, &Ready) -> Result<(), NetError> + Send>;
+
+/// A bridge end's threads (its down and up loops): started together, ready when each has
+/// said so, stopped and joined when dropped.
+pub(crate) struct Threads {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl Threads {
+    /// Starts `loops` (thread name, loop) and waits until each is ready; `what` names the
+    /// bridge end in errors (`swarm: gateway to host b`).
+    pub(crate) fn start(what: &str, loops: Vec<(String, Loop)>) -> Result<Self, NetError> {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let n = loops.len();
+        let mut me = Threads {
+            stop: Arc::new(AtomicBool::new(false)),
+            threads: Vec::new(),
+        };
+        for (name, f) in loops {
+            let (stop, tx, what) = (me.stop.clone(), tx.clone(), what.to_string());
+            let t = std::thread::Builder::new()
+                .name(name)
+                .spawn(move || {
+                    if let Err(e) = f(&stop, &tx) {
+                        // (after start-up: said, and the world sees the vehicles fall silent)
+                        eprintln!("{what}: {e}");
+                        let _ = tx.send(Err(e));
+                    }
+                })
+                .map_err(|e| NetError::Other(e.to_string()))?;
+            me.threads.push(t);
+        }
+        for _ in 0..n {
+            match rx.recv_timeout(Duration::from_secs(10)) {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => return Err(e),
+                Err(_) => return Err(NetError::Other(format!("{what}: did not start within 10 s"))),
+            }
+        }
+        Ok(me)
+    }
+}
+
+impl Drop for Threads {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A histogram's summary.
+pub(crate) fn percentiles(h: &hdrhistogram::Histogram<u64>) -> crate::Percentiles {
+    if h.is_empty() {
+        return crate::Percentiles::default();
+    }
+    crate::Percentiles {
+        count: h.len(),
+        mean: h.mean(),
+        p50: h.value_at_quantile(0.5) as f64,
+        p90: h.value_at_quantile(0.9) as f64,
+        p99: h.value_at_quantile(0.99) as f64,
+        max: h.max() as f64,
+    }
+}
+
+/// A histogram of µs from 1 µs to 60 s.
+pub(crate) fn micros() -> Result<hdrhistogram::Histogram<u64>, NetError> {
+    hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).map_err(|e| NetError::Other(e.to_string()))
 }

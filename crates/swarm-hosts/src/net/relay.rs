@@ -7,7 +7,6 @@ use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::Duration;
 use swarm_ipc::{clock, iox};
 use swarm_wire::{EVENT_DATA, EVENT_STOP, TICK_HELLO};
@@ -43,22 +42,13 @@ impl RelayStats {
     /// The one-way input ages, if any were counted.
     pub fn input_age(&self) -> Option<crate::Percentiles> {
         let h = self.input_age_us.lock().ok()?;
-        let h = h.as_ref().filter(|h| !h.is_empty())?;
-        Some(crate::Percentiles {
-            count: h.len(),
-            mean: h.mean(),
-            p50: h.value_at_quantile(0.5) as f64,
-            p90: h.value_at_quantile(0.9) as f64,
-            p99: h.value_at_quantile(0.99) as f64,
-            max: h.max() as f64,
-        })
+        h.as_ref().filter(|h| !h.is_empty()).map(super::percentiles)
     }
 }
 
 /// A running relay (two threads); stopped when dropped.
 pub struct Relay {
-    stop: Arc<AtomicBool>,
-    threads: Vec<JoinHandle<()>>,
+    _threads: super::Threads,
     /// Set when the agent (re)starts a vehicle's process: its next hello registers the
     /// new process's port.
     expect_hello: Arc<Mutex<Vec<bool>>>,
@@ -72,54 +62,32 @@ impl Relay {
     /// Creates the run's services on this host and starts relaying; returns once they
     /// exist (the vehicles can be started).
     pub fn start(session: &Session, spec: RelaySpec) -> Result<Self, NetError> {
-        let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(RelayStats::default());
         if let Ok(mut h) = stats.input_age_us.lock() {
-            *h = hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3).ok();
+            *h = super::micros().ok();
         }
         let expect_hello = Arc::new(Mutex::new(vec![true; spec.vehicles.len()]));
-        let (tx, rx) = std::sync::mpsc::channel::<Result<(), NetError>>();
-        let mut threads = Vec::new();
+        let mut loops: Vec<(String, super::Loop)> = Vec::new();
         for up in [false, true] {
-            let (s, sp, stop, stats, tx, eh) = (
-                session.clone(),
-                spec.clone(),
-                stop.clone(),
-                stats.clone(),
-                tx.clone(),
-                expect_hello.clone(),
-            );
-            let t = std::thread::Builder::new()
-                .name(format!("relay-{}", if up { "up" } else { "down" }))
-                .spawn(move || {
-                    let r = if up {
-                        up_loop(&s, &sp, &stop, &stats, &eh, &tx)
+            let (s, sp, stats, eh) = (session.clone(), spec.clone(), stats.clone(), expect_hello.clone());
+            loops.push((
+                format!("relay-{}", if up { "up" } else { "down" }),
+                Box::new(move |stop: &AtomicBool, ready: &super::Ready| {
+                    if up {
+                        up_loop(&s, &sp, stop, &stats, &eh, ready)
                     } else {
-                        down_loop(&s, &sp, &stop, &stats, &tx)
-                    };
-                    if let Err(e) = r {
-                        eprintln!("swarm agent: relay of run {}: {e}", sp.run);
-                        let _ = tx.send(Err(e));
+                        down_loop(&s, &sp, stop, &stats, ready)
                     }
-                })
-                .map_err(|e| NetError::Other(e.to_string()))?;
-            threads.push(t);
+                }),
+            ));
         }
-        let r = Relay {
-            stop,
-            threads,
+        let threads = super::Threads::start(&format!("swarm agent: relay of run {}", spec.run), loops)?;
+        Ok(Relay {
+            _threads: threads,
             expect_hello,
             vehicles: spec.vehicles.clone(),
             stats,
-        };
-        for _ in 0..2 {
-            match rx.recv_timeout(Duration::from_secs(10)) {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => return Err(e),
-                Err(_) => return Err(NetError::Other("the relay did not start within 10 s".into())),
-            }
-        }
-        Ok(r)
+        })
     }
 
     /// The agent (re)started vehicle `v`'s process: its hello is expected.
@@ -128,15 +96,6 @@ impl Relay {
             if let Ok(mut e) = self.expect_hello.lock() {
                 e[k] = true;
             }
-        }
-    }
-}
-
-impl Drop for Relay {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        for t in self.threads.drain(..) {
-            let _ = t.join();
         }
     }
 }
