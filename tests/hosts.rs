@@ -383,11 +383,13 @@ fn a_host_whose_link_goes_down_is_a_partition_the_others_reform_and_nothing_is_o
         .spawn()
         .expect("start the supervisor");
     assert!(
-        wait_sim_time(&run, 10.0),
-        "the run did not reach 10 s: {}",
+        wait_sim_time(&run, 3.0),
+        "the run did not reach 3 s: {}",
         std::fs::read_to_string(&stderr_path).unwrap_or_default()
     );
-    // the partition: host b's end of its only link goes down
+    // the partition: host b's end of its only link goes down, early, so that the bodies
+    // of the cut-off UGVs stay near the start, away from the circle round T (a body left
+    // on a slot can stall the others: that run would say so, `stalled`)
     ip(&["-n", &net.ns("b"), "link", "set", &net.veth_h("b"), "down"]);
     let (st, _) = wait_exit(&mut sup, Duration::from_secs(150));
     let stderr = std::fs::read_to_string(&stderr_path).unwrap_or_default();
