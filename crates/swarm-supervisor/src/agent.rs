@@ -166,6 +166,9 @@ fn handle(args: &AgentArgs, session: &Session, runs: &mut HashMap<String, Run>, 
             version: env!("CARGO_PKG_VERSION").into(),
         }),
         Request::StartRun(start) => {
+            if runs.contains_key(&start.run) {
+                bail!("run {:?} is already running on host {}", start.run, args.name);
+            }
             let run = start_run(args, session, &start)?;
             runs.insert(start.run.clone(), run);
             Ok(Reply::Started)
@@ -409,4 +412,122 @@ fn end_run(
         })
         .collect();
     (processes, leftovers, input_age)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn start_request(run: &str) -> StartRun {
+        StartRun {
+            run: run.into(),
+            host: "b".into(),
+            scenario_toml: swarm_scenario::default_scenario().to_toml(),
+            mode: "lockstep".into(),
+            vehicles: vec!["ugv-3".into()],
+            little_endian: cfg!(target_endian = "little"),
+            wire_sizes: proto::wire_sizes(),
+            lease_s: 2.0,
+        }
+    }
+
+    fn refused(r: anyhow::Result<Reply>, what: &str) -> String {
+        match r {
+            Err(e) => format!("{e:#}"),
+            Ok(r) => panic!("{what}: accepted ({r:?})"),
+        }
+    }
+
+    #[test]
+    fn an_agent_refuses_what_it_must_not_do_and_keeps_serving() {
+        let dir = std::env::temp_dir().join(format!("swarm-agent-test-{}", std::process::id()));
+        let args = AgentArgs {
+            name: "b".into(),
+            listen: "tcp/127.0.0.1:1".into(),
+            dir: dir.clone(),
+            lease_s: 2.0,
+            zenoh_config: None,
+        };
+        let session = swarm_hosts::net::open_session(None, &[], Duration::from_secs(2), None).unwrap();
+        let mut runs = HashMap::new();
+        let mut ask = |r: Request| handle(&args, &session, &mut runs, r);
+        // nothing of an unknown run
+        let e = refused(
+            ask(Request::Spawn {
+                run: "r1".into(),
+                vehicle: "ugv-3".into(),
+                rejoin: false,
+            }),
+            "spawn in no run",
+        );
+        assert!(e.contains("no run \"r1\""), "{e}");
+        // a start that is not this host's, of other wire types, an invalid scenario, a
+        // user controller, a vehicle the scenario lacks, a run id that is no key
+        let mut bad = vec![];
+        let mut r = start_request("r1");
+        r.host = "c".into();
+        bad.push((r, "this is host \"b\""));
+        let mut r = start_request("r1");
+        r.wire_sizes[0] += 8;
+        bad.push((r, "wire types differ"));
+        let mut r = start_request("r1");
+        r.scenario_toml = r.scenario_toml.replace("time_limit_s = 180.0", "time_limit_s = nan");
+        bad.push((r, "time_limit_s"));
+        let mut r = start_request("r1");
+        r.scenario_toml.push_str("\n[controllers.ugv]\ncommand = \"/bin/sh\"\n");
+        bad.push((r, "user controller `/bin/sh`"));
+        let mut r = start_request("r1");
+        r.vehicles = vec!["ugv-9".into()];
+        bad.push((r, "no vehicle of the scenario"));
+        let mut r = start_request("r/*");
+        r.run = "r/*".into();
+        bad.push((r, "no run id"));
+        for (r, why) in bad {
+            let e = refused(ask(Request::StartRun(r)), why);
+            assert!(e.contains(why), "{why}: {e}");
+        }
+        // a good start; then what it refuses within it
+        assert_eq!(ask(Request::StartRun(start_request("r1"))).unwrap(), Reply::Started);
+        let e = refused(ask(Request::StartRun(start_request("r1"))), "the same run twice");
+        assert!(e.contains("already running"), "{e}");
+        let e = refused(
+            ask(Request::Spawn {
+                run: "r1".into(),
+                vehicle: "ugv-2".into(),
+                rejoin: false,
+            }),
+            "a vehicle placed elsewhere",
+        );
+        assert!(e.contains("no vehicle of run r1 on this host"), "{e}");
+        let e = refused(
+            ask(Request::Signal {
+                run: "r1".into(),
+                vehicle: "ugv-3".into(),
+                signal: libc::SIGSEGV,
+            }),
+            "SIGSEGV",
+        );
+        assert!(e.contains("is not one a supervisor may send"), "{e}");
+        // (no process of it yet: a kill sent to none is no error)
+        assert_eq!(
+            ask(Request::Signal {
+                run: "r1".into(),
+                vehicle: "ugv-3".into(),
+                signal: libc::SIGKILL,
+            })
+            .unwrap(),
+            Reply::Signalled
+        );
+        match ask(Request::EndRun { run: "r1".into() }).unwrap() {
+            Reply::Ended {
+                processes, leftovers, ..
+            } => {
+                assert!(processes.is_empty());
+                assert!(leftovers.is_empty(), "{leftovers:?}");
+            }
+            r => panic!("{r:?}"),
+        }
+        assert!(runs.is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
