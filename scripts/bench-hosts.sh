@@ -51,7 +51,11 @@ in_ns() {
 }
 for h in b c; do
     i=$([[ $h == b ]] && echo 1 || echo 2)
-    in_ns "$h" "$swarm" agent --name "$h" --listen "tcp/$net.$i.2:7447" --dir "$out/agent-$h" \
+    # (not through in_ns: a function in the background is a subshell, and its pid would not
+    # be the agent's; ip, unshare and sh each exec the next, so this pid is)
+    ip netns exec "$tag$h" unshare -m --propagation private \
+        sh -c 'mount -t tmpfs -o size=512m bench /dev/shm && exec "$@"' sh \
+        "$swarm" agent --name "$h" --listen "tcp/$net.$i.2:7447" --dir "$out/agent-$h" \
         >"$out/agent-$h.out" 2>"$out/agent-$h.err" &
     pids+=($!)
 done
