@@ -115,6 +115,24 @@ impl Net {
         c.arg(env!("CARGO_BIN_EXE_swarm")).args(args);
         c
     }
+    /// `swarm run SCENARIO --hosts HOSTS --out RUN --no-plot -q EXTRA…` in the world's
+    /// namespace, its /dev/shm listed in `shm_list` at the end.
+    fn supervisor(&self, shm_list: &Path, scenario: &Path, hosts: &Path, run: &Path, extra: &[&str]) -> Command {
+        let mut args = vec![
+            "run",
+            scenario.to_str().unwrap(),
+            "--hosts",
+            hosts.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--no-plot",
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let mut c = self.command("w", shm_list, &args);
+        c.stdin(Stdio::null());
+        c
+    }
 }
 
 impl Drop for Net {
@@ -250,21 +268,7 @@ fn a_lockstep_run_across_three_hosts_is_the_one_host_run_bit_for_bit() {
     let world_shm = dir.join("world.shm");
     let scenario = thesis("kinematic-5");
     let out = net
-        .command(
-            "w",
-            &world_shm,
-            &[
-                "run",
-                scenario.to_str().unwrap(),
-                "--hosts",
-                hosts.to_str().unwrap(),
-                "--out",
-                run.to_str().unwrap(),
-                "--no-plot",
-                "-q",
-            ],
-        )
-        .stdin(Stdio::null())
+        .supervisor(&world_shm, &scenario, &hosts, &run, &[])
         .output()
         .expect("run the supervisor");
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -360,24 +364,7 @@ fn a_host_whose_link_goes_down_is_a_partition_the_others_reform_and_nothing_is_o
     let scenario = thesis("kinematic-5");
     let stderr_path = dir.join("supervisor.err");
     let mut sup = net
-        .command(
-            "w",
-            &world_shm,
-            &[
-                "run",
-                scenario.to_str().unwrap(),
-                "--mode",
-                "realtime",
-                "--hosts",
-                hosts.to_str().unwrap(),
-                "--out",
-                run.to_str().unwrap(),
-                "--live",
-                "--no-plot",
-                "-q",
-            ],
-        )
-        .stdin(Stdio::null())
+        .supervisor(&world_shm, &scenario, &hosts, &run, &["--mode", "realtime", "--live"])
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&stderr_path).unwrap())
         .spawn()
@@ -462,24 +449,7 @@ fn faults_on_remote_vehicles_act_as_on_local_ones_bit_for_bit() {
         let scenario = repo().join("configs/faults").join(format!("{name}.toml"));
         let run = dir.join(name);
         let shm = dir.join(format!("{name}.shm"));
-        let out = net
-            .command(
-                "w",
-                &shm,
-                &[
-                    "run",
-                    scenario.to_str().unwrap(),
-                    "--hosts",
-                    hosts.to_str().unwrap(),
-                    "--out",
-                    run.to_str().unwrap(),
-                    "--no-plot",
-                    "-q",
-                ],
-            )
-            .stdin(Stdio::null())
-            .output()
-            .unwrap();
+        let out = net.supervisor(&shm, &scenario, &hosts, &run, &[]).output().unwrap();
         assert!(
             out.status.success(),
             "{name}: {}: {}\nagent: {}",

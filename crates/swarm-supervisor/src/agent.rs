@@ -274,55 +274,63 @@ fn start_run(args: &AgentArgs, session: &Session, st: &StartRun) -> anyhow::Resu
     let prefix = swarm_ipc::new_prefix(std::process::id(), RUNS.fetch_add(1, Ordering::Relaxed));
     let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix)?;
     let dir = args.dir.join(&st.run);
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let scenario = dir.join("scenario.toml");
-    swarm_world::output::write_atomic(&scenario, st.scenario_toml.as_bytes())
-        .with_context(|| format!("cannot write {}", scenario.display()))?;
-    let relay = Relay::start(
-        session,
-        RelaySpec {
-            run: st.run.clone(),
-            host: args.name.clone(),
+    let built = (|| -> anyhow::Result<Run> {
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let scenario = dir.join("scenario.toml");
+        swarm_world::output::write_atomic(&scenario, st.scenario_toml.as_bytes())
+            .with_context(|| format!("cannot write {}", scenario.display()))?;
+        let relay = Relay::start(
+            session,
+            RelaySpec {
+                run: st.run.clone(),
+                host: args.name.clone(),
+                prefix: prefix.clone(),
+                vehicles: vehicles.iter().map(|id| id.index()).collect(),
+                n_vehicles: n,
+            },
+        )?;
+        let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
+        let (s2, g2) = (seen.clone(), gone.clone());
+        let sub = session
+            .liveliness()
+            .declare_subscriber(proto::supervisor_alive_key(&st.run))
+            .history(true)
+            .callback(move |sample| match sample.kind() {
+                zenoh::sample::SampleKind::Put => s2.store(true, Ordering::Relaxed),
+                zenoh::sample::SampleKind::Delete => g2.store(true, Ordering::Relaxed),
+            })
+            .wait()
+            .map_err(|e| anyhow!("zenoh: {e}"))?;
+        eprintln!(
+            "swarm agent {}: run {} ({} mode): {}",
+            args.name,
+            st.run,
+            mode.name(),
+            st.vehicles.join(", ")
+        );
+        Ok(Run {
+            id: st.run.clone(),
             prefix: prefix.clone(),
-            vehicles: vehicles.iter().map(|id| id.index()).collect(),
-            n_vehicles: n,
-        },
-    )?;
-    let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
-    let (s2, g2) = (seen.clone(), gone.clone());
-    let sub = session
-        .liveliness()
-        .declare_subscriber(proto::supervisor_alive_key(&st.run))
-        .history(true)
-        .callback(move |sample| match sample.kind() {
-            zenoh::sample::SampleKind::Put => s2.store(true, Ordering::Relaxed),
-            zenoh::sample::SampleKind::Delete => g2.store(true, Ordering::Relaxed),
+            _lock: lock,
+            dir: dir.clone(),
+            scenario,
+            mode,
+            vehicles,
+            relay: Some(relay),
+            procs: Vec::new(),
+            seen,
+            gone,
+            started: Instant::now(),
+            lease: Duration::from_secs_f64(st.lease_s.clamp(0.2, 60.0)),
+            _sub: sub,
         })
-        .wait()
-        .map_err(|e| anyhow!("zenoh: {e}"))?;
-    eprintln!(
-        "swarm agent {}: run {} ({} mode): {}",
-        args.name,
-        st.run,
-        mode.name(),
-        st.vehicles.join(", ")
-    );
-    Ok(Run {
-        id: st.run.clone(),
-        prefix,
-        _lock: lock,
-        dir,
-        scenario,
-        mode,
-        vehicles,
-        relay: Some(relay),
-        procs: Vec::new(),
-        seen,
-        gone,
-        started: Instant::now(),
-        lease: Duration::from_secs_f64(st.lease_s.clamp(0.2, 60.0)),
-        _sub: sub,
-    })
+    })();
+    if built.is_err() {
+        // (a start that failed half-way leaves nothing: services, files, directory)
+        swarm_ipc::cleanup::remove_prefix(&prefix);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    built
 }
 
 fn reap_quietly(run: &mut Run) -> Vec<(VehicleId, u32, i32)> {

@@ -27,9 +27,8 @@ pub struct GatewaySpec {
 /// What crossed a gateway.
 #[derive(Debug, Default)]
 pub struct GatewayStats {
-    /// Zenoh messages sent down / received up.
+    /// Zenoh messages sent down.
     pub batches_down: AtomicU64,
-    pub batches_up: AtomicU64,
     /// Replies published on the world's services.
     pub replies: AtomicU64,
     /// Replies refused: for a vehicle of another host, or undecodable bytes.
@@ -133,7 +132,7 @@ fn down_loop(
     stop: &AtomicBool,
     stats: &GatewayStats,
     timing: &Timing,
-    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+    ready: &super::Ready,
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, &format!("gateway-{}", spec.host))?;
@@ -216,7 +215,7 @@ fn up_loop(
     stop: &AtomicBool,
     stats: &GatewayStats,
     timing: &Timing,
-    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+    ready: &super::Ready,
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, &format!("gateway-{}-up", spec.host))?;
@@ -249,7 +248,6 @@ fn up_loop(
         let Some(sample) = sub.recv_timeout(POLL).map_err(z)? else {
             continue;
         };
-        stats.batches_up.fetch_add(1, Ordering::Relaxed);
         let replies = match codec::decode_up(&sample.payload().to_bytes()) {
             Ok(r) => r,
             Err(e) => {

@@ -5,7 +5,7 @@ use super::{z, NetError, Session};
 use crate::codec::{self, Down};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_ipc::{clock, iox};
@@ -24,14 +24,9 @@ pub struct RelaySpec {
     pub n_vehicles: usize,
 }
 
-/// What crossed a relay, and what it refused.
+/// What a relay measured.
 #[derive(Debug, Default)]
 pub struct RelayStats {
-    pub batches_down: AtomicU64,
-    pub replies_up: AtomicU64,
-    /// Samples refused: a vehicle not placed here, a second process claiming a vehicle, a
-    /// message that would not fit, undecodable bytes.
-    pub refused: AtomicU64,
     /// Each input's age when it arrived here (µs): this host's monotonic clock minus the
     /// world's stamp. Meaningful only where both read one clock (network namespaces of one
     /// machine, as in the tests and benchmarks); ages out of [0, 60 s] are not counted.
@@ -74,7 +69,7 @@ impl Relay {
                 format!("relay-{}", if up { "up" } else { "down" }),
                 Box::new(move |stop: &AtomicBool, ready: &super::Ready| {
                     if up {
-                        up_loop(&s, &sp, stop, &stats, &eh, ready)
+                        up_loop(&s, &sp, stop, &eh, ready)
                     } else {
                         down_loop(&s, &sp, stop, &stats, ready)
                     }
@@ -100,10 +95,11 @@ impl Relay {
     }
 }
 
-fn refuse(stats: &RelayStats, said: &mut bool, what: std::fmt::Arguments<'_>) {
-    stats.refused.fetch_add(1, Ordering::Relaxed);
+/// Says the first refused sample (a vehicle not placed here, a second process claiming a
+/// vehicle, a message that would not fit, undecodable bytes); drops every one.
+fn refuse(said: &mut bool, what: std::fmt::Arguments<'_>) {
     if !std::mem::replace(said, true) {
-        eprintln!("swarm agent: {what} (refused; further refusals are counted only)");
+        eprintln!("swarm agent: {what} (refused; further refusals are not said)");
     }
 }
 
@@ -112,7 +108,7 @@ fn down_loop(
     spec: &RelaySpec,
     stop: &AtomicBool,
     stats: &RelayStats,
-    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+    ready: &super::Ready,
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, "relay")?;
@@ -134,15 +130,10 @@ fn down_loop(
         let Some(sample) = sub.recv_timeout(POLL).map_err(z)? else {
             continue;
         };
-        stats.batches_down.fetch_add(1, Ordering::Relaxed);
         let msgs = match codec::decode_down(&sample.payload().to_bytes()) {
             Ok(m) => m,
             Err(e) => {
-                refuse(
-                    stats,
-                    &mut said,
-                    format_args!("undecodable bytes from the world's host: {e}"),
-                );
+                refuse(&mut said, format_args!("undecodable bytes from the world's host: {e}"));
                 continue;
             }
         };
@@ -151,7 +142,7 @@ fn down_loop(
                 Down::Frame(mut h, msgs) => {
                     h.sent_mono_ns = clock::mono_ns();
                     let Ok(mut s) = frame_pub.loan_slice_uninit(msgs.len()) else {
-                        refuse(stats, &mut said, format_args!("a frame of {} messages", msgs.len()));
+                        refuse(&mut said, format_args!("a frame of {} messages", msgs.len()));
                         continue;
                     };
                     *s.user_header_mut() = h;
@@ -160,7 +151,6 @@ fn down_loop(
                 Down::Input(v, mut h, refs) => {
                     let Some(k) = spec.vehicles.iter().position(|&x| x == v) else {
                         refuse(
-                            stats,
                             &mut said,
                             format_args!("an input for vehicle index {v}, not placed here"),
                         );
@@ -177,7 +167,7 @@ fn down_loop(
                     }
                     h.sent_mono_ns = now;
                     let Ok(mut s) = publisher.loan_slice_uninit(refs.len()) else {
-                        refuse(stats, &mut said, format_args!("an input of {} messages", refs.len()));
+                        refuse(&mut said, format_args!("an input of {} messages", refs.len()));
                         continue;
                     };
                     *s.user_header_mut() = h;
@@ -201,9 +191,8 @@ fn up_loop(
     session: &Session,
     spec: &RelaySpec,
     stop: &AtomicBool,
-    stats: &RelayStats,
     expect_hello: &Mutex<Vec<bool>>,
-    ready: &std::sync::mpsc::Sender<Result<(), NetError>>,
+    ready: &super::Ready,
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, "relay-up")?;
@@ -224,7 +213,6 @@ fn up_loop(
             let h = *s.user_header();
             let Some(k) = spec.vehicles.iter().position(|&x| u32::from(x) == h.vehicle) else {
                 refuse(
-                    stats,
                     &mut said,
                     format_args!("a reply as vehicle index {}, not placed here", h.vehicle),
                 );
@@ -240,7 +228,6 @@ fn up_loop(
                     owner[k] = Some(origin);
                 } else {
                     refuse(
-                        stats,
                         &mut said,
                         format_args!("a second process claims vehicle index {}", h.vehicle),
                     );
@@ -248,14 +235,12 @@ fn up_loop(
                 }
             } else if owner[k] != Some(origin) {
                 refuse(
-                    stats,
                     &mut said,
                     format_args!("a reply as vehicle index {} from a port that is not its own", h.vehicle),
                 );
                 continue;
             }
             codec::encode_up(&mut batch, &h, s.payload());
-            stats.replies_up.fetch_add(1, Ordering::Relaxed);
         }
         if !batch.is_empty() {
             publisher.put(batch.clone()).wait().map_err(z)?;
