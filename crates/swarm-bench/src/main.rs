@@ -31,7 +31,7 @@ use std::time::Instant;
 )]
 struct Cli {
     #[command(subcommand)]
-    child: Option<Child>,
+    child: Option<Sub>,
     /// A short run (about a quarter of the samples and ticks) to check that everything works.
     #[arg(long)]
     quick: bool,
@@ -63,20 +63,31 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Child {
+enum Sub {
     /// (internal) a bare iceoryx2 child.
     #[command(hide = true)]
     BareChild { prefix: String, index: usize },
     /// (internal) a Unix-socket ping-pong child.
     #[command(hide = true)]
     UdsChild { path: String },
+    /// Prints the scaling section's scenario of N vehicle processes (TOML), to run or
+    /// profile it by hand: `swarm-bench scenario 256 --ticks 500 > s.toml`.
+    Scenario {
+        n: usize,
+        #[arg(long, default_value_t = 500)]
+        ticks: u64,
+    },
 }
 
 fn main() {
     let cli = Cli::parse();
     let r = match &cli.child {
-        Some(Child::BareChild { prefix, index }) => bare::child(prefix, *index),
-        Some(Child::UdsChild { path }) => uds::child(path),
+        Some(Sub::BareChild { prefix, index }) => bare::child(prefix, *index),
+        Some(Sub::UdsChild { path }) => uds::child(path),
+        Some(Sub::Scenario { n, ticks }) => {
+            print!("{}", scaling::scenario((*n).max(2), *ticks, 1).to_toml());
+            Ok(())
+        }
         None => run(&cli),
     };
     if let Err(e) = r {

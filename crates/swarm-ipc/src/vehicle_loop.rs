@@ -171,6 +171,8 @@ pub fn run_profiled(
     let dt_s = s.time.dt_s();
     let mut steps = 0u64;
     let mut pending: Option<VehicleInput> = None;
+    // the inbox of the input answered last, decoded into again (lockstep)
+    let mut spare: Vec<swarm_model::radio::Delivery> = Vec::new();
     let period = Duration::from_secs_f64(dt_s);
     let mut next_step = Instant::now();
     let period_ns = period.as_nanos() as u64;
@@ -250,7 +252,7 @@ pub fn run_profiled(
             } else {
                 None
             };
-            let decoded = match swarm_wire::decode_input(h, refs, messages) {
+            let decoded = match swarm_wire::decode_input_into(h, refs, messages, std::mem::take(&mut spare)) {
                 Ok(d) => d,
                 Err(e) => {
                     // (an input this vehicle cannot read is no step: the world records
@@ -304,6 +306,13 @@ pub fn run_profiled(
                     }
                     prev_step_ns = s0;
                     on_step(probe, s0, &input, &out);
+                }
+                spare = input.inbox;
+                if barrier.is_some() {
+                    // On the barrier, one input per turn: the next turn reads the generation
+                    // and then looks for a queued input before it waits, so none is missed,
+                    // and the common case saves a receive that finds nothing.
+                    break;
                 }
             }
         }

@@ -280,23 +280,32 @@ impl UgvAgent {
             moving: false,
             id: None,
         }));
+        // (the figures in locals and room made first: this loop runs over every UGV heard,
+        // each step)
+        let (timeout_s, max_extrapolation_s, radius_m) = (
+            self.p.neighbour_timeout_s,
+            self.p.max_extrapolation_s,
+            self.body.radius_m,
+        );
+        alive.reserve(self.neighbours.len());
+        bodies.reserve(self.neighbours.len());
         for (id, h) in self.neighbours.iter().enumerate() {
             let Some(h) = h else { continue };
             let id = id as u16;
             let age = (t_s - h.sent_s).max(0.0);
-            if age <= self.p.neighbour_timeout_s {
-                let pos = h.pos + h.vel * age.min(self.p.max_extrapolation_s);
+            if age <= timeout_s {
+                let pos = h.pos + h.vel * age.min(max_extrapolation_s);
                 alive.push(Neighbour { id, pos, vel: h.vel });
                 bodies.push(Body {
                     pos,
-                    radius_m: self.body.radius_m,
+                    radius_m,
                     moving: h.phase != Phase::Parked,
                     id: Some(id),
                 });
             } else {
                 bodies.push(Body {
                     pos: h.pos,
-                    radius_m: self.body.radius_m,
+                    radius_m,
                     moving: false,
                     id: Some(id),
                 });

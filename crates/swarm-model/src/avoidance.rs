@@ -81,6 +81,16 @@ pub struct Body {
     pub id: Option<u16>,
 }
 
+/// Whether a body at offset `r` is surely farther than `reach_m` (centre to centre): a
+/// cheap test on the squared distance, with a margin far above any rounding, so that it
+/// only skips bodies that the exact test on `r.norm()` after it would skip too (the
+/// results stay bit for bit the same; a NaN offset is never skipped here). Each UGV looks
+/// at every body it knows on every step: at 255 UGVs most are far away.
+fn surely_beyond(r: Vector2<f64>, reach_m: f64) -> bool {
+    let reach = reach_m + 1e-6 * (1.0 + reach_m.abs());
+    reach >= 0.0 && r.norm_squared() > reach * reach
+}
+
 fn rotate(v: Vector2<f64>, a: f64) -> Vector2<f64> {
     let (s, c) = a.sin_cos();
     Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y)
@@ -102,6 +112,9 @@ pub fn steer(
     let mut best: Option<(f64, f64)> = None; // (weight, signed rotation)
     for b in bodies {
         let r = b.pos - p;
+        if surely_beyond(r, a.steer_range_m + radius_m + b.radius_m) {
+            continue;
+        }
         let dist = r.norm();
         if dist < 1e-9 {
             continue;
@@ -141,6 +154,9 @@ fn slide(p: Vector2<f64>, radius_m: f64, v: Vector2<f64>, bodies: &[Body], a: &A
     let mut out = v;
     for b in bodies {
         let r = b.pos - p;
+        if surely_beyond(r, slide_gap + radius_m + b.radius_m) {
+            continue;
+        }
         let dist = r.norm();
         if dist < 1e-9 {
             continue;
@@ -197,8 +213,13 @@ pub fn govern_speed_by(
     let dir = Vector2::new(heading_rad.cos(), heading_rad.sin()) * speed.signum();
     let mut factor: f64 = 1.0;
     let mut by = None;
+    // a body farther than both gaps holds nothing back
+    let reach = a.stop_gap_m.max(a.slow_gap_m);
     for (i, b) in bodies.iter().enumerate() {
         let r = b.pos - p;
+        if surely_beyond(r, reach + radius_m + b.radius_m) {
+            continue;
+        }
         let dist = r.norm();
         if dist < 1e-9 {
             continue;
@@ -315,6 +336,87 @@ pub fn govern(s: &UgvState, c: UgvCommand, radius_m: f64, bodies: &[Body], a: &A
 mod tests {
     use super::*;
     use crate::unicycle::{step_exact, UgvParams};
+    use rand::{Rng, SeedableRng};
+
+    /// The prefilter only skips what the exact tests after it skip: wherever it says a
+    /// body is beyond `gap + radii`, the callers' own gap (`r.norm() − r_a − r_b`, in the
+    /// same floating-point steps) is beyond `gap` too — checked on bodies placed within a
+    /// few parts in 10⁶ of the boundary, at scales from centimetres to kilometres.
+    #[test]
+    fn the_distance_prefilter_skips_only_bodies_the_exact_test_skips() {
+        let a = AvoidanceParams::default();
+        let gaps = [
+            a.steer_range_m,
+            0.5 * (a.stop_gap_m + a.slow_gap_m),
+            a.stop_gap_m.max(a.slow_gap_m),
+            0.0,
+            1e-3,
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut skipped, mut kept) = (0u32, 0u32);
+        for _ in 0..400_000 {
+            let g = gaps[rng.gen_range(0..gaps.len())];
+            let ra = [0.2, 0.05, 1.0][rng.gen_range(0..3)];
+            let rb = [0.2, 0.5, 3.0, 0.0][rng.gen_range(0..4)];
+            let reach = g + ra + rb;
+            let d = reach * (1.0 + rng.gen_range(-4e-6..4e-6));
+            let angle: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let p = Vector2::new(rng.gen_range(-1e3..1e3), rng.gen_range(-1e3..1e3));
+            let b = p + Vector2::new(d * angle.cos(), d * angle.sin());
+            let r = b - p;
+            let gap = r.norm() - ra - rb;
+            if surely_beyond(r, reach) {
+                skipped += 1;
+                assert!(gap > g, "skipped a body at gap {gap} ≤ {g} (reach {reach}, r {r:?})");
+            } else {
+                kept += 1;
+            }
+        }
+        // both sides of the boundary were tried
+        assert!(skipped > 10_000 && kept > 10_000, "{skipped} skipped, {kept} kept");
+        // far bodies are skipped, near ones and NaN never
+        assert!(surely_beyond(Vector2::new(50.0, 0.0), 1.6));
+        assert!(!surely_beyond(Vector2::new(1.6, 0.0), 1.6));
+        assert!(!surely_beyond(Vector2::new(f64::NAN, 0.0), 1.6));
+        assert!(!surely_beyond(Vector2::new(50.0, 0.0), f64::NAN));
+    }
+
+    /// With the prefilter, the three rules give bit for bit what they give one body at a
+    /// time on the bodies that matter: a crowd of far bodies changes nothing.
+    #[test]
+    fn far_bodies_change_no_rule_bit_for_bit() {
+        let a = AvoidanceParams::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..2_000 {
+            let p = Vector2::new(rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0));
+            let body = |rng: &mut rand_chacha::ChaCha8Rng, spread: f64| Body {
+                pos: p + Vector2::new(rng.gen_range(-spread..spread), rng.gen_range(-spread..spread)),
+                radius_m: 0.2,
+                moving: rng.gen_bool(0.5),
+                id: Some(rng.gen_range(0..300)),
+            };
+            let near: Vec<Body> = (0..3).map(|_| body(&mut rng, 1.5)).collect();
+            // far ones beyond every rule's reach, interleaved with the near ones
+            let mut crowd = Vec::new();
+            for b in &near {
+                for _ in 0..5 {
+                    let mut f = body(&mut rng, 40.0);
+                    while (f.pos - p).norm() < 3.0 {
+                        f = body(&mut rng, 40.0);
+                    }
+                    crowd.push(f);
+                }
+                crowd.push(*b);
+            }
+            let v = Vector2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+            assert_eq!(steer(p, 0.2, v, &near, &a), steer(p, 0.2, v, &crowd, &a));
+            let h = rng.gen_range(-3.0..3.0);
+            let (s0, by0) = govern_speed_by(p, h, 0.5, 0.2, &near, &a);
+            let (s1, by1) = govern_speed_by(p, h, 0.5, 0.2, &crowd, &a);
+            assert_eq!(s0.to_bits(), s1.to_bits());
+            assert_eq!(by0.map(|i| near[i]), by1.map(|i| crowd[i]));
+        }
+    }
 
     #[test]
     fn governor_stops_before_contact_and_allows_backing_off() {

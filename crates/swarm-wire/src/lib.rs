@@ -313,6 +313,18 @@ pub struct DecodedInput {
 /// same tick (`None`: no frame for the tick). The state must decode; inbox entries that do
 /// not are counted in [`DecodedInput::lost`], never guessed.
 pub fn decode_input(h: &InHeader, inbox: &[WireRef], frame: Option<&[WireRadio]>) -> Result<DecodedInput, DecodeError> {
+    decode_input_into(h, inbox, frame, Vec::new())
+}
+
+/// [`decode_input`] into `deliveries` (emptied first), so that a vehicle can hand back
+/// the previous input's inbox and decode without an allocation per step.
+pub fn decode_input_into(
+    h: &InHeader,
+    inbox: &[WireRef],
+    frame: Option<&[WireRadio]>,
+    mut deliveries: Vec<swarm_model::radio::Delivery>,
+) -> Result<DecodedInput, DecodeError> {
+    deliveries.clear();
     let s = &h.state;
     let own = match h.kind {
         KIND_UAV => OwnState::Uav(QuadState {
@@ -335,7 +347,7 @@ pub fn decode_input(h: &InHeader, inbox: &[WireRef], frame: Option<&[WireRadio]>
         said: h.n_inbox,
         held: inbox.len(),
     });
-    let mut deliveries = Vec::with_capacity(n);
+    deliveries.reserve(n);
     if n > 0 {
         match frame {
             None => {
@@ -464,6 +476,10 @@ mod tests {
             .collect();
         let got = decode_input(&h, &refs, Some(&frame)).unwrap();
         assert_eq!((got.input, got.lost, got.first_error), (input.clone(), 0, None));
+        // decoding into the previous step's inbox gives the same, nothing of it left over
+        let stale = vec![b, b, d];
+        let reused = decode_input_into(&h, &refs, Some(&frame), stale).unwrap();
+        assert_eq!(reused.input, input);
         let short = decode_input(&h, &refs, Some(&frame[..1])).unwrap();
         assert_eq!(short.lost, 1);
         assert_eq!(short.first_error, Some(DecodeError::Reference { index: 1, len: 1 }));

@@ -183,6 +183,9 @@ pub struct Radio {
     streams: [Streams; 2],
     /// Whether a class has a random figure anywhere (else its copies draw nothing).
     random: [bool; 2],
+    /// Whether a class's every copy takes the plain way ([`Radio::send_plain`]): no random
+    /// figure, no loss or duplication, no memory per pair, no override, no partition.
+    plain: [bool; 2],
     /// Resolved figures (both classes) of the ordered pairs with overrides.
     overrides: BTreeMap<(u16, u16), [LinkConfig; 2]>,
     /// Only for pairs whose figures need a memory (burst, rate cap, variable delay).
@@ -193,9 +196,12 @@ pub struct Radio {
     /// The message table: each posted message once, with the count of its copies in flight.
     slots: Vec<Slot>,
     free: Vec<u32>,
-    /// Per recipient (dense index): its copies in flight, sorted by (delivery tick, arrival
-    /// time bits, sequence).
-    queues: Vec<VecDeque<InFlight>>,
+    /// Per recipient (dense index) and link class: its copies in flight, sorted by
+    /// (delivery tick, arrival time bits, sequence). One queue per class, so that with a
+    /// fixed delay per class every copy goes last (a UAV beacon's longer delay would
+    /// otherwise put every UGV status before the beacons in flight); delivery merges the
+    /// two by the same key, which gives the order of one queue.
+    queues: Vec<[VecDeque<InFlight>; 2]>,
     /// The fate of every copy sent, when a recording asks for it ([`Radio::set_logging`]).
     log: Option<Vec<CopyRecord>>,
 }
@@ -312,6 +318,20 @@ impl Draws {
     };
 }
 
+/// Inserts `copy` into a recipient's queue in key order, searching from the back: with a
+/// fixed delay every copy goes last.
+fn enqueue(q: &mut VecDeque<InFlight>, copy: InFlight) {
+    let mut at = q.len();
+    while at > 0 && q[at - 1].key > copy.key {
+        at -= 1;
+    }
+    if at == q.len() {
+        q.push_back(copy);
+    } else {
+        q.insert(at, copy);
+    }
+}
+
 fn needs_pair_state(c: &LinkConfig) -> bool {
     c.burst_p > 0.0 || c.burst_loss_good > 0.0 || c.rate_msgs_per_s.is_finite() || c.jitter_s > 0.0 || c.reorder > 0.0
 }
@@ -352,10 +372,22 @@ impl Radio {
             let base = [cfg.uav_to_ugv, cfg.ugv_to_ugv][ci];
             is_random(&base) || overrides.values().any(|o: &[LinkConfig; 2]| is_random(&o[ci]))
         });
+        let links = [cfg.uav_to_ugv, cfg.ugv_to_ugv];
+        let plain = [0, 1].map(|ci| {
+            let c = &links[ci];
+            !random[ci]
+                && overrides.is_empty()
+                && cfg.partitions.is_empty()
+                && !needs_pair_state(c)
+                // (what the general way's `0 < figure` with no draw never drops or doubles)
+                && (c.loss <= 0.0 || c.loss.is_nan())
+                && (c.duplicate <= 0.0 || c.duplicate.is_nan())
+        });
         Self {
             dt_s,
             random,
-            links: [cfg.uav_to_ugv, cfg.ugv_to_ugv],
+            plain,
+            links,
             streams: [
                 Streams::new(seed, LinkClass::UavToUgv.name()),
                 Streams::new(seed, LinkClass::UgvToUgv.name()),
@@ -367,7 +399,7 @@ impl Radio {
             seq: 0,
             slots: Vec::new(),
             free: Vec::new(),
-            queues: (0..n_vehicles).map(|_| VecDeque::new()).collect(),
+            queues: (0..n_vehicles).map(|_| [VecDeque::new(), VecDeque::new()]).collect(),
             log: None,
         }
     }
@@ -382,6 +414,14 @@ impl Radio {
         if let Some(l) = self.log.as_mut() {
             out.append(l);
         }
+    }
+
+    /// Whether a copy's fate over `class` can depend on the distance (a finite range or a
+    /// loss curve, for the class or some pair): when not, [`Radio::send_copy`] ignores its
+    /// `distance_m`, and a sender need not work it out for each recipient.
+    pub fn uses_distance(&self, class: LinkClass) -> bool {
+        let c = &self.links[class_index(class)];
+        !self.overrides.is_empty() || c.range_m != f64::INFINITY || c.range_start_m.is_some()
     }
 
     /// The figures that apply to `sender` → `recipient` over `class`.
@@ -467,6 +507,10 @@ impl Radio {
         };
         let (sender, tick, sent_s, payload) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s, slot.msg.payload);
         let ci = class_index(class);
+        if self.plain[ci] && self.log.is_none() {
+            self.send_plain(ci, id, tick, sent_s, recipient, distance_m);
+            return;
+        }
         let cfg = self.figures(class, sender, recipient);
         let d = if self.random[ci] {
             self.streams[ci].draw()
@@ -542,7 +586,7 @@ impl Radio {
             }
             return;
         }
-        let Some(q) = self.queues.get_mut(recipient as usize) else {
+        let Some(q) = self.queues.get_mut(recipient as usize).map(|q| &mut q[ci]) else {
             return;
         };
         let copies = if d.duplicate < cfg.duplicate {
@@ -580,22 +624,14 @@ impl Radio {
                     st.latest = key;
                 }
             }
-            let key = (key.0, key.1, self.seq);
-            // Sorted insertion from the back: with a fixed delay every copy goes last.
-            let copy = InFlight {
-                key,
-                msg: id.0,
-                delivered_s,
-            };
-            let mut at = q.len();
-            while at > 0 && q[at - 1].key > key {
-                at -= 1;
-            }
-            if at == q.len() {
-                q.push_back(copy);
-            } else {
-                q.insert(at, copy);
-            }
+            enqueue(
+                q,
+                InFlight {
+                    key: (key.0, key.1, self.seq),
+                    msg: id.0,
+                    delivered_s,
+                },
+            );
             stats.delivered += 1;
             if let Some(s) = self.slots.get_mut(id.0 as usize) {
                 s.refs += 1;
@@ -606,21 +642,68 @@ impl Radio {
         }
     }
 
+    /// [`Radio::send_copy`] for a class whose copies nothing can drop but range, delay by
+    /// more than its fixed delay or duplicate (`plain`), and with no recording: the same
+    /// counters, sequence numbers and queue order as the general way, without its figures
+    /// per pair, draws and records (at 255 UGVs a tick sends about 13 000 copies).
+    fn send_plain(&mut self, ci: usize, id: MsgId, tick: u64, sent_s: f64, recipient: u16, distance_m: f64) {
+        let cfg = &self.links[ci];
+        let stats = &mut self.stats[ci];
+        stats.sent += 1;
+        self.seq += 1;
+        // (the general way's range test with no draw: 0 < the loss at this distance)
+        if 0.0 < range_loss(cfg, distance_m) || distance_m > cfg.range_m {
+            stats.dropped_range += 1;
+            stats.dropped += 1;
+            return;
+        }
+        let Some(q) = self.queues.get_mut(recipient as usize).map(|q| &mut q[ci]) else {
+            return;
+        };
+        let delivered_s = sent_s + cfg.delay_s;
+        let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
+        let due = due.max(tick + 1);
+        enqueue(
+            q,
+            InFlight {
+                key: (due, delivered_s.to_bits(), self.seq),
+                msg: id.0,
+                delivered_s,
+            },
+        );
+        stats.delivered += 1;
+        if let Some(s) = self.slots.get_mut(id.0 as usize) {
+            s.refs += 1;
+        }
+    }
+
     /// Removes the copies due for `recipient` at `tick` and appends them to `out`, in
     /// arrival order. Each taken copy must be given back with [`Radio::release_due`].
     pub fn take_due_refs(&mut self, recipient: u16, tick: u64, out: &mut Vec<Due>) {
-        let Some(q) = self.queues.get_mut(recipient as usize) else {
+        let Some([a, b]) = self.queues.get_mut(recipient as usize) else {
             return;
         };
-        while let Some(first) = q.front() {
-            if first.key.0 > tick {
-                break;
+        loop {
+            let due = |q: &VecDeque<InFlight>| q.front().filter(|c| c.key.0 <= tick).map(|c| c.key);
+            // the earlier key of the two classes' first due copies (keys are unique)
+            let q = match (due(a), due(b)) {
+                (Some(ka), Some(kb)) => {
+                    if ka < kb {
+                        &mut *a
+                    } else {
+                        &mut *b
+                    }
+                }
+                (Some(_), None) => &mut *a,
+                (None, Some(_)) => &mut *b,
+                (None, None) => break,
+            };
+            if let Some(first) = q.pop_front() {
+                out.push(Due {
+                    msg: MsgId(first.msg),
+                    delivered_s: first.delivered_s,
+                });
             }
-            out.push(Due {
-                msg: MsgId(first.msg),
-                delivered_s: first.delivered_s,
-            });
-            q.pop_front();
         }
     }
 
@@ -680,6 +763,90 @@ mod tests {
             vl: Vector2::zeros(),
             on_target: false,
         }
+    }
+
+    /// The plain way (fixed delays, range only, no recording) is a shortcut of the general
+    /// way, which a recording forces: the same deliveries in the same order, the same
+    /// counters and the same messages stored, on a mix of both classes with different
+    /// delays (a UAV beacon's copies in flight behind every UGV status), senders and
+    /// recipients at random, some beyond range. Each take is in key order: by arrival time,
+    /// then by the order of sending, across the two classes' queues.
+    #[test]
+    fn plain_copies_are_the_general_way_bit_for_bit_and_merge_in_arrival_order() {
+        use rand::{Rng, SeedableRng};
+        let cfg = RadioConfig {
+            uav_to_ugv: LinkConfig {
+                delay_s: 0.5,
+                range_m: 30.0,
+                ..LinkConfig::default()
+            },
+            ugv_to_ugv: LinkConfig {
+                delay_s: 0.07,
+                range_m: 12.0,
+                ..LinkConfig::default()
+            },
+            ..RadioConfig::default()
+        };
+        let n = 9u16;
+        let mut plain = Radio::new(&cfg, 3, n as usize, 0.02);
+        let mut general = Radio::new(&cfg, 3, n as usize, 0.02);
+        general.set_logging(true);
+        assert_eq!(plain.plain, [true, true], "these figures take the plain way");
+        assert!(plain.uses_distance(LinkClass::UgvToUgv) && plain.uses_distance(LinkClass::UavToUgv));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut delivered, mut records) = (0usize, Vec::new());
+        for tick in 0..400u64 {
+            for _ in 0..rng.gen_range(0..4) {
+                let sender = rng.gen_range(0..n);
+                let class = if sender == 0 {
+                    LinkClass::UavToUgv
+                } else {
+                    LinkClass::UgvToUgv
+                };
+                let payload = Payload::UgvStatus {
+                    pos: Vector2::new(rng.gen_range(-9.0..9.0), tick as f64),
+                    vel: Vector2::zeros(),
+                    phase: swarm_model::radio::Phase::Approach,
+                };
+                let ids = [plain.post(sender, tick, payload), general.post(sender, tick, payload)];
+                for to in (1..n).filter(|&k| k != sender) {
+                    let d = rng.gen_range(0.0..16.0);
+                    plain.send_copy(class, ids[0], to, d);
+                    general.send_copy(class, ids[1], to, d);
+                }
+                plain.end_post(ids[0]);
+                general.end_post(ids[1]);
+            }
+            for to in 1..n {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                plain.take_due(to, tick, &mut a);
+                general.take_due(to, tick, &mut b);
+                assert_eq!(a, b, "tick {tick}, recipient {to}");
+                // arrival order: delivery time, then the sending order (the tick here)
+                assert!(
+                    a.windows(2)
+                        .all(|w| (w[0].delivered_s, w[0].sent_s) <= (w[1].delivered_s, w[1].sent_s)),
+                    "{a:?}"
+                );
+                delivered += a.len();
+            }
+            assert_eq!(plain.messages_in_flight(), general.messages_in_flight());
+            general.take_log(&mut records);
+        }
+        assert_eq!(plain.stats(), general.stats());
+        let st = plain.stats();
+        let ugv = st["ugv_to_ugv"];
+        assert!(ugv.dropped_range > 100 && ugv.delivered > 1000, "{ugv:?}");
+        assert!(st["uav_to_ugv"].delivered > 100, "{st:?}");
+        assert!(delivered > 2000);
+        // the general way did record every copy; the plain one records none
+        assert_eq!(records.len() as u64, st.values().map(|s| s.sent).sum::<u64>());
+        let mut none = Vec::new();
+        plain.take_log(&mut none);
+        assert!(none.is_empty());
+        // with no finite range anywhere the distance is not needed
+        let free = Radio::new(&RadioConfig::default(), 3, n as usize, 0.02);
+        assert!(!free.uses_distance(LinkClass::UgvToUgv));
     }
 
     #[test]

@@ -451,12 +451,18 @@ impl World {
         };
         // Stored once; each recipient's copy is a reference to it.
         let msg = self.radio.post(from.index(), self.tick, p);
+        let ranged = self.radio.uses_distance(class);
         for k in 0..self.ugvs.len() {
             let to = VehicleId::Ugv(k as u16);
             if to == from || !self.ugvs[k].alive {
                 continue;
             }
-            let d = (self.ugvs[k].state.x_m - fx).hypot(self.ugvs[k].state.y_m - fy);
+            let d = if ranged {
+                (self.ugvs[k].state.x_m - fx).hypot(self.ugvs[k].state.y_m - fy)
+            } else {
+                // (no range anywhere: the distance decides nothing)
+                0.0
+            };
             self.radio.send_copy(class, msg, to.index(), d);
         }
         self.radio.end_post(msg);
