@@ -33,6 +33,7 @@ use crate::tracking::{self, ParkingGains, Reference, TrackingGains};
 use crate::unicycle::{self, UgvCommand, UgvParams, UgvState};
 use crate::{wrap_pi, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
 
 /// Extra clearance of a slot from an obstacle beyond the stop gap, where the layout has
 /// room: a slot exactly at the stop gap is reached only slowly (the governor's slow-down).
@@ -287,8 +288,24 @@ impl UgvAgent {
             self.p.max_extrapolation_s,
             self.body.radius_m,
         );
+        // Only a neighbour within reach of some avoidance rule can act on this step: the
+        // rules look from this UGV, its reference robot and (dynamic model) its mass, and
+        // skip every body beyond their reach exactly (`avoidance`'s prefilter), so one
+        // farther from here than the longest reach plus the farthest of those points, with
+        // a millimetre to spare, is left out of `bodies` — the same command bit for bit, and
+        // at 255 UGVs a list of a few bodies instead of all of them. Obstacles always stay;
+        // `alive` keeps every neighbour (the formation needs them all).
+        let keep2 = {
+            let a = &self.p.avoidance;
+            let reach = a.steer_range_m.max(a.stop_gap_m).max(a.slow_gap_m) + 2.0 * radius_m;
+            let from_ref = (Vector2::new(self.reference.x_m, self.reference.y_m) - me).norm();
+            let off = from_ref.max((self.mass_pos - me).norm());
+            let keep = reach + off + 1e-3 + 1e-6 * (reach + off).abs();
+            keep * keep
+        };
+        // (a NaN anywhere keeps the body)
+        let in_reach = |pos: Vector2<f64>| (pos - me).norm_squared().partial_cmp(&keep2) != Some(Ordering::Greater);
         alive.reserve(self.neighbours.len());
-        bodies.reserve(self.neighbours.len());
         for (id, h) in self.neighbours.iter().enumerate() {
             let Some(h) = h else { continue };
             let id = id as u16;
@@ -296,13 +313,15 @@ impl UgvAgent {
             if age <= timeout_s {
                 let pos = h.pos + h.vel * age.min(max_extrapolation_s);
                 alive.push(Neighbour { id, pos, vel: h.vel });
-                bodies.push(Body {
-                    pos,
-                    radius_m,
-                    moving: h.phase != Phase::Parked,
-                    id: Some(id),
-                });
-            } else {
+                if in_reach(pos) {
+                    bodies.push(Body {
+                        pos,
+                        radius_m,
+                        moving: h.phase != Phase::Parked,
+                        id: Some(id),
+                    });
+                }
+            } else if in_reach(h.pos) {
                 bodies.push(Body {
                     pos: h.pos,
                     radius_m,
