@@ -249,9 +249,10 @@ struct Slot {
 /// A copy in flight in a recipient's queue: 32 bytes whatever the message.
 #[derive(Debug, Clone, Copy)]
 struct InFlight {
+    /// (delivery tick, arrival time's bits, sequence): the arrival time is
+    /// `f64::from_bits(key.1)` (never negative, so its bits sort as it does).
     key: (u64, u64, u64),
     msg: u32,
-    delivered_s: f64,
 }
 
 fn class_index(c: LinkClass) -> usize {
@@ -629,7 +630,6 @@ impl Radio {
                 InFlight {
                     key: (key.0, key.1, self.seq),
                     msg: id.0,
-                    delivered_s,
                 },
             );
             stats.delivered += 1;
@@ -668,7 +668,6 @@ impl Radio {
             InFlight {
                 key: (due, delivered_s.to_bits(), self.seq),
                 msg: id.0,
-                delivered_s,
             },
         );
         stats.delivered += 1;
@@ -701,7 +700,7 @@ impl Radio {
             if let Some(first) = q.pop_front() {
                 out.push(Due {
                     msg: MsgId(first.msg),
-                    delivered_s: first.delivered_s,
+                    delivered_s: f64::from_bits(first.key.1),
                 });
             }
         }
