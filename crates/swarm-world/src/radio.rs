@@ -10,7 +10,10 @@
 //! tick the world takes each recipient's due references ([`Radio::take_due_refs`]) and
 //! writes every message due to anyone once into that tick's frame
 //! ([`Radio::frame_index`]); a slot is freed when its last reference is taken.
-//! [`Radio::send`] / [`Radio::take_due`] are the one-copy forms of the same.
+//! [`Radio::send`] / [`Radio::take_due`] are the one-copy forms of the same. A recipient
+//! has one queue per link class, each in arrival order; delivery merges the two by the
+//! same key (tick, arrival time, sequence). A class that only its range can drop takes a
+//! shorter way through [`Radio::send_copy`] with the same counters, sequence and order.
 //!
 //! Each copy is decided on its own. The figures are the link
 //! class's (`[radio.uav_to_ugv]`, `[radio.ugv_to_ugv]`) with the ordered pair's overrides
