@@ -252,6 +252,24 @@ pub fn markdown(r: &Results) -> String {
             );
         }
         md += "\n";
+        md += "CPU per tick (on-CPU time over the recorded ticks, `/proc/<pid>/schedstat` of \
+               every vehicle process and the world loop's thread; cores busy = all / mean \
+               tick: near the number of cores, the run is bound by CPU, not by waiting):\n\n";
+        md += "| N | controllers | world µs | per vehicle µs | all processes µs | mean tick µs | cores busy |\n|---|---|---|---|---|---|---|\n";
+        for s in &r.swarm_scaling {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {:.2} |",
+                s.n,
+                s.controllers,
+                f(s.cpu_world_us),
+                f(s.cpu_vehicles_us / s.n as f64),
+                f(s.cpu_world_us + s.cpu_vehicles_us),
+                f(1e6 / s.ticks_per_s),
+                s.cores_busy(),
+            );
+        }
+        md += "\n";
         if !r.compute.is_empty() {
             md += "Where a tick goes (µs per tick; in-process compute, one core, no IPC; \
                    IPC per vehicle = (tick p50 − world compute) / N):\n\n";

@@ -68,6 +68,43 @@ struct TickTimer {
     warmup: u64,
     hist: Hist,
     first_recorded: Option<Instant>,
+    /// The vehicle processes, and the on-CPU time of all of them and of this thread (the
+    /// world's loop) when the recorded ticks began.
+    pids: Vec<u32>,
+    cpu_at_start: Option<(u64, u64)>,
+}
+
+/// The time all threads of a process have run on a CPU, ns (`/proc/<pid>/task/*/schedstat`:
+/// exact, unlike the clock ticks of `stat`, whose truncation summed over 256 processes
+/// would be seconds; the process's own `schedstat` is its main thread's alone).
+fn on_cpu_ns(pid: u32) -> Option<u64> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
+    let mut sum = 0u64;
+    for t in tasks.flatten() {
+        let text = std::fs::read_to_string(t.path().join("schedstat")).unwrap_or_default();
+        sum += text
+            .split_whitespace()
+            .next()
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0);
+    }
+    Some(sum)
+}
+
+/// The on-CPU time of every process in `pids`, summed (ns; one that is gone counts 0).
+fn vehicles_on_cpu_ns(pids: &[u32]) -> u64 {
+    pids.iter().filter_map(|&p| on_cpu_ns(p)).sum()
+}
+
+/// The on-CPU time of this thread (ns).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec we own; this clock exists on Linux.
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if r != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 impl Observer for TickTimer {
@@ -81,6 +118,8 @@ impl Observer for TickTimer {
                 self.hist.record(now - last);
             } else if self.count == self.warmup {
                 self.first_recorded = Some(last);
+                let vehicles = vehicles_on_cpu_ns(&self.pids);
+                self.cpu_at_start = Some((thread_cpu_ns(), vehicles));
             }
         }
         self.last = Some(now);
@@ -101,6 +140,21 @@ pub struct SwarmScaling {
     pub startup_s: f64,
     /// Ticks the world started with one broadcast on the futex barrier.
     pub barrier_ticks: u64,
+    /// On-CPU time per recorded tick (µs): the world's loop (this thread) …
+    pub cpu_world_us: f64,
+    /// … and all vehicle processes together.
+    pub cpu_vehicles_us: f64,
+}
+
+impl SwarmScaling {
+    /// How many cores the processes kept busy on average over the recorded ticks.
+    pub fn cores_busy(&self) -> f64 {
+        (self.cpu_world_us + self.cpu_vehicles_us) / self.tick_mean_us()
+    }
+
+    fn tick_mean_us(&self) -> f64 {
+        1e6 / self.ticks_per_s
+    }
 }
 
 impl Compute {
@@ -144,6 +198,7 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, events: bool, warmup: u64
         ];
         procs.kids.push(spawn(&exe, &args, &env)?);
     }
+    let pids: Vec<u32> = procs.kids.iter().map(|k| k.id()).collect();
     let shutdown = AtomicBool::new(false);
     ports.wait_for_vehicles(Duration::from_secs(180), &shutdown)?;
     let startup_s = t0.elapsed().as_secs_f64();
@@ -159,6 +214,8 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, events: bool, warmup: u64
         warmup,
         hist: Hist::new()?,
         first_recorded: None,
+        pids,
+        cpu_at_start: None,
     };
     let m = swarm_ipc_world::run(
         s,
@@ -170,6 +227,15 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, events: bool, warmup: u64
     )?;
     let end = timer.last.unwrap_or_else(Instant::now);
     let recorded = timer.hist.len();
+    let world_cpu_end = thread_cpu_ns();
+    let vehicles_cpu_end = vehicles_on_cpu_ns(&timer.pids);
+    let (cpu_world_us, cpu_vehicles_us) = match timer.cpu_at_start {
+        Some((w, v)) if recorded > 0 => (
+            world_cpu_end.saturating_sub(w) as f64 / 1e3 / recorded as f64,
+            vehicles_cpu_end.saturating_sub(v) as f64 / 1e3 / recorded as f64,
+        ),
+        _ => (f64::NAN, f64::NAN),
+    };
     let wall = timer
         .first_recorded
         .map(|t| (end - t).as_secs_f64())
@@ -192,6 +258,8 @@ pub fn swarm(s: &Scenario, file: &Path, trivial: bool, events: bool, warmup: u64
         realtime_factor: ticks_per_s * s.time.dt_s(),
         tick: timer.hist.pcts(),
         startup_s,
+        cpu_world_us,
+        cpu_vehicles_us,
     })
 }
 
@@ -310,4 +378,38 @@ pub fn compute(s: &Scenario, ticks: u64) -> Result<Compute> {
         radio_sends_per_tick: per_tick(m.links.values().map(|l| l.sent).sum()),
         agents_real_us: per(t_agents, k),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The CPU figures count what a process and this thread really ran: a busy child's
+    /// time grows by about its busy time, an idle one's not, and a pid that is gone
+    /// counts nothing.
+    #[test]
+    fn on_cpu_time_follows_work() {
+        let spin = |d: Duration| {
+            let t = Instant::now();
+            let mut x = 0u64;
+            while t.elapsed() < d {
+                x = std::hint::black_box(x.wrapping_add(1));
+            }
+        };
+        let me = std::process::id();
+        let (p0, t0) = (on_cpu_ns(me).expect("schedstat of this process"), thread_cpu_ns());
+        spin(Duration::from_millis(60));
+        let (p1, t1) = (on_cpu_ns(me).unwrap(), thread_cpu_ns());
+        assert!(t1 - t0 >= 40_000_000, "thread ran {} ns", t1 - t0);
+        assert!(p1 - p0 >= 40_000_000, "process ran {} ns", p1 - p0);
+        let mut sleeper = std::process::Command::new("sleep").arg("5").spawn().unwrap();
+        let pid = sleeper.id();
+        let s0 = vehicles_on_cpu_ns(&[pid]);
+        std::thread::sleep(Duration::from_millis(100));
+        let s1 = vehicles_on_cpu_ns(&[pid]);
+        assert!(s1 - s0 < 20_000_000, "an idle process ran {} ns", s1 - s0);
+        sleeper.kill().unwrap();
+        sleeper.wait().unwrap();
+        assert_eq!(vehicles_on_cpu_ns(&[pid]), 0);
+    }
 }

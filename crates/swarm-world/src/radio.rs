@@ -322,6 +322,13 @@ impl Draws {
     };
 }
 
+/// The tick a copy sent at `tick` that arrives at `delivered_s` is delivered at: the first
+/// control step at or after its arrival, never the step it was sent at.
+fn due_tick(delivered_s: f64, dt_s: f64, tick: u64) -> u64 {
+    let due = ((delivered_s / dt_s) - 1e-9).ceil().max(0.0) as u64;
+    due.max(tick + 1)
+}
+
 /// Inserts `copy` into a recipient's queue in key order, searching from the back: with a
 /// fixed delay every copy goes last.
 fn enqueue(q: &mut VecDeque<InFlight>, copy: InFlight) {
@@ -617,9 +624,7 @@ impl Radio {
                 }
                 r.copies += 1;
             }
-            // Delivered at the first control step at or after its arrival, never the same step.
-            let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
-            let due = due.max(tick + 1);
+            let due = due_tick(delivered_s, self.dt_s, tick);
             let key = (due, delivered_s.to_bits());
             if let Some(st) = state.as_deref_mut() {
                 if key < st.latest {
@@ -664,8 +669,7 @@ impl Radio {
             return;
         };
         let delivered_s = sent_s + cfg.delay_s;
-        let due = ((delivered_s / self.dt_s) - 1e-9).ceil().max(0.0) as u64;
-        let due = due.max(tick + 1);
+        let due = due_tick(delivered_s, self.dt_s, tick);
         enqueue(
             q,
             InFlight {
