@@ -33,7 +33,6 @@ use crate::tracking::{self, ParkingGains, Reference, TrackingGains};
 use crate::unicycle::{self, UgvCommand, UgvParams, UgvState};
 use crate::{wrap_pi, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use std::cmp::Ordering;
 
 /// Extra clearance of a slot from an obstacle beyond the stop gap, where the layout has
 /// room: a slot exactly at the stop gap is reached only slowly (the governor's slow-down).
@@ -295,16 +294,14 @@ impl UgvAgent {
         // a millimetre to spare, is left out of `bodies` — the same command bit for bit, and
         // at 255 UGVs a list of a few bodies instead of all of them. Obstacles always stay;
         // `alive` keeps every neighbour (the formation needs them all).
-        let keep2 = {
+        let keep_m = {
             let a = &self.p.avoidance;
             let reach = a.steer_range_m.max(a.stop_gap_m).max(a.slow_gap_m) + 2.0 * radius_m;
             let from_ref = (Vector2::new(self.reference.x_m, self.reference.y_m) - me).norm();
-            let off = from_ref.max((self.mass_pos - me).norm());
-            let keep = reach + off + 1e-3 + 1e-6 * (reach + off).abs();
-            keep * keep
+            reach + from_ref.max((self.mass_pos - me).norm()) + 1e-3
         };
-        // (a NaN anywhere keeps the body)
-        let in_reach = |pos: Vector2<f64>| (pos - me).norm_squared().partial_cmp(&keep2) != Some(Ordering::Greater);
+        // (the rules' own test, with its margin; a NaN anywhere keeps the body)
+        let in_reach = |pos: Vector2<f64>| !avoidance::surely_beyond(pos - me, keep_m);
         alive.reserve(self.neighbours.len());
         for (id, h) in self.neighbours.iter().enumerate() {
             let Some(h) = h else { continue };

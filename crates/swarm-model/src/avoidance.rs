@@ -86,7 +86,7 @@ pub struct Body {
 /// only skips bodies that the exact test on `r.norm()` after it would skip too (the
 /// results stay bit for bit the same; a NaN offset is never skipped here). Each UGV looks
 /// at every body it knows on every step: at 255 UGVs most are far away.
-fn surely_beyond(r: Vector2<f64>, reach_m: f64) -> bool {
+pub(crate) fn surely_beyond(r: Vector2<f64>, reach_m: f64) -> bool {
     let reach = reach_m + 1e-6 * (1.0 + reach_m.abs());
     reach >= 0.0 && r.norm_squared() > reach * reach
 }
