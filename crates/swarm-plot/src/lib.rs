@@ -478,7 +478,8 @@ fn formation<DB: DrawingBackend>(d: &RunData, root: &DrawingArea<DB, Shift>) -> 
     let panels = rest.split_evenly((3, 1));
     let t1 = t_end(d);
     let markers: Vec<f64> = d.faults.iter().map(|f| f.0).collect();
-    // nearest neighbour (centre to centre) of each UGV at each sample
+    // nearest neighbour (centre to centre) of each UGV at each sample (the least square,
+    // then one root: at 255 UGVs 65 000 pairs a sample)
     let ugvs = &d.states[1..];
     let n_samples = ugvs.iter().map(|(_, s)| s.len()).min().unwrap_or(0);
     let mut lines = Vec::new();
@@ -489,9 +490,12 @@ fn formation<DB: DrawingBackend>(d: &RunData, root: &DrawingArea<DB, Shift>) -> 
                 ugvs.iter()
                     .enumerate()
                     .filter(|(j, _)| *j != i)
-                    .map(|(_, (_, o))| (o[k].pos_m[0] - me.pos_m[0]).hypot(o[k].pos_m[1] - me.pos_m[1]))
+                    .map(|(_, (_, o))| {
+                        let (dx, dy) = (o[k].pos_m[0] - me.pos_m[0], o[k].pos_m[1] - me.pos_m[1]);
+                        dx * dx + dy * dy
+                    })
                     .reduce(f64::min)
-                    .map(|dmin| (me.t_s, dmin))
+                    .map(|d2| (me.t_s, d2.sqrt()))
             })
             .collect();
         lines.push((name.clone(), vehicle_color(i + 1), false, pts));

@@ -74,10 +74,13 @@
 //! reorder or jitter — draws nothing: every outcome there is decided by the figures alone,
 //! so skipping its draws changes no result and keeps a clean radio cheap.
 
+mod shared;
+
 use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use shared::SharedLog;
 use std::collections::{BTreeMap, VecDeque};
 use swarm_model::radio::{Delivery, LinkClass, Payload};
 use swarm_scenario::{vehicle_index, DelayDistribution, LinkConfig, RadioConfig, PARETO_SHAPE};
@@ -205,6 +208,9 @@ pub struct Radio {
     /// otherwise put every UGV status before the beacons in flight); delivery merges the
     /// two by the same key, which gives the order of one queue.
     queues: Vec<[VecDeque<InFlight>; 2]>,
+    /// Per link class: the plain way's broadcasts, each stored once for all its recipients
+    /// ([`Radio::send_all`]); delivered in the same merge as the queues.
+    shared: [SharedLog; 2],
     /// The fate of every copy sent, when a recording asks for it ([`Radio::set_logging`]).
     log: Option<Vec<CopyRecord>>,
 }
@@ -294,6 +300,24 @@ pub fn range_loss(cfg: &LinkConfig, d_m: f64) -> f64 {
             x * x * (3.0 - 2.0 * x)
         }
         _ => 0.0,
+    }
+}
+
+/// The ground distance of the offset (`dx_m`, `dy_m`) from sender to recipient as the
+/// range figures of `cfg` see it: exact (`hypot`) near a boundary of the range and its
+/// loss curve; 0 where the squared length is surely below every boundary and infinity
+/// where it is surely beyond the range — where `range_loss` and the range test cannot
+/// tell them from the exact distance (the margin, 10⁻⁹ of the square, is far above the
+/// rounding of three operations). A NaN takes the exact way.
+pub fn distance_for_range(cfg: &LinkConfig, dx_m: f64, dy_m: f64) -> f64 {
+    let d2 = dx_m * dx_m + dy_m * dy_m;
+    let lo = cfg.range_start_m.map_or(cfg.range_m, |d0| d0.min(cfg.range_m));
+    if d2 < lo * lo * (1.0 - 1e-9) {
+        0.0
+    } else if d2 > cfg.range_m * cfg.range_m * (1.0 + 1e-9) {
+        f64::INFINITY
+    } else {
+        dx_m.hypot(dy_m)
     }
 }
 
@@ -411,6 +435,7 @@ impl Radio {
             slots: Vec::new(),
             free: Vec::new(),
             queues: (0..n_vehicles).map(|_| [VecDeque::new(), VecDeque::new()]).collect(),
+            shared: [SharedLog::new(n_vehicles), SharedLog::new(n_vehicles)],
             log: None,
         }
     }
@@ -683,33 +708,130 @@ impl Radio {
         }
     }
 
+    /// Sends posted message `id` to each of `recipients` (recipient, and its ground offset
+    /// from the sender at send time, x and y in m) over link class `class`:
+    /// [`Radio::send_copy`] to each in turn with the distance of [`distance_for_range`] —
+    /// the same counters, sequence numbers and deliveries as with the exact distance. On
+    /// the plain way the broadcast is stored once for all its recipients (a bit each)
+    /// instead of a copy in each queue.
+    pub fn send_all(&mut self, class: LinkClass, id: MsgId, recipients: impl IntoIterator<Item = (u16, [f64; 2])>) {
+        let ci = class_index(class);
+        let Some(slot) = self.slots.get(id.0 as usize) else {
+            return;
+        };
+        let (sender, tick, sent_s) = (slot.msg.sender, slot.sent_tick, slot.msg.sent_s);
+        let cfg = self.links[ci];
+        let delivered_s = sent_s + cfg.delay_s;
+        let due = due_tick(delivered_s, self.dt_s, tick);
+        // (the key of every copy but its sequence number, which only orders copies of
+        // different broadcasts: the broadcast's first stands for all of them)
+        let first = self.seq + 1;
+        let key = (due, delivered_s.to_bits(), first);
+        if !(self.plain[ci] && self.log.is_none() && self.shared[ci].accepts(key)) {
+            for (to, [dx, dy]) in recipients {
+                let d = distance_for_range(&self.figures(class, sender, to), dx, dy);
+                self.send_copy(class, id, to, d);
+            }
+            return;
+        }
+        let log = &mut self.shared[ci];
+        let stats = &mut self.stats[ci];
+        log.open();
+        let mut copies = 0u32;
+        for (to, [dx, dy]) in recipients {
+            // (send_plain's counters and test, copy by copy)
+            let d = distance_for_range(&cfg, dx, dy);
+            stats.sent += 1;
+            self.seq += 1;
+            if 0.0 < range_loss(&cfg, d) || d > cfg.range_m {
+                stats.dropped_range += 1;
+                stats.dropped += 1;
+            } else if log.add(to) {
+                stats.delivered += 1;
+                copies += 1;
+            }
+        }
+        log.close(key, id.0, copies);
+        if let Some(s) = self.slots.get_mut(id.0 as usize) {
+            s.refs += copies;
+        }
+    }
+
+    /// Recipient `recipient` will never take a copy again (it is dead): its copies in
+    /// flight are dropped, so that they hold no message and no broadcast stored once.
+    pub fn forget(&mut self, recipient: u16) {
+        let mut gone = Vec::new();
+        if let Some(qs) = self.queues.get_mut(recipient as usize) {
+            for q in qs.iter_mut() {
+                gone.extend(q.drain(..).map(|c| c.msg));
+            }
+        }
+        for log in self.shared.iter_mut() {
+            log.forget(recipient, |m| gone.push(m));
+        }
+        for m in gone {
+            self.release(MsgId(m));
+        }
+    }
+
     /// Removes the copies due for `recipient` at `tick` and appends them to `out`, in
     /// arrival order. Each taken copy must be given back with [`Radio::release_due`].
     pub fn take_due_refs(&mut self, recipient: u16, tick: u64, out: &mut Vec<Due>) {
-        let Some([a, b]) = self.queues.get_mut(recipient as usize) else {
+        let Some(queues) = self.queues.get_mut(recipient as usize) else {
             return;
         };
+        let shared = &mut self.shared;
+        // Four sources in key order each: the two classes' queues and stored broadcasts.
+        let mut heads: [Option<(shared::Key, u32)>; 4] = [None; 4];
+        let front = |q: &VecDeque<InFlight>| q.front().filter(|c| c.key.0 <= tick).map(|c| (c.key, c.msg));
+        for ci in 0..2 {
+            heads[ci] = front(&queues[ci]);
+            heads[2 + ci] = shared[ci].peek(recipient, tick);
+        }
         loop {
-            let due = |q: &VecDeque<InFlight>| q.front().filter(|c| c.key.0 <= tick).map(|c| c.key);
-            // the earlier key of the two classes' first due copies (keys are unique)
-            let q = match (due(a), due(b)) {
-                (Some(ka), Some(kb)) => {
-                    if ka < kb {
-                        &mut *a
-                    } else {
-                        &mut *b
+            // the earliest key of the sources' first due copies (keys are unique)
+            let (mut best, mut n) = (None, 0);
+            for (k, h) in heads.iter().enumerate() {
+                if let Some((key, _)) = *h {
+                    n += 1;
+                    if best.is_none_or(|(b, _)| key < b) {
+                        best = Some((key, k));
                     }
                 }
-                (Some(_), None) => &mut *a,
-                (None, Some(_)) => &mut *b,
-                (None, None) => break,
-            };
-            if let Some(first) = q.pop_front() {
-                out.push(Due {
-                    msg: MsgId(first.msg),
-                    delivered_s: f64::from_bits(first.key.1),
-                });
             }
+            let others = n > 1;
+            let Some((_, k)) = best else { break };
+            // (one source with due copies, the common case: all of it in a row)
+            let next = |k: usize, queues: &mut [VecDeque<InFlight>; 2], shared: &mut [SharedLog; 2]| {
+                if k < 2 {
+                    queues[k].pop_front();
+                    front(&queues[k])
+                } else {
+                    shared[k - 2].pop(recipient);
+                    shared[k - 2].peek(recipient, tick)
+                }
+            };
+            if others {
+                if let Some((key, msg)) = heads[k] {
+                    out.push(Due {
+                        msg: MsgId(msg),
+                        delivered_s: f64::from_bits(key.1),
+                    });
+                }
+                heads[k] = next(k, queues, shared);
+            } else {
+                while let Some((key, msg)) = heads[k] {
+                    out.push(Due {
+                        msg: MsgId(msg),
+                        delivered_s: f64::from_bits(key.1),
+                    });
+                    heads[k] = next(k, queues, shared);
+                }
+                break;
+            }
+        }
+        for log in shared.iter_mut() {
+            log.trim();
         }
     }
 
@@ -771,12 +893,14 @@ mod tests {
         }
     }
 
-    /// The plain way (fixed delays, range only, no recording) is a shortcut of the general
-    /// way, which a recording forces: the same deliveries in the same order, the same
-    /// counters and the same messages stored, on a mix of both classes with different
-    /// delays (a UAV beacon's copies in flight behind every UGV status), senders and
-    /// recipients at random, some beyond range. Each take is in key order: by arrival time,
-    /// then by the order of sending, across the two classes' queues.
+    /// The plain way (fixed delays, range only, no recording: each broadcast stored once
+    /// for all its recipients) is a shortcut of the general way, which a recording forces
+    /// (a copy per recipient): the same deliveries in the same order, the same counters and
+    /// the same messages stored, on a mix of both classes with different delays (a UAV
+    /// beacon's copies in flight behind every UGV status), senders and recipients at
+    /// random, some beyond range, one recipient frozen for a while and one dying with
+    /// copies in flight. Each take is in key order: by arrival time, then by the order of
+    /// sending, across the two classes.
     #[test]
     fn plain_copies_are_the_general_way_bit_for_bit_and_merge_in_arrival_order() {
         use rand::{Rng, SeedableRng};
@@ -801,6 +925,7 @@ mod tests {
         assert!(plain.uses_distance(LinkClass::UgvToUgv) && plain.uses_distance(LinkClass::UavToUgv));
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let (mut delivered, mut records) = (0usize, Vec::new());
+        let mut dead = u16::MAX;
         for tick in 0..400u64 {
             for _ in 0..rng.gen_range(0..4) {
                 let sender = rng.gen_range(0..n);
@@ -815,19 +940,46 @@ mod tests {
                     phase: swarm_model::radio::Phase::Approach,
                 };
                 let ids = [plain.post(sender, tick, payload), general.post(sender, tick, payload)];
-                for to in (1..n).filter(|&k| k != sender) {
-                    let d = rng.gen_range(0.0..16.0);
-                    plain.send_copy(class, ids[0], to, d);
-                    general.send_copy(class, ids[1], to, d);
+                let to: Vec<(u16, [f64; 2])> = (1..n)
+                    .filter(|&k| k != sender && k != dead)
+                    .map(|k| {
+                        let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+                        // some exactly at a range (12 m, 30 m) give or take an ulp or two
+                        let d = match rng.gen_range(0..4) {
+                            0 => 12.0 * (1.0 + rng.gen_range(-3..=3) as f64 * f64::EPSILON),
+                            1 => 30.0 * (1.0 + rng.gen_range(-3..=3) as f64 * f64::EPSILON),
+                            _ => rng.gen_range(0.0..16.0),
+                        };
+                        (k, [d * a.cos(), d * a.sin()])
+                    })
+                    .collect();
+                // the plain way stores each broadcast once and skips most square roots;
+                // the general way copies, with the exact distance
+                plain.send_all(class, ids[0], to.iter().copied());
+                for &(to, [dx, dy]) in &to {
+                    general.send_copy(class, ids[1], to, dx.hypot(dy));
                 }
                 plain.end_post(ids[0]);
                 general.end_post(ids[1]);
             }
+            if tick == 250 {
+                // a recipient dies with copies in flight: it takes nothing more
+                dead = 3;
+                plain.forget(dead);
+                general.forget(dead);
+            }
             for to in 1..n {
+                // recipient 5 is frozen for a while: its copies wait for it
+                if to == dead || (to == 5 && (100..160).contains(&tick)) {
+                    continue;
+                }
                 let (mut a, mut b) = (Vec::new(), Vec::new());
                 plain.take_due(to, tick, &mut a);
                 general.take_due(to, tick, &mut b);
                 assert_eq!(a, b, "tick {tick}, recipient {to}");
+                if to == 5 && tick == 160 {
+                    assert!(a.len() > 20, "the frozen recipient's copies waited: {}", a.len());
+                }
                 // arrival order: delivery time, then the sending order (the tick here)
                 assert!(
                     a.windows(2)
@@ -839,6 +991,10 @@ mod tests {
             assert_eq!(plain.messages_in_flight(), general.messages_in_flight());
             general.take_log(&mut records);
         }
+        // everything sent more than the longest delay ago is taken: nothing stays stored
+        // (the dead recipient's copies in flight were dropped, not kept)
+        assert!(plain.messages_in_flight() < 40, "{}", plain.messages_in_flight());
+        assert!(plain.shared.iter().all(|l| l.len() < 40));
         assert_eq!(plain.stats(), general.stats());
         let st = plain.stats();
         let ugv = st["ugv_to_ugv"];
@@ -853,6 +1009,43 @@ mod tests {
         // with no finite range anywhere the distance is not needed
         let free = Radio::new(&RadioConfig::default(), 3, n as usize, 0.02);
         assert!(!free.uses_distance(LinkClass::UgvToUgv));
+    }
+
+    /// The distance `send_all` works with decides the range and its loss curve as the
+    /// exact one does, at random offsets from a centimetre to kilometres and within a few
+    /// ulps of each boundary.
+    #[test]
+    fn the_distance_for_the_range_decides_as_the_exact_distance() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut near = 0;
+        for _ in 0..200_000 {
+            let range_m = 10f64.powf(rng.gen_range(-2.0..4.0));
+            let cfg = LinkConfig {
+                range_m,
+                range_start_m: rng.gen_bool(0.5).then(|| range_m * rng.gen_range(0.1..1.2)),
+                ..LinkConfig::default()
+            };
+            let edge = [Some(range_m), cfg.range_start_m][rng.gen_range(0..2)].unwrap_or(range_m);
+            let d = if rng.gen_bool(0.5) {
+                near += 1;
+                edge * (1.0 + rng.gen_range(-4..=4) as f64 * f64::EPSILON)
+            } else {
+                edge * rng.gen_range(0.0..3.0)
+            };
+            let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let (dx, dy) = (d * a.cos(), d * a.sin());
+            let (exact, quick) = (dx.hypot(dy), distance_for_range(&cfg, dx, dy));
+            assert_eq!(
+                (range_loss(&cfg, quick).to_bits(), quick > cfg.range_m),
+                (range_loss(&cfg, exact).to_bits(), exact > cfg.range_m),
+                "{cfg:?} at ({dx}, {dy}): {quick} for {exact}"
+            );
+        }
+        assert!(near > 90_000);
+        let free = LinkConfig::default();
+        assert_eq!(distance_for_range(&free, 3.0, 4.0), 0.0, "no range: no square root");
+        assert!(distance_for_range(&free, f64::NAN, 0.0).is_nan());
     }
 
     #[test]

@@ -206,6 +206,8 @@ impl World {
                     u.alive = false;
                     u.cmd = UgvCommand::STOP;
                 }
+                // (it takes nothing more: what is in flight to it holds no memory)
+                self.radio.forget(id.index());
             }
         }
     }
@@ -452,19 +454,20 @@ impl World {
         // Stored once; each recipient's copy is a reference to it.
         let msg = self.radio.post(from.index(), self.tick, p);
         let ranged = self.radio.uses_distance(class);
-        for k in 0..self.ugvs.len() {
+        let recipients = self.ugvs.iter().enumerate().filter_map(|(k, u)| {
             let to = VehicleId::Ugv(k as u16);
-            if to == from || !self.ugvs[k].alive {
-                continue;
+            if to == from || !u.alive {
+                return None;
             }
             let d = if ranged {
-                (self.ugvs[k].state.x_m - fx).hypot(self.ugvs[k].state.y_m - fy)
+                [u.state.x_m - fx, u.state.y_m - fy]
             } else {
                 // (no range anywhere: the distance decides nothing)
-                0.0
+                [0.0; 2]
             };
-            self.radio.send_copy(class, msg, to.index(), d);
-        }
+            Some((to.index(), d))
+        });
+        self.radio.send_all(class, msg, recipients);
         self.radio.end_post(msg);
     }
 
