@@ -176,43 +176,65 @@ pub struct Plotted {
 pub fn plot_run(dir: &Path) -> Result<Plotted, PlotError> {
     register_font()?;
     let d = RunData::load(dir)?;
-    let mut written = Vec::new();
-    for (name, size) in [
+    let pictures = [
         ("xy", (900, 820)),
         ("uav", (1400, 820)),
         ("formation", (1200, 820)),
         ("radio", (1200, 560)),
-    ] {
-        let png = dir.join(format!("{name}.png"));
-        let svg = dir.join(format!("{name}.svg"));
-        {
-            let root = BitMapBackend::new(&png, size).into_drawing_area();
-            draw(name, &d, &root).map_err(|message| PlotError::Draw {
-                path: png.clone(),
-                message,
-            })?;
-            root.present().map_err(|e| PlotError::Draw {
-                path: png.clone(),
-                message: e.to_string(),
-            })?;
-        }
-        {
-            let root = SVGBackend::new(&svg, size).into_drawing_area();
-            draw(name, &d, &root).map_err(|message| PlotError::Draw {
-                path: svg.clone(),
-                message,
-            })?;
-            root.present().map_err(|e| PlotError::Draw {
-                path: svg.clone(),
-                message: e.to_string(),
-            })?;
-        }
-        written.push(format!("{name}.png"));
-        written.push(format!("{name}.svg"));
-    }
+    ];
+    // each picture in each format on a thread of its own (they only read the run's data);
+    // the first error in this order is the one told
+    let results: Vec<Result<String, PlotError>> = std::thread::scope(|scope| {
+        let d = &d;
+        let handles: Vec<_> = pictures
+            .iter()
+            .flat_map(|&(name, size)| [(name, size, false), (name, size, true)])
+            .map(|(name, size, svg)| {
+                scope.spawn(move || {
+                    let file = format!("{name}.{}", if svg { "svg" } else { "png" });
+                    let path = dir.join(&file);
+                    if svg {
+                        render(name, d, SVGBackend::new(&path, size).into_drawing_area(), &path)?;
+                    } else {
+                        render(name, d, BitMapBackend::new(&path, size).into_drawing_area(), &path)?;
+                    }
+                    Ok(file)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(PlotError::Draw {
+                        path: dir.to_path_buf(),
+                        message: "a drawing thread panicked".to_string(),
+                    })
+                })
+            })
+            .collect()
+    });
+    let written = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     Ok(Plotted {
         files: written,
         truncated: d.truncated,
+    })
+}
+
+/// Draws picture `name` of `d` on `root` and writes it to `path`.
+fn render<DB: DrawingBackend>(
+    name: &str,
+    d: &RunData,
+    root: DrawingArea<DB, Shift>,
+    path: &Path,
+) -> Result<(), PlotError> {
+    draw(name, d, &root).map_err(|message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    })?;
+    root.present().map_err(|e| PlotError::Draw {
+        path: path.to_path_buf(),
+        message: e.to_string(),
     })
 }
 
