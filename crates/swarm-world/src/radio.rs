@@ -819,6 +819,14 @@ impl Radio {
                     });
                 }
                 heads[k] = next(k, queues, shared);
+            } else if k >= 2 {
+                shared[k - 2].take_all(recipient, tick, |key, msg| {
+                    out.push(Due {
+                        msg: MsgId(msg),
+                        delivered_s: f64::from_bits(key.1),
+                    })
+                });
+                break;
             } else {
                 while let Some((key, msg)) = heads[k] {
                     out.push(Due {

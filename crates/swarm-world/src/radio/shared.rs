@@ -119,6 +119,28 @@ impl SharedLog {
         }
     }
 
+    /// Takes every copy due for `r` at `tick`, in order, giving each (key, message) to
+    /// `f`: [`SharedLog::peek`] and [`SharedLog::pop`] in a loop, in one pass.
+    pub(super) fn take_all(&mut self, r: u16, tick: u64, mut f: impl FnMut(Key, u32)) {
+        let ri = r as usize;
+        let Some(c) = self.cursor.get(ri).copied() else {
+            return;
+        };
+        let mut at = (c.max(self.base) - self.base) as usize;
+        let (word, bit) = (ri / 64, 1u64 << (ri % 64));
+        while let Some(e) = self.entries.get_mut(at) {
+            if e.key.0 > tick {
+                break;
+            }
+            if self.masks[at * self.words + word] & bit != 0 {
+                e.pending = e.pending.saturating_sub(1);
+                f(e.key, e.msg);
+            }
+            at += 1;
+        }
+        self.cursor[ri] = self.base + at as u64;
+    }
+
     /// Drops the entries at the front that every recipient has taken.
     pub(super) fn trim(&mut self) {
         while self.entries.front().is_some_and(|e| e.pending == 0) {
@@ -175,6 +197,14 @@ mod tests {
         got
     }
 
+    /// [`take`] in one pass.
+    fn take_all(log: &mut SharedLog, r: u16, tick: u64) -> Vec<u32> {
+        let mut got = Vec::new();
+        log.take_all(r, tick, |_, m| got.push(m));
+        log.trim();
+        got
+    }
+
     #[test]
     fn each_recipient_takes_its_own_copies_once_in_order_and_the_log_empties() {
         let mut log = SharedLog::new(130);
@@ -186,12 +216,13 @@ mod tests {
         assert_eq!(take(&mut log, 2, 0), Vec::<u32>::new(), "nothing due before its tick");
         assert_eq!(take(&mut log, 2, 5), vec![10, 11]);
         assert_eq!(take(&mut log, 2, 5), Vec::<u32>::new(), "taken once");
-        assert_eq!(take(&mut log, 1, 1), vec![10]);
+        assert_eq!(take_all(&mut log, 1, 1), vec![10]);
         assert_eq!(log.len(), 3, "10 still waits for 129");
-        assert_eq!(take(&mut log, 129, 1), vec![10]);
+        assert_eq!(take_all(&mut log, 129, 1), vec![10]);
         assert_eq!(log.len(), 1, "10 and 11 taken by all");
         assert_eq!(take(&mut log, 1, 2), vec![12]);
-        assert_eq!(take(&mut log, 129, 2), vec![12]);
+        assert_eq!(take_all(&mut log, 129, 2), vec![12]);
+        assert_eq!(take_all(&mut log, 129, 2), Vec::<u32>::new(), "taken once");
         assert_eq!(log.len(), 0);
     }
 
