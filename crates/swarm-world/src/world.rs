@@ -49,6 +49,8 @@ pub struct World {
     min_gap_m: f64,
     overlaps: u64,
     in_contact: Vec<bool>,
+    /// How many UGV–UGV pairs of `in_contact` are set (the sweep needs none).
+    ugv_pairs_in_contact: usize,
     formation: Formation,
     ok_since: Option<f64>,
     traj_every: u64,
@@ -143,6 +145,7 @@ impl World {
             min_gap_m: f64::INFINITY,
             overlaps: 0,
             in_contact: vec![false; n_bodies * n_bodies],
+            ugv_pairs_in_contact: 0,
             formation: Formation::default(),
             ok_since: None,
             traj_every,
@@ -627,13 +630,7 @@ impl World {
         let n = self.ugvs.len();
         let nb = n + self.s.obstacles.len();
         // The sweep needs a finite smallest gap and no UGV pair in contact now.
-        let sweep = n >= SWEEP_MIN_UGVS
-            && self.min_gap_m.is_finite()
-            && !(0..n).any(|i| {
-                self.in_contact[i * nb + i + 1..i * nb + n]
-                    .iter()
-                    .fold(false, |a, &c| a | c)
-            });
+        let sweep = n >= SWEEP_MIN_UGVS && self.min_gap_m.is_finite() && self.ugv_pairs_in_contact == 0;
         if !sweep {
             for i in 0..n {
                 for j in (i + 1)..nb {
@@ -696,6 +693,7 @@ impl World {
             self.min_gap_m = gap;
         }
         let c = &mut self.in_contact[i * nb + j];
+        let was = *c;
         if gap < 0.0 {
             if !*c {
                 *c = true;
@@ -703,6 +701,13 @@ impl World {
             }
         } else {
             *c = false;
+        }
+        if j < n && was != *c {
+            if *c {
+                self.ugv_pairs_in_contact += 1;
+            } else {
+                self.ugv_pairs_in_contact -= 1;
+            }
         }
     }
 
@@ -976,6 +981,61 @@ mod tests {
         // whereas a death with no fault scheduled, under restart.policy = never, is one
         w.vehicle_died(VehicleId::Ugv(1), "exit status 1");
         assert!(w.metrics("test", EndReason::Interrupted).failure.is_some());
+    }
+
+    /// The sort-and-sweep contact check (from `SWEEP_MIN_UGVS` UGVs on, while no UGV pair
+    /// is in contact) gives what checking every pair gives: the smallest gap bit for bit,
+    /// the contacts and the overlap count, on 40 UGVs wandering a small arena with two
+    /// obstacles, touching and parting.
+    #[test]
+    fn the_contact_sweep_finds_what_checking_every_pair_finds() {
+        use rand::{Rng, SeedableRng};
+        let mut s = swarm_scenario::default_scenario();
+        let one = s.ugvs[0].clone();
+        s.ugvs = vec![one; 40];
+        s.obstacles.truncate(0);
+        for k in 0..2 {
+            s.obstacles.push(swarm_model::planning::CircleObstacle {
+                x_m: 3.0 * k as f64,
+                y_m: 1.0,
+                radius_m: 0.4,
+            });
+        }
+        let (mut a, mut b) = (World::new(&s), World::new(&s));
+        let n = a.ugvs.len();
+        let nb = n + s.obstacles.len();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut pos: Vec<(f64, f64)> = (0..n)
+            .map(|_| (rng.gen_range(-6.0..6.0), rng.gen_range(-6.0..6.0)))
+            .collect();
+        let (mut swept, mut touching) = (0, 0);
+        for _ in 0..3000 {
+            for (k, p) in pos.iter_mut().enumerate() {
+                p.0 = (p.0 + rng.gen_range(-0.2..0.2)).clamp(-6.0, 6.0);
+                p.1 = (p.1 + rng.gen_range(-0.2..0.2)).clamp(-6.0, 6.0);
+                for w in [&mut a, &mut b] {
+                    w.ugvs[k].state.x_m = p.0;
+                    w.ugvs[k].state.y_m = p.1;
+                }
+            }
+            swept += usize::from(a.min_gap_m.is_finite() && a.ugv_pairs_in_contact == 0);
+            a.check_contacts();
+            for i in 0..n {
+                for j in (i + 1)..nb {
+                    b.check_pair(i, j);
+                }
+            }
+            assert_eq!(a.min_gap_m.to_bits(), b.min_gap_m.to_bits());
+            assert_eq!(a.overlaps, b.overlaps);
+            assert_eq!(a.in_contact, b.in_contact);
+            let pairs = (0..n)
+                .map(|i| b.in_contact[i * nb + i + 1..i * nb + n].iter().filter(|&&c| c).count())
+                .sum::<usize>();
+            assert_eq!(a.ugv_pairs_in_contact, pairs);
+            touching += usize::from(pairs > 0);
+        }
+        assert!(swept > 100 && touching > 100, "swept {swept}, touching {touching}");
+        assert!(a.overlaps > 100, "{}", a.overlaps);
     }
 
     #[test]
