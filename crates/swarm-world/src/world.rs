@@ -991,7 +991,7 @@ mod tests {
     fn the_contact_sweep_finds_what_checking_every_pair_finds() {
         use rand::{Rng, SeedableRng};
         let mut s = swarm_scenario::default_scenario();
-        let one = s.ugvs[0].clone();
+        let one = s.ugvs[0];
         s.ugvs = vec![one; 40];
         s.obstacles.truncate(0);
         for k in 0..2 {
