@@ -4,16 +4,26 @@
 //! # What happens to one message
 //!
 //! A broadcast is posted once ([`Radio::post`]): its content is stored once, in a slot of
-//! the medium's message table, and every sender → recipient copy
-//! ([`Radio::send_copy`]) is only a reference to that slot (message index, arrival time)
-//! in the recipient's queue, so the content is never copied per recipient. At a control
-//! tick the world takes each recipient's due references ([`Radio::take_due_refs`]) and
-//! writes every message due to anyone once into that tick's frame
-//! ([`Radio::frame_index`]); a slot is freed when its last reference is taken.
+//! the medium's message table, and sent to its recipients ([`Radio::send_all`]); every
+//! sender → recipient copy ([`Radio::send_copy`]) is only a reference to that slot
+//! (message index, arrival time) in the recipient's queue, so the content is never copied
+//! per recipient. At a control tick the world takes each recipient's due references
+//! ([`Radio::take_due_refs`]) and writes every message due to anyone once into that tick's
+//! frame ([`Radio::frame_index`]); a slot is freed when its last reference is taken.
 //! [`Radio::send`] / [`Radio::take_due`] are the one-copy forms of the same. A recipient
-//! has one queue per link class, each in arrival order; delivery merges the two by the
-//! same key (tick, arrival time, sequence). A class that only its range can drop takes a
-//! shorter way through [`Radio::send_copy`] with the same counters, sequence and order.
+//! has one queue per link class, each in arrival order; delivery merges them by the same
+//! key (tick, arrival time, sequence).
+//!
+//! A class that only its range can drop (fixed delay; no loss, duplication, per-pair
+//! memory, override, partition or recording) takes the *plain* way, with the same
+//! counters, sequence numbers and order: a broadcast there is one entry for all its
+//! recipients (its key, its message and a bit per recipient that gets a copy), and each
+//! recipient keeps a cursor into that log (`shared`), which delivery merges with the
+//! queues; at 255 UGVs a tick's broadcasts are about 50 entries instead of 13 000 copies,
+//! each a store into a recipient's queue that misses the cache. A recipient that dies is
+//! forgotten ([`Radio::forget`]): its copies in flight hold nothing. And the range decides
+//! from the squared offset, taking the square root only near a boundary
+//! ([`distance_for_range`]).
 //!
 //! Each copy is decided on its own. The figures are the link
 //! class's (`[radio.uav_to_ugv]`, `[radio.ugv_to_ugv]`) with the ordered pair's overrides

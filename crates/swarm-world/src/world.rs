@@ -1,10 +1,9 @@
 //! The world: integrates every body, carries the radio, detects contacts and evaluates
-//! the success figures. It is stepped in lockstep: for each tick, [`World::gather`] takes
-//! every live vehicle's due radio messages (each message once into the tick's
-//! [`World::frame`], each inbox as references into it), every live vehicle gets its input
-//! ([`World::input`] or, on the wire, [`World::input_refs`]), answers with
-//! [`World::apply`] (in vehicle-index order), then [`World::advance`] integrates one
-//! control period.
+//! the success figures. It is stepped in lockstep: for each tick, [`World::begin_tick`]
+//! takes every live vehicle's due radio messages (each message once into the tick's
+//! [`Tick::frame`], each inbox as references into it), every live vehicle gets its input
+//! ([`Tick::input`] or, on the wire, [`Tick::input_refs`]), answers with [`Tick::apply`]
+//! (in vehicle-index order), then [`Applied::advance`] integrates one control period.
 
 use crate::faults::{Action, Faults, Status};
 use crate::metrics::{EndReason, FrameStats, Metrics};
