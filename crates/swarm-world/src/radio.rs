@@ -761,9 +761,11 @@ impl Radio {
                 copies += 1;
             }
         }
-        log.close(key, id.0, copies);
+        // (a recipient named twice holds one copy: the log counts each once)
+        let held = log.close(key, id.0);
+        debug_assert_eq!(held, copies, "each recipient once");
         if let Some(s) = self.slots.get_mut(id.0 as usize) {
-            s.refs += copies;
+            s.refs += held;
         }
     }
 

@@ -72,15 +72,19 @@ impl SharedLog {
         true
     }
 
-    /// Appends the open entry with `pending` recipients added (none: it is dropped).
-    pub(super) fn close(&mut self, key: Key, msg: u32, pending: u32) {
+    /// Appends the open entry (none added: it is dropped); returns how many recipients it
+    /// has (each counted once, however often it was added).
+    pub(super) fn close(&mut self, key: Key, msg: u32) -> u32 {
         debug_assert!(self.open);
         self.open = false;
+        let from = self.masks.len() - self.words;
+        let pending = self.masks.range(from..).map(|w| w.count_ones()).sum::<u32>();
         if pending == 0 {
-            self.masks.truncate(self.masks.len() - self.words);
-            return;
+            self.masks.truncate(from);
+        } else {
+            self.entries.push_back(Entry { key, msg, pending });
         }
-        self.entries.push_back(Entry { key, msg, pending });
+        pending
     }
 
     fn has(&self, at: usize, r: usize) -> bool {
@@ -183,8 +187,18 @@ mod tests {
 
     fn entry(log: &mut SharedLog, due: u64, msg: u32, to: &[u16]) {
         log.open();
-        let n = to.iter().filter(|&&r| log.add(r)).count() as u32;
-        log.close((due, 0, msg as u64), msg, n);
+        for &r in to {
+            log.add(r);
+        }
+        let n = log.close((due, 0, msg as u64), msg);
+        let mut distinct: Vec<u16> = to
+            .iter()
+            .copied()
+            .filter(|&r| (r as usize) < log.cursor.len())
+            .collect();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(n as usize, distinct.len(), "each recipient once, none beyond the table");
     }
 
     fn take(log: &mut SharedLog, r: u16, tick: u64) -> Vec<u32> {
@@ -209,7 +223,7 @@ mod tests {
     fn each_recipient_takes_its_own_copies_once_in_order_and_the_log_empties() {
         let mut log = SharedLog::new(130);
         entry(&mut log, 1, 10, &[1, 2, 129]);
-        entry(&mut log, 1, 11, &[2]);
+        entry(&mut log, 1, 11, &[2, 2]);
         entry(&mut log, 2, 12, &[1, 129, 200]);
         entry(&mut log, 2, 13, &[]);
         assert_eq!(log.len(), 3, "an entry for nobody is not kept");
