@@ -295,10 +295,12 @@ fn a_vehicle_started_by_hand_without_a_world_fails_clearly() {
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert!(!status.success());
     assert!(err.contains("ugv-0") && err.contains("no world is running"), "{err}");
-    // its node's leftovers are its own prefix only; remove them
-    for f in shm_of_supervisor(std::process::id()) {
+    // regression: it left its node's global_mgmt counter in /dev/shm, which nothing removed
+    let left = swarm_ipc::cleanup::leftovers(&prefix);
+    for f in &left {
         let _ = std::fs::remove_file(f);
     }
+    assert!(left.is_empty(), "a vehicle that found no world left {left:?}");
 }
 
 #[test]

@@ -307,6 +307,39 @@ pub fn remove_prefix(prefix: &str) -> Vec<PathBuf> {
     files
 }
 
+/// Whether a node of `prefix` may be alive (alive, or in a state that cannot be told).
+fn any_node_may_live(prefix: &str) -> bool {
+    let Ok(cfg) = crate::config(prefix) else {
+        return true;
+    };
+    let mut live = false;
+    let listed = Node::<ipc::Service>::list(&cfg, |s| {
+        if !matches!(s, NodeState::Dead(_)) {
+            live = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    live || listed.is_err()
+}
+
+/// A process of `prefix` that found no world and gives up (a vehicle started by hand, or
+/// one that outlived its run) removes what its node left — iceoryx2's `global_mgmt`
+/// counter, which nothing else would remove — when nothing else of the run lives: no
+/// supervisor holds the run's lock and no node of the prefix is alive. Call after the
+/// process's own node is dropped. Returns the files removed.
+pub fn remove_if_abandoned(prefix: &str) -> Vec<PathBuf> {
+    let lock = root_path().join(format!("{prefix}.lock"));
+    if std::fs::symlink_metadata(&lock).is_ok() && !lock_is_free(&lock) {
+        // (the supervisor cleans up when its run ends)
+        return Vec::new();
+    }
+    if any_node_may_live(prefix) {
+        return Vec::new();
+    }
+    remove_prefix(prefix)
+}
+
 /// [`remove_prefix`] for the last process of a run whose supervisor died: again after a
 /// while, since under load a file of the prefix (iceoryx2's global_mgmt counter) was seen
 /// to reappear after the first pass, about one full test run in ten

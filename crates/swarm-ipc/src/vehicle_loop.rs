@@ -119,6 +119,9 @@ pub fn run_profiled(
             break x;
         }
         if start.elapsed() >= opts.connect_timeout || shutdown.load(Ordering::Relaxed) {
+            // nothing of a run that never was stays behind (its node's global_mgmt)
+            drop(node);
+            crate::cleanup::remove_if_abandoned(prefix);
             return Err(IpcError::NoWorld {
                 prefix: prefix.to_string(),
                 service: in_name_s,
