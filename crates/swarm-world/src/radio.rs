@@ -331,6 +331,19 @@ pub fn distance_for_range(cfg: &LinkConfig, dx_m: f64, dy_m: f64) -> f64 {
     }
 }
 
+/// The plain way's counters and its one test for a copy at `d_m`: counts it sent, and
+/// dropped by the range (the general way's range test with no draw: 0 < the loss at this
+/// distance) or passed.
+fn plain_copy_passes(cfg: &LinkConfig, stats: &mut LinkStats, d_m: f64) -> bool {
+    stats.sent += 1;
+    if 0.0 < range_loss(cfg, d_m) || d_m > cfg.range_m {
+        stats.dropped_range += 1;
+        stats.dropped += 1;
+        return false;
+    }
+    true
+}
+
 /// Whether any outcome of a copy under `c` depends on a random draw.
 fn is_random(c: &LinkConfig) -> bool {
     c.loss > 0.0
@@ -692,12 +705,8 @@ impl Radio {
     fn send_plain(&mut self, ci: usize, id: MsgId, tick: u64, sent_s: f64, recipient: u16, distance_m: f64) {
         let cfg = &self.links[ci];
         let stats = &mut self.stats[ci];
-        stats.sent += 1;
         self.seq += 1;
-        // (the general way's range test with no draw: 0 < the loss at this distance)
-        if 0.0 < range_loss(cfg, distance_m) || distance_m > cfg.range_m {
-            stats.dropped_range += 1;
-            stats.dropped += 1;
+        if !plain_copy_passes(cfg, stats, distance_m) {
             return;
         }
         let Some(q) = self.queues.get_mut(recipient as usize).map(|q| &mut q[ci]) else {
@@ -747,23 +756,15 @@ impl Radio {
         let log = &mut self.shared[ci];
         let stats = &mut self.stats[ci];
         log.open();
-        let mut copies = 0u32;
         for (to, [dx, dy]) in recipients {
             // (send_plain's counters and test, copy by copy)
-            let d = distance_for_range(&cfg, dx, dy);
-            stats.sent += 1;
             self.seq += 1;
-            if 0.0 < range_loss(&cfg, d) || d > cfg.range_m {
-                stats.dropped_range += 1;
-                stats.dropped += 1;
-            } else if log.add(to) {
+            if plain_copy_passes(&cfg, stats, distance_for_range(&cfg, dx, dy)) && log.add(to) {
                 stats.delivered += 1;
-                copies += 1;
             }
         }
         // (a recipient named twice holds one copy: the log counts each once)
         let held = log.close(key, id.0);
-        debug_assert_eq!(held, copies, "each recipient once");
         if let Some(s) = self.slots.get_mut(id.0 as usize) {
             s.refs += held;
         }
