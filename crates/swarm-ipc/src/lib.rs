@@ -95,6 +95,25 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     Ok(cfg)
 }
 
+/// How many of a subscriber's gone publishers it keeps until their samples are taken
+/// (iceoryx2's "expired connection buffer"), in a vehicle: each of its subscribers (its
+/// input, the radio frame) has one publisher, the world, whose end ends the vehicle, and
+/// holds at most two samples (iceoryx2 never keeps fewer than a subscriber may borrow).
+pub const VEHICLE_EXPIRED_CONNECTIONS: usize = 2;
+
+/// A vehicle's iceoryx2 configuration: the run's [`config`], but each subscriber keeps
+/// room for [`VEHICLE_EXPIRED_CONNECTIONS`] gone publishers instead of iceoryx2's 128.
+/// That room is a slot map of connections that iceoryx2 allocates and fills when the
+/// subscriber is created: 2 × 129 slots per vehicle were 0.2 ms of page faults and
+/// writes each, and 256 vehicles starting at once share two cores (docs/BENCHMARKS.md).
+/// Only the subscriber's own memory differs: every setting that processes of a run
+/// must agree on is [`config`]'s.
+pub fn vehicle_config(prefix: &str) -> Result<Config, IpcError> {
+    let mut cfg = config(prefix)?;
+    cfg.defaults.publish_subscribe.subscriber_expired_connection_buffer = VEHICLE_EXPIRED_CONNECTIONS;
+    Ok(cfg)
+}
+
 /// Writes `dir/config/iceoryx2.toml`, the run's iceoryx2 configuration, so that
 /// iceoryx2's own command line (`iox2`, crate `iceoryx2-cli`, which reads
 /// `./config/iceoryx2.toml`) lists the run's services and nodes when started in `dir`.
@@ -235,6 +254,23 @@ pub fn wait_until(
 mod tests {
     use super::*;
     use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_vehicles_config_is_the_runs_but_for_its_subscribers_expired_connections() {
+        let prefix = new_prefix(std::process::id(), 7);
+        let run = config(&prefix).unwrap();
+        let mut vehicle = vehicle_config(&prefix).unwrap();
+        let ps = &vehicle.defaults.publish_subscribe;
+        assert_eq!(ps.subscriber_expired_connection_buffer, VEHICLE_EXPIRED_CONNECTIONS);
+        assert!(VEHICLE_EXPIRED_CONNECTIONS < run.defaults.publish_subscribe.subscriber_expired_connection_buffer);
+        // not below what a subscriber of the run's services may borrow (the input's
+        // default, the frame's 1)
+        assert!(VEHICLE_EXPIRED_CONNECTIONS >= run.defaults.publish_subscribe.subscriber_max_borrowed_samples);
+        // everything else, which the run's processes must agree on, is the run's
+        vehicle.defaults.publish_subscribe.subscriber_expired_connection_buffer =
+            run.defaults.publish_subscribe.subscriber_expired_connection_buffer;
+        assert_eq!(toml::to_string(&vehicle).unwrap(), toml::to_string(&run).unwrap());
+    }
 
     #[test]
     fn spinning_only_when_every_process_has_a_core() {

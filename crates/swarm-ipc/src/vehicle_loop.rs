@@ -94,7 +94,7 @@ pub fn run_profiled(
     } else {
         Some(build(factory, s, id, 0.0, None)?)
     };
-    let cfg = crate::config(prefix)?;
+    let cfg = crate::vehicle_config(prefix)?;
     let node = crate::node(&cfg, &id.name())?;
     if opts.rejoin {
         // the crashed predecessor's ports still hold its places in the services
