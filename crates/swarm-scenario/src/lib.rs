@@ -14,6 +14,7 @@ use swarm_model::planning::CircleObstacle;
 use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
+pub mod compact;
 pub mod controllers;
 pub mod faults;
 pub mod fuzz;
@@ -42,6 +43,8 @@ pub enum ScenarioError {
     },
     #[error("{path}: cannot read: {why}")]
     NotAFile { path: String, why: String },
+    #[error("cannot encode the scenario: {0}")]
+    Encode(String),
 }
 
 /// The largest scenario file read (bytes).
@@ -253,6 +256,12 @@ pub enum ReadError {
 
 /// Reads `path` as UTF-8 text if it is a regular file of at most `max` bytes.
 pub fn read_text(path: &Path, max: u64) -> Result<String, ReadError> {
+    String::from_utf8(read_bytes(path, max)?)
+        .map_err(|e| ReadError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, e.utf8_error())))
+}
+
+/// Reads `path` if it is a regular file of at most `max` bytes.
+pub fn read_bytes(path: &Path, max: u64) -> Result<Vec<u8>, ReadError> {
     use std::io::Read;
     let m = std::fs::metadata(path).map_err(ReadError::Io)?;
     if !m.file_type().is_file() {
@@ -265,12 +274,12 @@ pub fn read_text(path: &Path, max: u64) -> Result<String, ReadError> {
         )));
     }
     let f = std::fs::File::open(path).map_err(ReadError::Io)?;
-    let mut text = String::new();
-    f.take(max + 1).read_to_string(&mut text).map_err(ReadError::Io)?;
-    if text.len() as u64 > max {
+    let mut bytes = Vec::with_capacity(m.len() as usize);
+    f.take(max + 1).read_to_end(&mut bytes).map_err(ReadError::Io)?;
+    if bytes.len() as u64 > max {
         return Err(ReadError::Not(format!("more than the {max} bytes allowed")));
     }
-    Ok(text)
+    Ok(bytes)
 }
 
 /// The embedded default scenario (kinematic-5).

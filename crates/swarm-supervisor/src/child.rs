@@ -136,7 +136,9 @@ pub struct VehicleArgs {
     /// The run's iceoryx2 prefix.
     #[arg(long)]
     pub prefix: String,
-    /// The scenario (default: the embedded kinematic-5).
+    /// The scenario: a scenario.toml, or a compact copy (`*.msgpack`: the run's
+    /// config/scenario.msgpack, which the supervisor hands its built-in vehicles);
+    /// default: the embedded kinematic-5.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// Timing mode.
@@ -536,7 +538,7 @@ fn run_vehicle(
         signal_hook::low_level::register(signal_hook::consts::SIGINT, || {}).context("SIGINT")?;
     }
     let s = match &args.scenario {
-        Some(p) => swarm_scenario::load(p)?,
+        Some(p) => swarm_scenario::compact::load_any(p)?,
         None => swarm_scenario::default_scenario(),
     };
     if let VehicleId::Ugv(k) = id {

@@ -317,6 +317,30 @@ pub struct ProcsOutcome {
     pub profile: Option<Profile>,
 }
 
+/// The compact copy of the resolved scenario in a run directory, which the built-in
+/// vehicle processes read ([`swarm_scenario::compact`]: decoding it and checking it is a
+/// fifth of parsing the TOML, and 256 vehicles each read the whole scenario).
+pub const COMPACT_SCENARIO: &str = "config/scenario.msgpack";
+
+/// The scenario file vehicle `id` of a run in `dir` is started with: a built-in vehicle
+/// reads the compact copy, a user's controller the TOML (its documented protocol:
+/// `--scenario <run dir>/scenario.toml`).
+fn vehicle_scenario(s: &Scenario, id: VehicleId, dir: &Path) -> PathBuf {
+    match s.controller_for(id) {
+        None => dir.join(COMPACT_SCENARIO),
+        Some(_) => dir.join("scenario.toml"),
+    }
+}
+
+fn write_compact_scenario(s: &Scenario, dir: &Path) -> Result<(), SwarmError> {
+    let bytes = s.to_compact().map_err(|e| SwarmError::Runtime(e.into()))?;
+    let path = dir.join(COMPACT_SCENARIO);
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).map_err(|e| SwarmError::Runtime(anyhow!("creating {}: {e}", d.display())))?;
+    }
+    swarm_world::output::write_atomic(&path, &bytes).map_err(|e| SwarmError::Runtime(e.into()))
+}
+
 /// Runs `s` (whose resolved scenario.toml is already in `dir`) as processes.
 pub fn run_processes(
     s: &Scenario,
@@ -370,6 +394,7 @@ pub fn run_processes_with(
     let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix).map_err(|e| SwarmError::Runtime(e.into()))?;
     // `cd <run dir> && iox2 service list` shows this run's services
     swarm_ipc::write_cli_config(&prefix, dir).map_err(|e| SwarmError::Runtime(e.into()))?;
+    write_compact_scenario(s, dir)?;
     let exe = swarm_exe()?;
     let mut procs: Vec<Proc> = Vec::new();
     let result = supervise(
@@ -560,12 +585,11 @@ fn supervise(
     let deadline = Instant::now() + timeouts::WORLD_READY;
     wait_line(&rx, WorldLine::Ready, deadline, procs, shutdown).map_err(rt)?;
     let world_pid = procs[0].pid() as i32;
-    let scenario_path = dir.join("scenario.toml");
     let vehicle_args = |id: VehicleId, rejoin: bool| {
         VehicleArgs {
             name: id,
             prefix: prefix.to_string(),
-            scenario: Some(scenario_path.clone()),
+            scenario: Some(vehicle_scenario(s, id, dir)),
             mode,
             world_pid: Some(world_pid),
             connect_timeout_s: timeouts::WORLD_CONNECT_SUPERVISED.as_secs_f64(),
@@ -858,5 +882,25 @@ fn wait_line(
         if Instant::now() >= deadline {
             return Err(anyhow!("start-up timed out waiting for the world to report `{want}`"));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn built_in_vehicles_read_the_compact_copy_and_user_controllers_the_toml() {
+        let mut text = swarm_scenario::DEFAULT_SCENARIO.to_string();
+        text.push_str("\n[controllers.ugv]\ncommand = \"/bin/true\"\n");
+        let s = swarm_scenario::parse(&text, "t.toml").unwrap();
+        let dir = std::env::temp_dir().join(format!("swarm-compact-run-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_compact_scenario(&s, &dir).unwrap();
+        let uav = vehicle_scenario(&s, VehicleId::Uav, &dir);
+        assert_eq!(uav, dir.join(COMPACT_SCENARIO));
+        assert_eq!(swarm_scenario::compact::load_any(&uav).unwrap(), s);
+        assert_eq!(vehicle_scenario(&s, VehicleId::Ugv(2), &dir), dir.join("scenario.toml"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
