@@ -858,24 +858,27 @@ fn add_channels(w: &mut Mcap, s: &Scenario, detail: Detail) -> Result<(Channels,
     let mut schemas = BTreeMap::new();
     let mut infos = Vec::new();
     let none = BTreeMap::new();
+    // each schema built and written once (a vehicle's channels share theirs: building
+    // the text per channel was most of a 256-vehicle run's recorder start, which the
+    // vehicles wait for)
     let mut channel = |w: &mut Mcap, topic: &str, schema_name: &str| -> Result<u16, mcap::McapError> {
-        let text = schema::json_schema(schema_name)
-            .map(|v| v.to_string())
-            .unwrap_or_default();
-        let sid = match schemas.get(schema_name) {
-            Some(id) => *id,
+        let (sid, text) = match schemas.get(schema_name) {
+            Some(known) => known,
             None => {
-                let id = w.add_schema(schema_name, "jsonschema", text.as_bytes())?;
-                schemas.insert(schema_name.to_string(), id);
-                id
+                let text = schema::json_schema(schema_name)
+                    .map(|v| v.to_string())
+                    .unwrap_or_default()
+                    .into_bytes();
+                let id = w.add_schema(schema_name, "jsonschema", &text)?;
+                schemas.entry(schema_name.to_string()).or_insert((id, text))
             }
         };
-        let id = w.add_channel(sid, topic, "json", &none)?;
+        let id = w.add_channel(*sid, topic, "json", &none)?;
         infos.push(ChannelInfo {
             id,
             topic: topic.to_string(),
             schema_name: schema_name.to_string(),
-            schema: text.into_bytes(),
+            schema: text.clone(),
         });
         Ok(id)
     };
