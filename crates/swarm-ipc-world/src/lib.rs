@@ -229,6 +229,13 @@ pub fn create_frame(node: &Node<ipc::Service>, n_vehicles: usize) -> Result<(Fra
 impl WorldPorts {
     /// Creates every service of the run (the world is their only creator).
     pub fn create(prefix: &str, n_vehicles: usize) -> Result<Self, IpcError> {
+        Self::create_then(prefix, n_vehicles, || {})
+    }
+
+    /// [`WorldPorts::create`], calling `shared` as soon as the services that every
+    /// vehicle shares exist (the barrier, the radio frame, the output), before the
+    /// vehicles' inputs are created (in vehicle order: vehicle 0's first).
+    pub fn create_then(prefix: &str, n_vehicles: usize, shared: impl FnOnce()) -> Result<Self, IpcError> {
         let cfg = swarm_ipc::config(prefix)?;
         // first: a vehicle that finds the services finds the barrier
         let barrier = Barrier::create(prefix)?;
@@ -237,6 +244,8 @@ impl WorldPorts {
         swarm_ipc::cleanup::restrict_modes(prefix);
         let capacity = radio_capacity(n_vehicles);
         let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;
+        let (out_service, out_sub, out_listener) = create_output(&node, n_vehicles)?;
+        shared();
         let mut ports = Vec::with_capacity(n_vehicles);
         for i in 0..n_vehicles as u16 {
             let (service, publisher, notifier) = create_input(&node, i, capacity)?;
@@ -247,7 +256,6 @@ impl WorldPorts {
                 service,
             });
         }
-        let (out_service, out_sub, out_listener) = create_output(&node, n_vehicles)?;
         Ok(Self {
             _node: node,
             ports,

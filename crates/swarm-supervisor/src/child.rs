@@ -209,7 +209,11 @@ impl VehicleArgs {
 /// One line of the world's standard output to the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum WorldLine {
-    /// The world has created the run's services: the vehicles may start.
+    /// The services that every vehicle shares exist (the barrier, the radio frame, the
+    /// output); the world goes on creating each vehicle's input in vehicle order, so
+    /// local vehicles may start (a vehicle looks for its input until it exists).
+    Shared,
+    /// The world has created all of the run's services.
     Ready,
     /// Every vehicle is connected; t = 0.
     Running,
@@ -224,6 +228,7 @@ pub enum WorldLine {
 impl fmt::Display for WorldLine {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
+            WorldLine::Shared => write!(f, "shared"),
             WorldLine::Ready => write!(f, "ready"),
             WorldLine::Running => write!(f, "running"),
             WorldLine::Progress(t) => write!(f, "progress {t}"),
@@ -244,6 +249,7 @@ impl FromStr for WorldLine {
         let bad = || BadLine(line.to_string());
         let mut it = line.split_whitespace();
         let l = match (it.next(), it.next(), it.next()) {
+            (Some("shared"), None, None) => WorldLine::Shared,
             (Some("ready"), None, None) => WorldLine::Ready,
             (Some("running"), None, None) => WorldLine::Running,
             (Some("done"), None, None) => WorldLine::Done,
@@ -384,9 +390,13 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
     }
-    let s = swarm_scenario::load(&args.run_dir.join("scenario.toml")).context("scenario")?;
+    let s =
+        swarm_scenario::compact::load_any(&args.run_dir.join(crate::procs::COMPACT_SCENARIO)).context("scenario")?;
     let (deaths, notes) = death_reports(s.ugvs.len());
-    let mut ports = WorldPorts::create(&args.prefix, s.ugvs.len() + 1).context("creating the run's services")?;
+    // the vehicles start while the inputs are created (256 of them took 0.1 s, the other
+    // core idle): each looks for its own until it exists
+    let mut ports = WorldPorts::create_then(&args.prefix, s.ugvs.len() + 1, || say(WorldLine::Shared))
+        .context("creating the run's services")?;
     say(WorldLine::Ready);
     let opts = WorldOptions {
         mode: args.mode,
@@ -643,6 +653,7 @@ mod tests {
     #[test]
     fn protocol_lines_round_trip() {
         for l in [
+            WorldLine::Shared,
             WorldLine::Ready,
             WorldLine::Running,
             WorldLine::Done,

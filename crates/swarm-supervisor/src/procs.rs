@@ -581,9 +581,14 @@ fn supervise(
             }
         });
     }
-    // Handshake 1: the world has created the services.
+    // Handshake 1: the world has created the services the vehicles share (it goes on with
+    // their inputs, which local vehicles look for until they exist); other hosts' gateways
+    // open every input at once: they start when all exist.
     let deadline = Instant::now() + timeouts::WORLD_READY;
-    wait_line(&rx, WorldLine::Ready, deadline, procs, shutdown).map_err(rt)?;
+    wait_line(&rx, WorldLine::Shared, deadline, procs, shutdown).map_err(rt)?;
+    if hosts.is_some() {
+        wait_line(&rx, WorldLine::Ready, deadline, procs, shutdown).map_err(rt)?;
+    }
     let world_pid = procs[0].pid() as i32;
     let vehicle_args = |id: VehicleId, rejoin: bool| {
         VehicleArgs {
@@ -656,7 +661,7 @@ fn supervise(
                 }
                 WorldLine::Done => world_done = true,
                 WorldLine::Fault(a, id) => inject(s, procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
-                WorldLine::Ready | WorldLine::Running => {}
+                WorldLine::Shared | WorldLine::Ready | WorldLine::Running => {}
             }
         }
         if shutdown.load(Ordering::Relaxed) && stop_sent.is_none() {
