@@ -173,11 +173,16 @@ pub fn restrict_modes(prefix: &str) {
     }
 }
 
-/// Bytes of shared memory a run of `n_vehicles` touches, with a margin: measured on this
-/// kind of machine at 188 KiB for 3 vehicles and 344 KiB for 6 (pages touched, `du`),
-/// about 52 KiB per vehicle plus 30 KiB; twice that is asked for.
+/// Bytes of shared memory a run of `n_vehicles` touches, with a margin: about 40 KiB,
+/// 66 KiB per vehicle, and each vehicle's connection to the radio frame, which iceoryx2
+/// sizes for the frame's every sample in each of the 255 segments a growing publisher
+/// may have: 255 × (n × ([`crate::FRAME_BUFFER`] + 1) + 1) bytes, written when the
+/// vehicle subscribes (86 MB of the 99 MB a run of 256 vehicles touched, `du` of
+/// /dev/shm; the figures measured are in the test below). Twice that is asked for.
 pub fn shm_need_bytes(n_vehicles: usize) -> u64 {
-    2 * (30 * 1024 + 52 * 1024 * n_vehicles as u64)
+    let n = n_vehicles as u64;
+    let frame_connection = 255 * (n * (crate::FRAME_BUFFER as u64 + 1) + 1);
+    2 * (40 * 1024 + n * (66 * 1024 + frame_connection))
 }
 
 /// Free and total bytes of the file system under /dev/shm.
@@ -404,6 +409,34 @@ fn remove_stale_node_dirs(nodes: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Regression: the estimate grew linearly (52 KiB a vehicle, from runs of 3 and 6)
+    /// while the vehicles' frame connections grow with the square of the run: at 256
+    /// vehicles it asked for 27 MB of a run that touches 99 MB, so a /dev/shm with room
+    /// for the one but not the other let the run start and its vehicles die of SIGBUS.
+    #[test]
+    fn the_shm_estimate_covers_what_runs_touched() {
+        // (vehicles, KiB of /dev/shm in use during a `swarm run` of the bench's scenario,
+        // `du -sk /dev/shm`, this 2-core guest)
+        for (n, used_kib) in [
+            (4, 352u64),
+            (16, 1532),
+            (32, 3532),
+            (64, 9464),
+            (128, 28444),
+            (256, 98668),
+        ] {
+            let need = shm_need_bytes(n);
+            assert!(
+                need >= 3 * used_kib * 1024 / 2,
+                "N = {n}: {need} B asked for, {used_kib} KiB used"
+            );
+            assert!(
+                need <= 4 * used_kib * 1024,
+                "N = {n}: {need} B asked for, {used_kib} KiB used"
+            );
+        }
+    }
 
     #[test]
     fn only_old_empty_node_directories_are_removed() {
