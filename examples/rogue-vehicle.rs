@@ -38,7 +38,8 @@ fn main() {
     let node = swarm_ipc::node(&cfg, &name).expect("node");
     let svc = |s: &str| ServiceName::new(s).expect("service name");
     let in_name = svc(&swarm_wire::input_service(id.index()));
-    let out_name = svc(swarm_wire::OUTPUT_SERVICE);
+    let out_name = svc(&swarm_wire::output_service(id.index()));
+    let out_event = svc(swarm_wire::OUTPUT_SERVICE);
     let frame_name = svc(swarm_wire::FRAME_SERVICE);
     let t0 = Instant::now();
     let (input, in_event, out, out_event, frames) = loop {
@@ -56,7 +57,7 @@ fn main() {
                 .user_header::<OutHeader>()
                 .open()
                 .ok()?;
-            let d = node.service_builder(&out_name).event().open().ok()?;
+            let d = node.service_builder(&out_event).event().open().ok()?;
             let e = node
                 .service_builder(&frame_name)
                 .publish_subscribe::<[WireRadio]>()

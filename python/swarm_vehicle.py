@@ -43,7 +43,8 @@ Protocol (the same as the Rust vehicle's)
       built fails before the world waits for it), except on ``--rejoin``: then it is
       built on the first input, from the body's state in it.
     * The services ``swarm/in/<index>`` (``InHeader`` + ``[WireRef]`` and its event),
-      ``swarm/out`` (``OutHeader`` + ``[WireRadio]`` and its event) and ``swarm/radio``
+      ``swarm/out/<index mod 16>`` (``OutHeader`` + ``[WireRadio]``), the event
+      ``swarm/out`` and ``swarm/radio``
       (``FrameHeader`` + ``[WireRadio]``) are opened with retries until
       ``--connect-timeout-s``; a ``TICK_HELLO`` sample with an empty outbox comes first.
     * Each input's inbox holds references into the radio frame of the same tick; they are
@@ -128,7 +129,11 @@ RADIO_USER = 3
 #: Size of a user message's opaque block (bytes).
 USER_PAYLOAD_MAX = 32
 
+#: The reply-ready event, and the stem of the output shards' names.
 OUTPUT_SERVICE = "swarm/out"
+#: Vehicle ``i`` publishes its replies on shard ``i mod OUTPUT_SHARDS``
+#: (``swarm_wire::OUTPUT_SHARDS``).
+OUTPUT_SHARDS = 16
 FRAME_SERVICE = "swarm/radio"
 #: How many radio frames a vehicle's subscriber holds (``swarm_ipc::FRAME_BUFFER``).
 FRAME_BUFFER = 4
@@ -137,6 +142,12 @@ FRAME_BUFFER = 4
 def input_service(index: int) -> str:
     """The name of vehicle ``index``'s input service."""
     return f"swarm/in/{index}"
+
+
+def output_service(index: int) -> str:
+    """The publish-subscribe service vehicle ``index`` sends its replies on
+    (``swarm_wire::output_service``)."""
+    return f"{OUTPUT_SERVICE}/{index % OUTPUT_SHARDS}"
 
 
 def radio_capacity(n_vehicles: int) -> int:
@@ -639,7 +650,7 @@ class _Ports:
         in_name = input_service(index)
         t0 = time.monotonic()
         while True:
-            got = self._open(node, in_name)
+            got = self._open(node, in_name, output_service(index))
             if got is not None:
                 break
             waited = time.monotonic() - t0
@@ -658,7 +669,7 @@ class _Ports:
         self.notifier = out_event.notifier_builder().create()
 
     @staticmethod
-    def _open(node: iox2.Node, in_name: str) -> tuple | None:
+    def _open(node: iox2.Node, in_name: str, out_name: str) -> tuple | None:
         """Every service, or None while the world has not created them all."""
 
         def slices(name: str, item: type, header: type) -> Any:
@@ -676,7 +687,7 @@ class _Ports:
             return (
                 slices(in_name, WireRef, InHeader),
                 event(in_name),
-                slices(OUTPUT_SERVICE, WireRadio, OutHeader),
+                slices(out_name, WireRadio, OutHeader),
                 event(OUTPUT_SERVICE),
                 slices(FRAME_SERVICE, WireRadio, FrameHeader),
             )

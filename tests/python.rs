@@ -82,6 +82,9 @@ fn the_python_wire_types_have_the_rust_layout_type_names_and_constants() {
             "USER_PAYLOAD_MAX": swarm_wire::USER_PAYLOAD_MAX,
             "FRAME_BUFFER": swarm_ipc::FRAME_BUFFER,
             "OUTPUT_SERVICE": swarm_wire::OUTPUT_SERVICE,
+            "OUTPUT_SHARDS": swarm_wire::OUTPUT_SHARDS,
+            "output_service(3)": swarm_wire::output_service(3),
+            "output_service(21)": swarm_wire::output_service(21),
             "FRAME_SERVICE": swarm_wire::FRAME_SERVICE,
             "input_service(7)": swarm_wire::input_service(7),
             "radio_capacity(6)": swarm_ipc::radio_capacity(6),
@@ -113,9 +116,11 @@ types = {
 }
 names = ["EVENT_DATA", "EVENT_STOP", "TICK_HELLO", "KIND_UAV", "KIND_UGV", "RADIO_UAV_BEACON",
          "RADIO_UGV_STATUS", "RADIO_USER", "USER_PAYLOAD_MAX", "FRAME_BUFFER", "OUTPUT_SERVICE",
-         "FRAME_SERVICE"]
+         "OUTPUT_SHARDS", "FRAME_SERVICE"]
 constants = {n: getattr(sv, n) for n in names}
 constants["input_service(7)"] = sv.input_service(7)
+constants["output_service(3)"] = sv.output_service(3)
+constants["output_service(21)"] = sv.output_service(21)
 constants["radio_capacity(6)"] = sv.radio_capacity(6)
 constants["radio_capacity(257)"] = sv.radio_capacity(257)
 print(json.dumps({"types": types, "constants": constants}))

@@ -91,7 +91,10 @@ pub fn run(
     let capacity = swarm_ipc::radio_capacity(n_vehicles);
     // The very services the world creates (same names, wire types and limits).
     let (service, publisher, notifier) = swarm_ipc_world::create_input(&node, 0, capacity)?;
-    let (out_service, sub, listener) = swarm_ipc_world::create_output(&node, n_vehicles)?;
+    let output = swarm_ipc_world::create_output(&node, n_vehicles)?;
+    // (the UAV, vehicle 0, publishes on shard 0)
+    let (_, out_service, sub) = &output.shards[0];
+    let listener = &output.listener;
     let (frame_service, frame_pub) = swarm_ipc_world::create_frame(&node, n_vehicles)?;
 
     let args = vec![
@@ -204,10 +207,10 @@ pub fn run(
                     && swarm_ipc::spin_until(Duration::from_micros(spin_us), || sub.has_samples().unwrap_or(true))
                 {
                     // take the notification without blocking
-                    swarm_ipc::wait_at_most(&listener, Duration::ZERO, |_| {})?;
+                    swarm_ipc::wait_at_most(listener, Duration::ZERO, |_| {})?;
                     continue;
                 }
-                swarm_ipc::wait_at_most(&listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
+                swarm_ipc::wait_at_most(listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
             }
         }
     } else {
@@ -244,7 +247,7 @@ pub fn run(
                 if now >= due {
                     break;
                 }
-                swarm_ipc::wait_at_most(&listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
+                swarm_ipc::wait_at_most(listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
             }
         }
         late = Some(late_h.pcts());

@@ -75,7 +75,7 @@ impl Default for WorldOptions {
 pub type InPub = Publisher<ipc::Service, [WireRef], InHeader>;
 /// The world's publisher of the radio frames.
 pub type FramePub = Publisher<ipc::Service, [WireRadio], FrameHeader>;
-/// The world's subscriber of every vehicle's replies.
+/// The world's subscriber of one output shard's replies.
 pub type OutSub = Subscriber<ipc::Service, [WireRadio], OutHeader>;
 pub type InFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRef], InHeader>;
 pub type FrameFactory =
@@ -94,9 +94,7 @@ struct Port {
 pub struct WorldPorts {
     _node: Node<ipc::Service>,
     ports: Vec<Port>,
-    out_sub: OutSub,
-    out_listener: iceoryx2::port::listener::Listener<ipc::Service>,
-    out_service: OutFactory,
+    out: Output,
     frame_service: FrameFactory,
     frame_pub: FramePub,
     capacity: usize,
@@ -162,40 +160,79 @@ pub fn create_input(
     Ok((service, publisher, notifier))
 }
 
-/// The shared output service (`swarm/out`, pub/sub + event) for `n_vehicles` publishers,
-/// with the world's subscriber and listener.
-pub fn create_output(
-    node: &Node<ipc::Service>,
-    n_vehicles: usize,
-) -> Result<(OutFactory, OutSub, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
-    let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
-    let out_service = node
-        .service_builder(&out_name)
-        .publish_subscribe::<[WireRadio]>()
-        .user_header::<OutHeader>()
-        .max_publishers(n_vehicles)
-        .max_subscribers(1)
-        .max_nodes(n_vehicles + 2)
-        .subscriber_max_buffer_size(4 * n_vehicles + 4)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .create()
-        .map_err(iox("create output service"))?;
+/// The vehicles' replies as the world receives them: one publish-subscribe service per
+/// output shard (`swarm/out/<k>`, [`swarm_wire::output_service`]) with the world's
+/// subscriber, and the reply-ready event `swarm/out` with its listener.
+pub struct Output {
+    /// Each shard's number k, its service and the world's subscriber of it.
+    pub shards: Vec<(u16, OutFactory, OutSub)>,
+    pub listener: iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+impl Output {
+    /// Publishers on every shard (each vehicle has one, on its own shard).
+    pub fn number_of_publishers(&self) -> usize {
+        self.shards
+            .iter()
+            .map(|(_, f, _)| f.dynamic_config().number_of_publishers())
+            .sum()
+    }
+
+    /// Whether a reply waits on some shard.
+    pub fn has_samples(&self) -> bool {
+        self.shards.iter().any(|(_, _, sub)| sub.has_samples().unwrap_or(true))
+    }
+}
+
+/// The output services of a run of `n_vehicles` ([`create_output_for`] vehicles 0 to
+/// `n_vehicles` − 1).
+pub fn create_output(node: &Node<ipc::Service>, n_vehicles: usize) -> Result<Output, IpcError> {
+    let all: Vec<u16> = (0..n_vehicles as u16).collect();
+    create_output_for(node, &all)
+}
+
+/// The output services that vehicles `vehicles` publish on: `swarm/out/<k>` (pub/sub) for
+/// each shard k that one of them is on ([`swarm_wire::output_shard`]), limited to the
+/// vehicles on it, and the reply-ready event `swarm/out` — with the subscribers and the
+/// listener.
+pub fn create_output_for(node: &Node<ipc::Service>, vehicles: &[u16]) -> Result<Output, IpcError> {
+    let mut on_shard = std::collections::BTreeMap::<u16, usize>::new();
+    for &v in vehicles {
+        *on_shard.entry(swarm_wire::output_shard(v)).or_default() += 1;
+    }
+    let mut shards = Vec::with_capacity(on_shard.len());
+    for (&k, &publishers) in &on_shard {
+        let name = service_name(&swarm_wire::output_service(k))?;
+        let service = node
+            .service_builder(&name)
+            .publish_subscribe::<[WireRadio]>()
+            .user_header::<OutHeader>()
+            .max_publishers(publishers)
+            .max_subscribers(1)
+            .max_nodes(publishers + 2)
+            .subscriber_max_buffer_size(4 * publishers + 4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(iox("create output service"))?;
+        let sub = service
+            .subscriber_builder()
+            .buffer_size(4 * publishers + 4)
+            .create()
+            .map_err(iox("output subscriber"))?;
+        shards.push((k, service, sub));
+    }
+    let n = vehicles.len();
     let out_event = node
-        .service_builder(&out_name)
+        .service_builder(&service_name(swarm_wire::OUTPUT_SERVICE)?)
         .event()
-        .max_notifiers(n_vehicles)
+        .max_notifiers(n)
         .max_listeners(1)
-        .max_nodes(n_vehicles + 2)
+        .max_nodes(n + 2)
         .create()
         .map_err(iox("create output event"))?;
-    let out_sub = out_service
-        .subscriber_builder()
-        .buffer_size(4 * n_vehicles + 4)
-        .create()
-        .map_err(iox("output subscriber"))?;
-    let out_listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
-    Ok((out_service, out_sub, out_listener))
+    let listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
+    Ok(Output { shards, listener })
 }
 
 /// The radio frame service (`swarm/radio`, pub/sub) for `n_vehicles` subscribers, with
@@ -244,7 +281,7 @@ impl WorldPorts {
         swarm_ipc::cleanup::restrict_modes(prefix);
         let capacity = radio_capacity(n_vehicles);
         let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;
-        let (out_service, out_sub, out_listener) = create_output(&node, n_vehicles)?;
+        let out = create_output(&node, n_vehicles)?;
         shared();
         let mut ports = Vec::with_capacity(n_vehicles);
         for i in 0..n_vehicles as u16 {
@@ -259,9 +296,7 @@ impl WorldPorts {
         Ok(Self {
             _node: node,
             ports,
-            out_sub,
-            out_listener,
-            out_service,
+            out,
             frame_service,
             frame_pub,
             capacity,
@@ -308,7 +343,7 @@ impl WorldPorts {
                 .filter(|(i, p)| p.service.dynamic_config().number_of_subscribers() < 1 || !self.hello[*i])
                 .map(|(_, p)| p.id.name())
                 .collect();
-            let publishers = self.out_service.dynamic_config().number_of_publishers();
+            let publishers = self.out.number_of_publishers();
             let frames = self.frame_service.dynamic_config().number_of_subscribers();
             if missing.is_empty() && publishers >= self.ports.len() && frames >= self.ports.len() {
                 return Ok(());
@@ -427,80 +462,103 @@ impl WorldPorts {
         replies: &mut [Option<VehicleOutput>],
         probe: &mut Probe,
     ) -> Result<(), IpcError> {
-        let n = self.ports.len();
-        while let Some(sample) = self.out_sub.receive().map_err(iox("receive reply"))? {
-            let h = *sample.user_header();
-            let origin = sample.origin();
-            let v = h.vehicle as usize;
-            let by = self.owner_of(origin);
-            if v >= n {
-                let blame = VehicleId::from_index(by.unwrap_or(0) as u16);
-                let detail = format!("a sample for vehicle index {v}, of {n}");
-                self.rejections.push((blame, "unknown_vehicle", detail));
-                continue;
-            }
-            let id = VehicleId::from_index(v as u16);
-            if h.tick == swarm_wire::TICK_HELLO {
-                let on_barrier = h.flags & swarm_wire::HELLO_BARRIER != 0;
-                match (self.owner[v], by) {
-                    (None, None) => {
-                        self.owner[v] = Some(origin);
-                        self.by_origin.insert(origin, v);
-                        self.hello[v] = true;
-                        self.on_barrier[v] = on_barrier;
-                    }
-                    (Some(o), _) if o == origin => {
-                        self.hello[v] = true;
-                        self.on_barrier[v] = on_barrier;
-                    }
-                    (_, Some(w)) => {
-                        let detail = format!("claimed to be {id} as well");
-                        self.rejections
-                            .push((VehicleId::from_index(w as u16), "spoofed_sender", detail));
-                    }
-                    (Some(_), None) => {
-                        let detail = format!("a second process claims to be {id}");
-                        self.rejections.push((id, "spoofed_sender", detail));
-                    }
-                }
-                continue;
-            }
-            if by != Some(v) {
-                let (blame, detail) = match by {
-                    Some(w) => (VehicleId::from_index(w as u16), format!("sent a sample as {id}")),
-                    None => (id, format!("a sample as {id} from a port that is not its own")),
-                };
-                self.rejections.push((blame, "spoofed_sender", detail));
-                continue;
-            }
-            if probe.on() {
-                probe.record(H::IpcReply, probe.now().saturating_sub(h.sent_mono_ns));
-            }
-            self.heard[v] = true;
-            if tick.is_some_and(|t| h.tick != t) {
-                continue;
-            }
-            if sample.payload().len() > self.capacity {
-                // not even decoded: more than any vehicle's outbox may hold
-                let detail = format!(
-                    "{} radio messages in one sample, more than the {} an outbox holds; the answer is dropped",
-                    sample.payload().len(),
-                    self.capacity
-                );
-                self.rejections.push((id, "outbox_cap", detail));
-                self.rejected_answer[v] = true;
-                continue;
-            }
-            match swarm_wire::decode_output(&h, sample.payload()) {
-                Ok(out) => replies[v] = Some(out),
-                // rejected, counted and recorded: never read as some default
-                Err(e) => {
-                    self.rejections.push((id, e.kind(), e.to_string()));
-                    self.rejected_answer[v] = true;
-                }
+        for k in 0..self.out.shards.len() {
+            let shard = self.out.shards[k].0;
+            while let Some(sample) = self.out.shards[k].2.receive().map_err(iox("receive reply"))? {
+                self.take_reply(shard, &sample, tick, replies, probe);
             }
         }
         Ok(())
+    }
+
+    /// One sample from output shard `shard`: a hello, or vehicle `h.vehicle`'s reply,
+    /// kept in `replies` when it is what the vehicle's own port sent for `tick` (else
+    /// rejected, with the reason in `self.rejections`).
+    fn take_reply(
+        &mut self,
+        shard: u16,
+        sample: &iceoryx2::sample::Sample<ipc::Service, [WireRadio], OutHeader>,
+        tick: Option<u64>,
+        replies: &mut [Option<VehicleOutput>],
+        probe: &mut Probe,
+    ) {
+        let n = self.ports.len();
+        let h = *sample.user_header();
+        let origin = sample.origin();
+        let v = h.vehicle as usize;
+        let by = self.owner_of(origin);
+        if v >= n {
+            let blame = VehicleId::from_index(by.unwrap_or(0) as u16);
+            let detail = format!("a sample for vehicle index {v}, of {n}");
+            self.rejections.push((blame, "unknown_vehicle", detail));
+            return;
+        }
+        let id = VehicleId::from_index(v as u16);
+        if h.tick == swarm_wire::TICK_HELLO {
+            let on_barrier = h.flags & swarm_wire::HELLO_BARRIER != 0;
+            let own = swarm_wire::output_shard(v as u16);
+            match (self.owner[v], by) {
+                // (a registered port is on its vehicle's shard: its replies need no check)
+                (None, None) if shard != own => {
+                    let detail = format!("a hello as {id} on output shard {shard}, not on its own {own}");
+                    self.rejections.push((id, "wrong_output", detail));
+                }
+                (None, None) => {
+                    self.owner[v] = Some(origin);
+                    self.by_origin.insert(origin, v);
+                    self.hello[v] = true;
+                    self.on_barrier[v] = on_barrier;
+                }
+                (Some(o), _) if o == origin => {
+                    self.hello[v] = true;
+                    self.on_barrier[v] = on_barrier;
+                }
+                (_, Some(w)) => {
+                    let detail = format!("claimed to be {id} as well");
+                    self.rejections
+                        .push((VehicleId::from_index(w as u16), "spoofed_sender", detail));
+                }
+                (Some(_), None) => {
+                    let detail = format!("a second process claims to be {id}");
+                    self.rejections.push((id, "spoofed_sender", detail));
+                }
+            }
+            return;
+        }
+        if by != Some(v) {
+            let (blame, detail) = match by {
+                Some(w) => (VehicleId::from_index(w as u16), format!("sent a sample as {id}")),
+                None => (id, format!("a sample as {id} from a port that is not its own")),
+            };
+            self.rejections.push((blame, "spoofed_sender", detail));
+            return;
+        }
+        if probe.on() {
+            probe.record(H::IpcReply, probe.now().saturating_sub(h.sent_mono_ns));
+        }
+        self.heard[v] = true;
+        if tick.is_some_and(|t| h.tick != t) {
+            return;
+        }
+        if sample.payload().len() > self.capacity {
+            // not even decoded: more than any vehicle's outbox may hold
+            let detail = format!(
+                "{} radio messages in one sample, more than the {} an outbox holds; the answer is dropped",
+                sample.payload().len(),
+                self.capacity
+            );
+            self.rejections.push((id, "outbox_cap", detail));
+            self.rejected_answer[v] = true;
+            return;
+        }
+        match swarm_wire::decode_output(&h, sample.payload()) {
+            Ok(out) => replies[v] = Some(out),
+            // rejected, counted and recorded: never read as some default
+            Err(e) => {
+                self.rejections.push((id, e.kind(), e.to_string()));
+                self.rejected_answer[v] = true;
+            }
+        }
     }
 }
 
@@ -526,7 +584,7 @@ fn wait_hello(
             ));
         }
         swarm_ipc::wait_at_most(
-            &ports.out_listener,
+            &ports.out.listener,
             (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL),
             |_| {},
         )?;
@@ -668,8 +726,8 @@ impl<'a> IoxTransport<'a> {
             }
             if now < spin_until {
                 // Poll for the replies a little first (each process has a core).
-                let sub = &self.ports.out_sub;
-                if swarm_ipc::spin_until(spin_until - now, || sub.has_samples().unwrap_or(true)) {
+                let out = &self.ports.out;
+                if swarm_ipc::spin_until(spin_until - now, || out.has_samples()) {
                     continue;
                 }
             }
@@ -679,7 +737,7 @@ impl<'a> IoxTransport<'a> {
             let on_events = (0..n).any(|i| waits_for(i) && !self.ports.on_barrier[i]);
             let wait = (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL);
             if on_events {
-                swarm_ipc::wait_at_most(&self.ports.out_listener, wait, |_| {})?;
+                swarm_ipc::wait_at_most(&self.ports.out.listener, wait, |_| {})?;
                 self.ports.wakeups.event_waits += 1;
             } else {
                 // (woken, timed out or interrupted: the loop looks at the samples again)
@@ -690,7 +748,7 @@ impl<'a> IoxTransport<'a> {
         if any_on_events && any_on_barrier {
             // take the reply events not waited for (their samples are drained), so that
             // they do not pile up in the listener
-            swarm_ipc::wait_at_most(&self.ports.out_listener, Duration::ZERO, |_| {})?;
+            swarm_ipc::wait_at_most(&self.ports.out.listener, Duration::ZERO, |_| {})?;
         }
         if self.shutdown.load(Ordering::Relaxed) {
             return Ok(Flow::Interrupted);
@@ -711,7 +769,7 @@ impl<'a> IoxTransport<'a> {
             if now >= due || self.shutdown.load(Ordering::Relaxed) {
                 break;
             }
-            swarm_ipc::wait_until(&self.ports.out_listener, due - now)?;
+            swarm_ipc::wait_until(&self.ports.out.listener, due - now)?;
         }
         self.t[2] = self.probe.now();
         let k = tick.tick();
@@ -834,4 +892,65 @@ pub fn run(
     })?;
     m.wakeups = Some(ports.wakeups);
     Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A world of `n` vehicles on a prefix of its own, and a second node of this process
+    /// that subscribes to `vehicle`'s input and says hello as `vehicle` through the output
+    /// shard of vehicle `through`; what the world's wait for its vehicles then says.
+    fn hello_through(n: usize, vehicle: u16, through: u16, nonce: u64) -> (String, Result<(), IpcError>) {
+        let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
+        let r = (|| {
+            let mut world = WorldPorts::create(&prefix, n)?;
+            let node = swarm_ipc::node(&swarm_ipc::config(&prefix)?, "intruder")?;
+            let out = node
+                .service_builder(&service_name(&swarm_wire::output_service(through))?)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<OutHeader>()
+                .open()
+                .map_err(iox("open"))?;
+            let publisher = out.publisher_builder().create().map_err(iox("publisher"))?;
+            // (and listens to `vehicle`'s input, as a vehicle does)
+            let input = node
+                .service_builder(&service_name(&swarm_wire::input_service(vehicle))?)
+                .publish_subscribe::<[WireRef]>()
+                .user_header::<InHeader>()
+                .open()
+                .map_err(iox("open"))?;
+            let _sub = input.subscriber_builder().create().map_err(iox("subscriber"))?;
+            let mut hello = publisher.loan_slice_uninit(0).map_err(iox("loan"))?;
+            *hello.user_header_mut() = OutHeader {
+                tick: swarm_wire::TICK_HELLO,
+                vehicle: u32::from(vehicle),
+                ..OutHeader::default()
+            };
+            hello.write_from_slice(&[]).send().map_err(iox("send"))?;
+            world.wait_for_vehicles(Duration::from_millis(300), &AtomicBool::new(false))
+        })();
+        swarm_ipc::cleanup::remove_prefix(&prefix);
+        (prefix, r)
+    }
+
+    #[test]
+    fn a_hello_on_another_vehicles_output_shard_is_refused_by_name() {
+        // ugv-0 (vehicle 1, shard 1) through the UAV's shard 0
+        let (prefix, r) = hello_through(2, 1, 0, 1);
+        match r {
+            Err(IpcError::Vehicle { vehicle, message }) => {
+                assert_eq!(vehicle, "ugv-0");
+                assert!(message.contains("output shard 0, not on its own 1"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(swarm_ipc::cleanup::leftovers(&prefix).is_empty());
+        // the same hello on its own shard registers it: only the UAV is missing then
+        let (_, r) = hello_through(2, 1, 1, 2);
+        match r {
+            Err(IpcError::StartupTimeout(missing, _)) => assert_eq!(missing, "uav-0"),
+            other => panic!("{other:?}"),
+        }
+    }
 }

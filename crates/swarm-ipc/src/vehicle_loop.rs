@@ -1,5 +1,5 @@
-//! The vehicle process's loop: opens its input, the radio frame and the shared output
-//! service (the world created them), then answers each input with its command and radio messages — in
+//! The vehicle process's loop: opens its input, the radio frame and its output shard
+//! (`swarm/out/<i mod 16>`) with the reply event (the world created them), then answers each input with its command and radio messages — in
 //! lockstep as each input arrives, in realtime on its own control-rate timer using the
 //! latest state it has. Blocks on its input event (in lockstep, with a core of its own, after
 //! polling briefly: [`VehicleOptions::spin`]) — or, in lockstep, on the run's wake-up
@@ -102,7 +102,8 @@ pub fn run_profiled(
     }
     let in_name_s = swarm_wire::input_service(id.index());
     let in_name = service_name(&in_name_s)?;
-    let out_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+    let out_name = service_name(&swarm_wire::output_service(id.index()))?;
+    let out_event_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
     let frame_name = service_name(swarm_wire::FRAME_SERVICE)?;
     let start = Instant::now();
     // Open with retries: the world may still be creating its services.
@@ -111,7 +112,7 @@ pub fn run_profiled(
             let a = open_slices::<WireRef, InHeader>(&node, &in_name)?;
             let b = node.service_builder(&in_name).event().open().ok()?;
             let c = open_slices::<WireRadio, OutHeader>(&node, &out_name)?;
-            let d = node.service_builder(&out_name).event().open().ok()?;
+            let d = node.service_builder(&out_event_name).event().open().ok()?;
             let e = open_slices::<WireRadio, FrameHeader>(&node, &frame_name)?;
             Some((a, b, c, d, e))
         })();

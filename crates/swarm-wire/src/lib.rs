@@ -10,7 +10,7 @@
 //! | `swarm/radio` | publish-subscribe | [`FrameHeader`] + `[WireRadio]` frame | world → every vehicle |
 //! | `swarm/in/<i>` | publish-subscribe | [`InHeader`] + `[WireRef]` inbox | world → vehicle i |
 //! | `swarm/in/<i>` | event | tick ready / [`EVENT_STOP`] | world → vehicle i |
-//! | `swarm/out` | publish-subscribe | [`OutHeader`] + `[WireRadio]` outbox | every vehicle → world |
+//! | `swarm/out/<i mod 16>` | publish-subscribe | [`OutHeader`] + `[WireRadio]` outbox | vehicle i → world ([`output_service`]) |
 //! | `swarm/out` | event | reply ready | every vehicle → world |
 
 use iceoryx2::prelude::*;
@@ -28,7 +28,36 @@ pub const EVENT_STOP: usize = 1;
 pub fn input_service(index: u16) -> String {
     format!("swarm/in/{index}")
 }
+/// The reply-ready event of every vehicle, and the stem of the output shards' names.
 pub const OUTPUT_SERVICE: &str = "swarm/out";
+/// How many publish-subscribe services the vehicles' replies are spread over: vehicle
+/// `i` publishes on shard `i mod OUTPUT_SHARDS` ([`output_service`]). iceoryx2 0.10's
+/// subscriber looks for a sample at every publisher from the first on each receive, so
+/// one service for all made the world's collection of N replies O(N²) (at N = 256 about
+/// 60 % of its 0.35 ms a tick, docs/BENCHMARKS.md); shards keep each look short.
+pub const OUTPUT_SHARDS: u16 = 16;
+
+/// The output shard of vehicle `index`.
+pub fn output_shard(index: u16) -> u16 {
+    index % OUTPUT_SHARDS
+}
+
+/// The publish-subscribe service vehicle `index` sends its replies on.
+pub fn output_service(index: u16) -> String {
+    format!("{OUTPUT_SERVICE}/{}", output_shard(index))
+}
+
+/// How many output shards a run of `n_vehicles` has (shard k exists when some vehicle
+/// publishes on it).
+pub fn output_shards(n_vehicles: usize) -> usize {
+    n_vehicles.min(OUTPUT_SHARDS as usize)
+}
+
+/// How many of a run's `n_vehicles` publish on output shard `shard`.
+pub fn output_shard_size(shard: usize, n_vehicles: usize) -> usize {
+    let k = OUTPUT_SHARDS as usize;
+    n_vehicles / k + usize::from(shard < n_vehicles % k)
+}
 /// The radio frame: every message due to some vehicle at a tick, written once for all.
 pub const FRAME_SERVICE: &str = "swarm/radio";
 
@@ -428,6 +457,24 @@ pub fn decode_output(h: &OutHeader, outbox: &[WireRadio]) -> Result<VehicleOutpu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_vehicle_has_one_output_shard_and_the_sizes_add_up() {
+        for n in [1usize, 2, 5, 15, 16, 17, 31, 64, 256, 257, 1000] {
+            let shards = output_shards(n);
+            let mut count = vec![0usize; shards];
+            for i in 0..n as u16 {
+                let k = output_shard(i) as usize;
+                assert!(k < shards, "vehicle {i} of {n} on shard {k} of {shards}");
+                assert_eq!(output_service(i), format!("swarm/out/{k}"));
+                count[k] += 1;
+            }
+            for (k, c) in count.iter().enumerate() {
+                assert_eq!(*c, output_shard_size(k, n), "shard {k} of a run of {n}");
+                assert!(*c > 0, "shard {k} of a run of {n} is empty");
+            }
+        }
+    }
 
     #[test]
     fn conversions_are_lossless() {

@@ -219,7 +219,6 @@ fn up_loop(
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, &format!("gateway-{}-up", spec.host))?;
-    let out = open::<WireRadio, OutHeader>(&node, swarm_wire::OUTPUT_SERVICE)?;
     let ev = node
         .service_builder(&service_name(swarm_wire::OUTPUT_SERVICE)?)
         .event()
@@ -227,8 +226,14 @@ fn up_loop(
         .map_err(iox("open the output event"))?;
     let capacity = swarm_ipc::radio_capacity(spec.n_vehicles);
     let mut ports = Vec::new();
-    for _ in &spec.vehicles {
-        let p = out
+    let mut shards = std::collections::BTreeMap::new();
+    for &v in &spec.vehicles {
+        // each vehicle's port on its own output shard, as its process would hold it
+        let k = swarm_wire::output_shard(v);
+        if let std::collections::btree_map::Entry::Vacant(e) = shards.entry(k) {
+            e.insert(open::<WireRadio, OutHeader>(&node, &swarm_wire::output_service(v))?);
+        }
+        let p = shards[&k]
             .publisher_builder()
             .initial_max_slice_len(capacity)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)

@@ -196,7 +196,7 @@ fn up_loop(
 ) -> Result<(), NetError> {
     let cfg = swarm_ipc::config(&spec.prefix)?;
     let node = swarm_ipc::node(&cfg, "relay-up")?;
-    let (_out, out_sub, listener) = swarm_ipc_world::create_output(&node, spec.vehicles.len())?;
+    let out = swarm_ipc_world::create_output_for(&node, &spec.vehicles)?;
     let publisher = session
         .declare_publisher(crate::proto::up_key(&spec.run, &spec.host))
         .congestion_control(CongestionControl::Block)
@@ -207,40 +207,42 @@ fn up_loop(
     let mut said = false;
     let mut batch = Vec::with_capacity(16 * 1024);
     while !stop.load(Ordering::Relaxed) {
-        swarm_ipc::wait_at_most(&listener, POLL, |_| {})?;
+        swarm_ipc::wait_at_most(&out.listener, POLL, |_| {})?;
         batch.clear();
-        while let Some(s) = out_sub.receive().map_err(iox("receive a reply"))? {
-            let h = *s.user_header();
-            let Some(k) = spec.vehicles.iter().position(|&x| u32::from(x) == h.vehicle) else {
-                refuse(
-                    &mut said,
-                    format_args!("a reply as vehicle index {}, not placed here", h.vehicle),
-                );
-                continue;
-            };
-            let origin = s.origin();
-            if h.tick == TICK_HELLO {
-                let expected = expect_hello
-                    .lock()
-                    .map(|mut e| std::mem::replace(&mut e[k], false))
-                    .unwrap_or(false);
-                if expected || owner[k] == Some(origin) {
-                    owner[k] = Some(origin);
-                } else {
+        for (_, _, sub) in &out.shards {
+            while let Some(s) = sub.receive().map_err(iox("receive a reply"))? {
+                let h = *s.user_header();
+                let Some(k) = spec.vehicles.iter().position(|&x| u32::from(x) == h.vehicle) else {
                     refuse(
                         &mut said,
-                        format_args!("a second process claims vehicle index {}", h.vehicle),
+                        format_args!("a reply as vehicle index {}, not placed here", h.vehicle),
+                    );
+                    continue;
+                };
+                let origin = s.origin();
+                if h.tick == TICK_HELLO {
+                    let expected = expect_hello
+                        .lock()
+                        .map(|mut e| std::mem::replace(&mut e[k], false))
+                        .unwrap_or(false);
+                    if expected || owner[k] == Some(origin) {
+                        owner[k] = Some(origin);
+                    } else {
+                        refuse(
+                            &mut said,
+                            format_args!("a second process claims vehicle index {}", h.vehicle),
+                        );
+                        continue;
+                    }
+                } else if owner[k] != Some(origin) {
+                    refuse(
+                        &mut said,
+                        format_args!("a reply as vehicle index {} from a port that is not its own", h.vehicle),
                     );
                     continue;
                 }
-            } else if owner[k] != Some(origin) {
-                refuse(
-                    &mut said,
-                    format_args!("a reply as vehicle index {} from a port that is not its own", h.vehicle),
-                );
-                continue;
+                codec::encode_up(&mut batch, &h, s.payload());
             }
-            codec::encode_up(&mut batch, &h, s.payload());
         }
         if !batch.is_empty() {
             publisher.put(batch.clone()).wait().map_err(z)?;
