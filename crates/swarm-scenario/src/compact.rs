@@ -9,7 +9,7 @@
 //! [`Scenario::validate`]. Only the line and column are missing from an error: the
 //! copy has none (the run's scenario.toml beside it has).
 
-use crate::{locate, read_bytes, ReadError, Scenario, ScenarioError, MAX_FILE_BYTES};
+use crate::{locate, read_bytes, Scenario, ScenarioError, MAX_FILE_BYTES};
 use std::path::Path;
 
 /// The file name extension of a compact scenario (`config/scenario.msgpack` in a run).
@@ -49,16 +49,7 @@ pub fn parse_compact(bytes: &[u8], origin: &str) -> Result<Scenario, ScenarioErr
 /// [`MAX_FILE_BYTES`]).
 pub fn load_compact(path: &Path) -> Result<Scenario, ScenarioError> {
     let origin = path.display().to_string();
-    let bytes = read_bytes(path, MAX_FILE_BYTES).map_err(|e| match e {
-        ReadError::Io(err) => ScenarioError::Io {
-            path: origin.clone(),
-            err,
-        },
-        ReadError::Not(why) => ScenarioError::NotAFile {
-            path: origin.clone(),
-            why,
-        },
-    })?;
+    let bytes = read_bytes(path, MAX_FILE_BYTES).map_err(|e| e.of_scenario(&origin))?;
     parse_compact(&bytes, &origin)
 }
 

@@ -234,16 +234,7 @@ pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
 /// [`MAX_FILE_BYTES`] is read (a FIFO would block, /dev/zero never end).
 pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
     let origin = path.display().to_string();
-    let text = read_text(path, MAX_FILE_BYTES).map_err(|e| match e {
-        ReadError::Io(err) => ScenarioError::Io {
-            path: origin.clone(),
-            err,
-        },
-        ReadError::Not(why) => ScenarioError::NotAFile {
-            path: origin.clone(),
-            why,
-        },
-    })?;
+    let text = read_text(path, MAX_FILE_BYTES).map_err(|e| e.of_scenario(&origin))?;
     parse(&text, &origin)
 }
 
@@ -252,6 +243,22 @@ pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
 pub enum ReadError {
     Io(std::io::Error),
     Not(String),
+}
+
+impl ReadError {
+    /// This error as the error of reading the scenario file `origin`.
+    pub fn of_scenario(self, origin: &str) -> ScenarioError {
+        match self {
+            ReadError::Io(err) => ScenarioError::Io {
+                path: origin.to_string(),
+                err,
+            },
+            ReadError::Not(why) => ScenarioError::NotAFile {
+                path: origin.to_string(),
+                why,
+            },
+        }
+    }
 }
 
 /// Reads `path` as UTF-8 text if it is a regular file of at most `max` bytes.
