@@ -1,10 +1,11 @@
 //! The vehicle process's loop: opens its input, the radio frame and its output shard
-//! (`swarm/out/<i mod 16>`) with the reply event (the world created them), then answers each input with its command and radio messages — in
-//! lockstep as each input arrives, in realtime on its own control-rate timer using the
-//! latest state it has. Blocks on its input event (in lockstep, with a core of its own, after
-//! polling briefly: [`VehicleOptions::spin`]) — or, in lockstep, on the run's wake-up
-//! barrier ([`crate::barrier`]) when it can open it: it says so in its hello, waits for
-//! the world's one broadcast per tick instead of an event and counts its reply on the
+//! (`swarm/out/<i mod 16>`) with the reply event (the world created them), then answers
+//! each input with its command and radio messages — in lockstep as each input arrives,
+//! in realtime on its own control-rate timer using the latest state it has. Blocks on its
+//! input event (in lockstep, with a core of its own, after polling briefly:
+//! [`VehicleOptions::spin`]) — or, in lockstep, on the run's wake-up barrier
+//! ([`crate::barrier`]) when it can open it: it says so in its hello, waits for the
+//! world's one broadcast per tick instead of an event and counts its reply on the
 //! barrier instead of notifying (the data still comes and goes on the services).
 //! `SWARM_BARRIER=0` in its environment keeps it on the events.
 

@@ -390,8 +390,8 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&shutdown)).context("signal handler")?;
     }
-    let s =
-        swarm_scenario::compact::load_any(&args.run_dir.join(crate::procs::COMPACT_SCENARIO)).context("scenario")?;
+    let s = swarm_scenario::compact::load_compact(&args.run_dir.join(crate::procs::COMPACT_SCENARIO))
+        .context("scenario")?;
     let (deaths, notes) = death_reports(s.ugvs.len());
     // the vehicles start while the inputs are created (256 of them took 0.1 s, the other
     // core idle): each looks for its own until it exists

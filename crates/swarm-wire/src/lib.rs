@@ -47,17 +47,6 @@ pub fn output_service(index: u16) -> String {
     format!("{OUTPUT_SERVICE}/{}", output_shard(index))
 }
 
-/// How many output shards a run of `n_vehicles` has (shard k exists when some vehicle
-/// publishes on it).
-pub fn output_shards(n_vehicles: usize) -> usize {
-    n_vehicles.min(OUTPUT_SHARDS as usize)
-}
-
-/// How many of a run's `n_vehicles` publish on output shard `shard`.
-pub fn output_shard_size(shard: usize, n_vehicles: usize) -> usize {
-    let k = OUTPUT_SHARDS as usize;
-    n_vehicles / k + usize::from(shard < n_vehicles % k)
-}
 /// The radio frame: every message due to some vehicle at a tick, written once for all.
 pub const FRAME_SERVICE: &str = "swarm/radio";
 
@@ -459,9 +448,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_vehicle_has_one_output_shard_and_the_sizes_add_up() {
+    fn every_vehicle_has_one_output_shard_and_the_shards_are_even() {
         for n in [1usize, 2, 5, 15, 16, 17, 31, 64, 256, 257, 1000] {
-            let shards = output_shards(n);
+            let shards = n.min(OUTPUT_SHARDS as usize);
             let mut count = vec![0usize; shards];
             for i in 0..n as u16 {
                 let k = output_shard(i) as usize;
@@ -470,7 +459,7 @@ mod tests {
                 count[k] += 1;
             }
             for (k, c) in count.iter().enumerate() {
-                assert_eq!(*c, output_shard_size(k, n), "shard {k} of a run of {n}");
+                assert!(c.abs_diff(n / shards) <= 1, "shard {k} of a run of {n}: {c} vehicles");
                 assert!(*c > 0, "shard {k} of a run of {n} is empty");
             }
         }

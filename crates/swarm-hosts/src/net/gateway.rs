@@ -4,7 +4,8 @@
 use super::{z, NetError, Session};
 use crate::codec;
 use iceoryx2::prelude::*;
-use std::collections::VecDeque;
+use std::collections::btree_map::Entry;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -226,14 +227,14 @@ fn up_loop(
         .map_err(iox("open the output event"))?;
     let capacity = swarm_ipc::radio_capacity(spec.n_vehicles);
     let mut ports = Vec::new();
-    let mut shards = std::collections::BTreeMap::new();
+    let mut shards = BTreeMap::new();
     for &v in &spec.vehicles {
         // each vehicle's port on its own output shard, as its process would hold it
-        let k = swarm_wire::output_shard(v);
-        if let std::collections::btree_map::Entry::Vacant(e) = shards.entry(k) {
-            e.insert(open::<WireRadio, OutHeader>(&node, &swarm_wire::output_service(v))?);
-        }
-        let p = shards[&k]
+        let shard = match shards.entry(swarm_wire::output_shard(v)) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(open::<WireRadio, OutHeader>(&node, &swarm_wire::output_service(v))?),
+        };
+        let p = shard
             .publisher_builder()
             .initial_max_slice_len(capacity)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)

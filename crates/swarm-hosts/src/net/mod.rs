@@ -4,8 +4,9 @@
 //! * [`gateway::Gateway`] runs in the supervisor, beside the world. For each remote
 //!   vehicle it holds what the vehicle's process would hold on the world's services: the
 //!   frame and input subscribers, the input listener, a publisher on its output shard
-//!   `swarm/out/<i mod 16>` and a notifier on `swarm/out` — so the world sees a vehicle like any other, and the sender of a reply is
-//!   still the port (one per vehicle) it came through. It sends each host one Zenoh message
+//!   `swarm/out/<i mod 16>` and a notifier on `swarm/out` — so the world sees a vehicle
+//!   like any other, and the sender of a reply is still the port (one per vehicle) it
+//!   came through. It sends each host one Zenoh message
 //!   per wake-up (the new frames, then the inputs, then the stops) and publishes each
 //!   reply that comes back on the port of the vehicle it names, if that vehicle is the
 //!   sending host's.
