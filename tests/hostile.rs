@@ -373,7 +373,8 @@ fn scribbling_on_the_wake_up_barrier_changes_no_result_and_hangs_nothing() {
     }));
     let path = found.unwrap();
     let f = std::fs::OpenOptions::new().read(true).write(true).open(&path).unwrap();
-    let len = 256usize;
+    // (every word of the barrier: its magic, group count, generations, counts, stop)
+    let len = 512usize;
     use std::os::unix::io::AsRawFd;
     // SAFETY: a fresh shared mapping of the first bytes of a file we hold open (its size is
     // a page); only written through volatile u32 stores below, unmapped at the end.

@@ -30,6 +30,8 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
     // every tick was started by one broadcast on the futex barrier, no input event sent
     let w = &m["wakeups"];
     assert_eq!(w["barrier_ticks"], m["ticks"], "{w}");
+    // (six vehicles: one release group)
+    assert_eq!(w["barrier_releases"], m["ticks"], "{w}");
     assert_eq!(w["input_events"], 0, "{w}");
     assert_eq!(w["event_waits"], 0, "{w}");
     assert!(w["barrier_waits"].as_u64().unwrap() > 0, "{w}");
@@ -63,6 +65,67 @@ fn kinematic_5_runs_as_7_processes_and_equals_the_in_process_run() {
         "radio_frames",
     ] {
         assert_eq!(m[k], mi[k], "{k}");
+    }
+}
+
+#[test]
+fn vehicles_released_in_groups_give_the_same_run() {
+    // SWARM_BARRIER_GROUPS=3 (by itself only from 128 vehicles on): the world publishes
+    // the input of the UAV and wakes it, then that of ugv-0 and wakes it, then ugv-1's. A
+    // group never released would wait out its 200 ms timeout every tick: the 850 ticks
+    // would take 170 s, past the watchdog (the run takes a second or two).
+    let dir = out_dir("k5-groups");
+    let dir_in = out_dir("k5-groups-inproc");
+    let mut child = swarm()
+        .args(["run", "tests/data/short.toml", "-q", "--out", dir.to_str().unwrap()])
+        .current_dir(repo())
+        .env("SWARM_BARRIER_GROUPS", "3")
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(60));
+    assert!(status.success(), "{status}");
+    println!("released in 3 groups, the run took {took:?}");
+    run_ok(&[
+        "run",
+        repo().join("tests/data/short.toml").to_str().unwrap(),
+        "--in-process",
+        "-q",
+        "--out",
+        dir_in.to_str().unwrap(),
+    ]);
+    let m = metrics(&dir);
+    let w = &m["wakeups"];
+    let ticks = m["ticks"].as_u64().unwrap();
+    assert_eq!(w["barrier_ticks"].as_u64(), Some(ticks), "{w}");
+    assert_eq!(w["barrier_releases"].as_u64(), Some(3 * ticks), "{w}");
+    assert_eq!(w["input_events"], 0, "{w}");
+    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
+    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
+    assert!(
+        a == b,
+        "released in groups, the trajectory differs from the in-process one"
+    );
+    assert_eq!(m["state_digest"], metrics(&dir_in)["state_digest"]);
+}
+
+#[test]
+fn a_number_of_release_groups_out_of_range_is_refused_before_anything_starts() {
+    for bad in ["0", "5", "two", "-1"] {
+        let dir = out_dir(&format!("groups-bad-{bad}"));
+        let out = swarm()
+            .args(["run", "-q", "--out", dir.to_str().unwrap()])
+            .env("SWARM_BARRIER_GROUPS", bad)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {err}");
+        assert!(
+            err.contains("SWARM_BARRIER_GROUPS") && err.contains(bad),
+            "{bad}: {err}"
+        );
+        assert!(!dir.exists(), "{bad}: nothing is written");
     }
 }
 
@@ -137,6 +200,39 @@ fn processes_show_up_named_by_vehicle() {
     signal(&child, libc::SIGINT);
     let _ = child.wait();
     assert!(seen, "children were {names:?}");
+}
+
+/// The scheduling policy of process `pid` (`SCHED_OTHER` 0, `SCHED_BATCH` 3).
+fn policy(pid: i32) -> i32 {
+    // SAFETY: sched_getscheduler only reads the policy of process `pid`.
+    unsafe { libc::sched_getscheduler(pid) }
+}
+
+#[test]
+fn lockstep_vehicles_run_under_sched_batch_and_the_world_does_not() {
+    // (woken en masse by the world's broadcasts, a vehicle queues behind the running one
+    // instead of preempting it; the world stays on SCHED_OTHER, on the critical path)
+    for (mode, vehicles) in [("lockstep", libc::SCHED_BATCH), ("realtime", libc::SCHED_OTHER)] {
+        let dir = out_dir(&format!("policy-{mode}"));
+        // (the default scenario: its lockstep run lasts a few seconds)
+        let mut child = spawn_run(&["--mode", mode], &dir);
+        let sup = child.id() as i32;
+        let mut seen = Vec::new();
+        let ok = wait_for(Duration::from_secs(20), || {
+            seen = children_of(sup)
+                .into_iter()
+                .map(|p| (comm(p), policy(p)))
+                .collect::<Vec<_>>();
+            seen.len() == 7
+                && seen
+                    .iter()
+                    .all(|(name, p)| *p == if name == "world" { libc::SCHED_OTHER } else { vehicles })
+                && seen.iter().filter(|(name, _)| name.starts_with("ugv-")).count() == 5
+        });
+        signal(&child, libc::SIGINT);
+        let _ = child.wait();
+        assert!(ok, "{mode}: (process, policy) were {seen:?}");
+    }
 }
 
 #[test]

@@ -115,6 +115,8 @@ pub struct WorldPorts {
     heard: Vec<bool>,
     /// The run's lockstep wake-up barrier (the world created it; removed when dropped).
     barrier: Barrier,
+    /// Its release groups (the world's own figure, never read back from the file).
+    groups: usize,
     /// Vehicles whose hello said they wait on the barrier (no input events for them, no
     /// reply event from them).
     on_barrier: Vec<bool>,
@@ -275,7 +277,8 @@ impl WorldPorts {
     pub fn create_then(prefix: &str, n_vehicles: usize, shared: impl FnOnce()) -> Result<Self, IpcError> {
         let cfg = swarm_ipc::config(prefix)?;
         // first: a vehicle that finds the services finds the barrier
-        let barrier = Barrier::create(prefix)?;
+        let groups = swarm_ipc::barrier::groups_for_run(n_vehicles).map_err(IpcError::Invalid)?;
+        let barrier = Barrier::create(prefix, groups)?;
         let node = swarm_ipc::node(&cfg, "world")?;
         // (the node created the prefix's global_mgmt counter, mode 0666)
         swarm_ipc::cleanup::restrict_modes(prefix);
@@ -307,6 +310,7 @@ impl WorldPorts {
             rejected_answer: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
             barrier,
+            groups,
             on_barrier: vec![false; n_vehicles],
             wakeups: WakeStats::default(),
         })
@@ -683,9 +687,24 @@ impl<'a> IoxTransport<'a> {
         }
         // reset before any input is out: an arrival for this tick is never lost
         self.ports.barrier.begin(target);
-        self.publish_all(tick)?;
+        // The frame, then each release group's inputs and its wake-up in turn: the groups
+        // released first run on the other cores while the world publishes the rest.
+        self.ports.publish_frame(tick)?;
+        let groups = self.ports.groups;
+        for g in 0..groups {
+            let mut wake = false;
+            for i in (g..n).step_by(groups) {
+                if tick.expects_answer(VehicleId::from_index(i as u16)) {
+                    self.ports.publish(tick, i)?;
+                    wake |= self.ports.on_barrier[i];
+                }
+            }
+            if wake {
+                self.ports.barrier.release_group(g);
+                self.ports.wakeups.barrier_releases += 1;
+            }
+        }
         if any_on_barrier {
-            self.ports.barrier.release();
             self.ports.wakeups.barrier_ticks += 1;
         }
         self.t[1] = self.probe.now();

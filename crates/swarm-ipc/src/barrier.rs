@@ -11,14 +11,21 @@
 //! a scribbled word can cause a spurious wake-up or a late one (every wait has a timeout
 //! bounded by the caller's deadline), never a hang or a different result.
 //!
+//! The vehicles come in a few release groups ([`groups_for`]: one below 128 vehicles, up
+//! to [`MAX_GROUPS`]; vehicle `i` is in group `i mod groups`), each with a `gen` word of
+//! its own, so that the vehicles released first run on the other cores while the world
+//! publishes the inputs of the next group: a tick still costs the world O(1) calls, one
+//! broadcast per group.
+//!
 //! Protocol (one tick):
 //! 1. world: [`Barrier::begin`] (`done` = 0, `target` = the vehicles it waits for through
-//!    the barrier), then publishes the frame and every input on iceoryx2, then
-//!    [`Barrier::release`] (`gen` += 1, `FUTEX_WAKE` every waiter on `gen`);
-//! 2. vehicle: waits on `gen` ([`Barrier::wait_generation`], having read it before looking
-//!    at its subscriber, so no release is lost), takes its input, sends its reply on
-//!    iceoryx2, then [`Barrier::arrive`] (`done` += 1; the arrival that reaches `target`,
-//!    and every one after it, wakes the waiter on `done`);
+//!    the barrier), then publishes the frame; then, group after group, the group's inputs
+//!    on iceoryx2 and [`Barrier::release_group`] (its `gen` += 1, `FUTEX_WAKE` every waiter
+//!    on it);
+//! 2. vehicle: waits on its group's `gen` ([`Barrier::wait_generation`], having read it
+//!    before looking at its subscriber, so no release is lost), takes its input, sends its
+//!    reply on iceoryx2, then [`Barrier::arrive`] (`done` += 1; the arrival that reaches
+//!    `target`, and every one after it, wakes the waiter on `done`);
 //! 3. world: reads `done` before it drains the replies; while some are missing it waits on
 //!    `done` with that value ([`Barrier::wait_done`]), which returns at once if an arrival
 //!    came meanwhile.
@@ -26,7 +33,7 @@
 //! A reply that comes late (a vehicle that missed its deadline answering the previous
 //! tick) only counts `done` up early: the world drains, finds a reply missing and waits
 //! again, and every arrival past `target` wakes it. [`Barrier::stop`] sets the `stop` word
-//! and releases: a vehicle that sees it looks at its stop event (the word itself is a
+//! and releases every group: a vehicle that sees it looks at its stop event (the word itself is a
 //! hint: only the event stops it).
 //!
 //! The file is created exclusively (`O_EXCL`, `O_NOFOLLOW`) with mode 0600 by the world;
@@ -43,8 +50,8 @@ use std::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
-/// What the file's first word must hold ("SWBR", protocol 1).
-pub const MAGIC: u32 = 0x5357_4201;
+/// What the file's first word must hold ("SWBR", protocol 2: release groups).
+pub const MAGIC: u32 = 0x5357_4202;
 /// The name of the file after the run's prefix.
 pub const SUFFIX: &str = "swarm.barrier";
 
@@ -55,11 +62,41 @@ struct Line<T>(T);
 
 #[repr(C)]
 struct Words {
-    magic: Line<AtomicU32>,
-    gen: Line<AtomicU32>,
+    /// The magic, then the number of release groups (written once, by the world).
+    head: Line<[AtomicU32; 2]>,
+    /// Each release group's generation (vehicle `i` is in group `i mod groups`).
+    gen: [Line<AtomicU32>; MAX_GROUPS],
     /// `done` and `target` together: an arrival reads both.
     count: Line<[AtomicU32; 2]>,
     stop: Line<AtomicU32>,
+}
+
+/// The most release groups a barrier has (see [`groups_for`]).
+pub const MAX_GROUPS: usize = 4;
+
+/// How many groups the world releases a tick's vehicles in, one after the other: at
+/// most [`MAX_GROUPS`], one for every 64 vehicles (one below 128). While it publishes
+/// the inputs of a group and the next, the vehicles of the groups released already run
+/// on the other cores, instead of every core but the world's waiting for the last input.
+pub fn groups_for(n_vehicles: usize) -> usize {
+    (n_vehicles / 64).clamp(1, MAX_GROUPS)
+}
+
+/// The environment variable that sets the number of release groups (tests, benchmarks).
+pub const GROUPS_ENV: &str = "SWARM_BARRIER_GROUPS";
+
+/// The release groups of a run of `n_vehicles`: [`GROUPS_ENV`] when set (1 to
+/// [`MAX_GROUPS`]; anything else is refused, naming the variable), else [`groups_for`].
+pub fn groups_for_run(n_vehicles: usize) -> Result<usize, String> {
+    match std::env::var(GROUPS_ENV) {
+        Err(_) => Ok(groups_for(n_vehicles)),
+        Ok(v) => match v.trim().parse::<usize>() {
+            Ok(g) if (1..=MAX_GROUPS).contains(&g) => Ok(g),
+            _ => Err(format!(
+                "environment variable {GROUPS_ENV} = `{v}`: expected the number of release groups, 1 to {MAX_GROUPS}"
+            )),
+        },
+    }
 }
 
 /// The size of the file (one page).
@@ -119,8 +156,9 @@ fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> BarrierError + '
 }
 
 impl Barrier {
-    /// Creates the barrier of the run of `prefix` (the world; exclusive, mode 0600).
-    pub fn create(prefix: &str) -> Result<Self, BarrierError> {
+    /// Creates the barrier of the run of `prefix` (the world; exclusive, mode 0600),
+    /// whose vehicles are released in `groups` groups (clamped to 1..=[`MAX_GROUPS`]).
+    pub fn create(prefix: &str, groups: usize) -> Result<Self, BarrierError> {
         let path = path(prefix);
         let file = std::fs::OpenOptions::new()
             .read(true)
@@ -136,7 +174,8 @@ impl Barrier {
             .and_then(|()| Self::map(&file, &path));
         match b {
             Ok(mut b) => {
-                b.w().magic.0.store(MAGIC, Ordering::Release);
+                b.w().head.0[1].store(groups.clamp(1, MAX_GROUPS) as u32, Ordering::Relaxed);
+                b.w().head.0[0].store(MAGIC, Ordering::Release);
                 b.owned = Some(path);
                 Ok(b)
             }
@@ -177,7 +216,7 @@ impl Barrier {
             return Err(foreign(format!("{} bytes, not {SIZE}", m.len())));
         }
         let b = Self::map(&file, &path)?;
-        let magic = b.w().magic.0.load(Ordering::Acquire);
+        let magic = b.w().head.0[0].load(Ordering::Acquire);
         if magic != MAGIC {
             return Err(foreign(format!("magic {magic:#x}, not {MAGIC:#x}")));
         }
@@ -230,10 +269,34 @@ impl Barrier {
         self.done_word().store(0, Ordering::Release);
     }
 
-    /// World: the tick's inputs are published; wake every vehicle waiting on the barrier.
+    /// The number of release groups the file says (clamped to 1..=[`MAX_GROUPS`]: the
+    /// word is untrusted, a wrong one only wakes a vehicle late, at its wait's timeout).
+    pub fn groups(&self) -> usize {
+        (self.w().head.0[1].load(Ordering::Relaxed) as usize).clamp(1, MAX_GROUPS)
+    }
+
+    /// The release group of vehicle `index` ([`Barrier::groups`] of them).
+    pub fn group_of(&self, index: u16) -> usize {
+        usize::from(index) % self.groups()
+    }
+
+    fn gen_word(&self, group: usize) -> &AtomicU32 {
+        &self.w().gen[group % MAX_GROUPS].0
+    }
+
+    /// World: the inputs of release group `group` are published (and the frame): wake
+    /// every vehicle of the group waiting on the barrier.
+    pub fn release_group(&self, group: usize) {
+        let w = self.gen_word(group);
+        w.fetch_add(1, Ordering::AcqRel);
+        futex_wake(w, i32::MAX);
+    }
+
+    /// World: wake every vehicle waiting on the barrier, whatever its group.
     pub fn release(&self) {
-        self.w().gen.0.fetch_add(1, Ordering::AcqRel);
-        futex_wake(&self.w().gen.0, i32::MAX);
+        for g in 0..MAX_GROUPS {
+            self.release_group(g);
+        }
     }
 
     /// World: how many arrivals the word counts now (read before draining the replies,
@@ -254,15 +317,16 @@ impl Barrier {
         self.release();
     }
 
-    /// Vehicle: the current generation (read before looking for an input).
-    pub fn generation(&self) -> u32 {
-        self.w().gen.0.load(Ordering::Acquire)
+    /// Vehicle: the current generation of its release group (read before looking for
+    /// an input).
+    pub fn generation(&self, group: usize) -> u32 {
+        self.gen_word(group).load(Ordering::Acquire)
     }
 
-    /// Vehicle: waits at most `timeout` for a release after generation `seen` (at once
-    /// when there was one already).
-    pub fn wait_generation(&self, seen: u32, timeout: Duration) -> Wake {
-        futex_wait(&self.w().gen.0, seen, timeout)
+    /// Vehicle: waits at most `timeout` for a release of its group after generation
+    /// `seen` (at once when there was one already).
+    pub fn wait_generation(&self, group: usize, seen: u32, timeout: Duration) -> Wake {
+        futex_wait(self.gen_word(group), seen, timeout)
     }
 
     /// Vehicle: its reply is sent; the last expected arrival (and any after it) wakes
@@ -355,11 +419,11 @@ mod tests {
     #[test]
     fn created_exclusively_0600_removed_on_drop() {
         let p = prefix("create");
-        let b = Barrier::create(&p).unwrap();
+        let b = Barrier::create(&p, 1).unwrap();
         let m = std::fs::symlink_metadata(path(&p)).unwrap();
         assert_eq!(m.mode() & 0o777, 0o600);
         assert_eq!(m.len(), SIZE as u64);
-        assert!(Barrier::create(&p).is_err(), "a second creation must fail");
+        assert!(Barrier::create(&p, 1).is_err(), "a second creation must fail");
         assert!(
             crate::cleanup::leftovers(&p).contains(&path(&p)),
             "the run clean-up must find it"
@@ -390,7 +454,7 @@ mod tests {
         std::fs::remove_file(&f).unwrap();
         std::os::unix::fs::symlink("/dev/null", &f).unwrap();
         assert!(Barrier::open(&p).is_err(), "a link is never followed");
-        assert!(Barrier::create(&p).is_err(), "nor created through");
+        assert!(Barrier::create(&p, 1).is_err(), "nor created through");
         std::fs::remove_file(&f).unwrap();
     }
 
@@ -398,7 +462,7 @@ mod tests {
     #[test]
     fn one_release_wakes_every_waiter_and_the_last_arrival_wakes_the_world() {
         let p = prefix("ticks");
-        let world = Barrier::create(&p).unwrap();
+        let world = Barrier::create(&p, 1).unwrap();
         let n = 8;
         let ticks = 200u32;
         let replies = Arc::new(AtomicU32::new(0));
@@ -410,9 +474,9 @@ mod tests {
                 let mut seen = 0;
                 let mut steps = 0;
                 loop {
-                    let g = v.generation();
+                    let g = v.generation(0);
                     if g == seen {
-                        v.wait_generation(g, Duration::from_secs(5));
+                        v.wait_generation(0, g, Duration::from_secs(5));
                         continue;
                     }
                     seen = g;
@@ -453,7 +517,7 @@ mod tests {
     #[test]
     fn a_missing_arrival_times_out_and_a_late_one_only_wakes_early() {
         let p = prefix("late");
-        let world = Barrier::create(&p).unwrap();
+        let world = Barrier::create(&p, 1).unwrap();
         let v = Barrier::open(&p).unwrap();
         world.begin(2);
         // nobody arrives: the wait ends at its timeout
@@ -489,12 +553,79 @@ mod tests {
             assert_eq!(r, Wake::Woken);
         });
         // generation waits end on a release, or at their timeout
-        let g = v.generation();
-        assert_eq!(v.wait_generation(g, Duration::from_millis(5)), Wake::TimedOut);
+        let g = v.generation(0);
+        assert_eq!(v.wait_generation(0, g, Duration::from_millis(5)), Wake::TimedOut);
         world.release();
-        assert_eq!(v.wait_generation(g, Duration::from_secs(5)), Wake::Woken);
+        assert_eq!(v.wait_generation(0, g, Duration::from_secs(5)), Wake::Woken);
         assert!(!v.stopping());
         world.stop();
         assert!(v.stopping());
+    }
+
+    #[test]
+    fn groups_for_the_run_size() {
+        assert_eq!(groups_for(1), 1);
+        assert_eq!(groups_for(64), 1);
+        assert_eq!(groups_for(127), 1);
+        assert_eq!(groups_for(128), 2);
+        assert_eq!(groups_for(256), 4);
+        assert_eq!(groups_for(100_000), MAX_GROUPS);
+    }
+
+    /// A release wakes its own group's waiters only, each group its own word; the number
+    /// of groups travels in the file, clamped when scribbled.
+    #[test]
+    fn a_release_wakes_its_group_and_no_other() {
+        let p = prefix("groups-release");
+        let world = Barrier::create(&p, 3).unwrap();
+        let v = Barrier::open(&p).unwrap();
+        assert_eq!(v.groups(), 3);
+        assert_eq!(
+            (v.group_of(0), v.group_of(1), v.group_of(2), v.group_of(4)),
+            (0, 1, 2, 1)
+        );
+        let seen: Vec<u32> = (0..3).map(|g| v.generation(g)).collect();
+        world.release_group(1);
+        assert_eq!(v.generation(1), seen[1].wrapping_add(1));
+        assert_eq!(v.generation(0), seen[0], "group 0 was not released");
+        assert_eq!(v.generation(2), seen[2], "group 2 was not released");
+        // a waiter of group 1 that read the old generation returns at once; one of group 2
+        // sleeps its whole timeout
+        assert_eq!(v.wait_generation(1, seen[1], Duration::from_secs(5)), Wake::Woken);
+        assert_eq!(v.wait_generation(2, seen[2], Duration::from_millis(20)), Wake::TimedOut);
+        // a sleeping waiter of group 2 is woken by group 2's release, across threads
+        std::thread::scope(|s| {
+            let waiter = s.spawn(|| {
+                let g = v.generation(2);
+                let mut r = v.wait_generation(2, g, Duration::from_secs(5));
+                while r == Wake::Interrupted {
+                    r = v.wait_generation(2, g, Duration::from_secs(5));
+                }
+                r
+            });
+            // (until it has slept: a release before its read would leave it nothing to see)
+            while !waiter.is_finished() {
+                world.release_group(2);
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            assert_eq!(waiter.join().unwrap(), Wake::Woken);
+        });
+        // release() wakes every group
+        let seen: Vec<u32> = (0..MAX_GROUPS).map(|g| v.generation(g)).collect();
+        world.release();
+        for (g, s) in seen.iter().enumerate() {
+            assert_eq!(v.generation(g), s.wrapping_add(1), "group {g}");
+        }
+        // the figure is untrusted: a scribbled one is clamped
+        world.w().head.0[1].store(0, Ordering::Relaxed);
+        assert_eq!(v.groups(), 1);
+        world.w().head.0[1].store(u32::MAX, Ordering::Relaxed);
+        assert_eq!(v.groups(), MAX_GROUPS);
+        assert!(v.group_of(u16::MAX) < MAX_GROUPS);
+        drop(v);
+        drop(world);
+        // created with too many or none: clamped
+        assert_eq!(Barrier::create(&p, 0).unwrap().groups(), 1);
+        assert_eq!(Barrier::create(&p, 99).unwrap().groups(), MAX_GROUPS);
     }
 }

@@ -56,6 +56,9 @@ pub enum IpcError {
     Barrier(#[from] barrier::BarrierError),
     #[error("the run's directory {}: {why}", .path.display())]
     UnsafeRoot { path: std::path::PathBuf, why: String },
+    /// A setting from the environment that is no valid figure.
+    #[error("{0}")]
+    Invalid(String),
 }
 
 const SHM_TEXT: &str = "/dev/shm";

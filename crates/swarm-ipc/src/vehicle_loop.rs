@@ -155,6 +155,8 @@ pub fn run_profiled(
         .map_err(iox("output publisher"))?;
     let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
     let barrier = join_barrier(prefix, id, opts.mode);
+    // (read once: the world's figure when the file was made)
+    let group = barrier.as_ref().map_or(0, |b| b.group_of(id.index()));
     // Hello: registers this process's output port as this vehicle's (the world takes the
     // sender of every later sample from the port, never from its header).
     {
@@ -217,7 +219,7 @@ pub fn run_profiled(
         let mut idle = false;
         if let (Mode::Lockstep, Some(b)) = (opts.mode, &barrier) {
             // read before looking for the input: a release after this ends the wait
-            let g = b.generation();
+            let g = b.generation(group);
             if b.stopping() {
                 // (a hint anyone may set: only the stop event stops)
                 crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
@@ -225,7 +227,7 @@ pub fn run_profiled(
             // (a zero wait: the spin above saw the input)
             let ready = wait.is_zero() || subscriber.has_samples().unwrap_or(true);
             if !ready && !stop {
-                if b.wait_generation(g, wait) == Wake::TimedOut {
+                if b.wait_generation(group, g, wait) == Wake::TimedOut {
                     idle = true;
                     crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
                 } else if b.stopping() {

@@ -216,6 +216,8 @@ pub fn run_with(
         None => None,
     };
     let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
+    // (the world reads it too; refused here, before anything starts)
+    swarm_ipc::barrier::groups_for_run(s.ugvs.len() + 1).map_err(|e| SwarmError::Invalid(anyhow::anyhow!(e)))?;
     let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(|e| SwarmError::Invalid(e.into()))?;
     // From here on the run directory exists: a failure says what happened in error.txt.
     let mut out = swarm_world::output::RunDir::create(&dir, &s)

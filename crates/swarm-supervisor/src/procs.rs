@@ -258,7 +258,24 @@ fn wrapper_for(name: &str) -> Option<Vec<String>> {
     (who == name && !words.is_empty()).then_some(words)
 }
 
-fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, piped: bool) -> anyhow::Result<Proc> {
+/// The glibc tunable that the world and vehicle processes start with: no restartable
+/// sequences (`rseq`). glibc registers one for every thread, which the kernel then
+/// updates on each return to user space after a switch: with 256 vehicle processes taking
+/// turns on two cores, 2.7 % of a vehicle's CPU time (perf, 256 vehicles), for a
+/// `sched_getcpu` that nothing here calls. Added to the user's `GLIBC_TUNABLES`, never
+/// over a `glibc.pthread.rseq` setting of theirs; None: nothing to add.
+fn glibc_tunables(user: Option<&std::ffi::OsStr>) -> Option<std::ffi::OsString> {
+    const NO_RSEQ: &str = "glibc.pthread.rseq=0";
+    match user.map(|u| u.to_string_lossy()) {
+        None => Some(NO_RSEQ.into()),
+        Some(u) if u.trim().is_empty() => Some(NO_RSEQ.into()),
+        Some(u) if u.contains("glibc.pthread.rseq") => None,
+        Some(u) => Some(format!("{u}:{NO_RSEQ}").into()),
+    }
+}
+
+/// The command that starts process `name` (the world, a vehicle) of `exe` with `args`.
+fn command(exe: &Path, args: &[String], name: &str, piped: bool) -> Command {
     let mut cmd = match wrapper_for(name) {
         Some(words) if name != "world" => {
             let mut c = Command::new(&words[0]);
@@ -268,12 +285,20 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
         _ => Command::new(exe),
     };
     cmd.args(args);
+    if let Some(t) = glibc_tunables(std::env::var_os("GLIBC_TUNABLES").as_deref()) {
+        cmd.env("GLIBC_TUNABLES", t);
+    }
     if piped {
         // the world: its lines to the supervisor, and the supervisor's death reports
         cmd.stdout(Stdio::piped()).stdin(Stdio::piped());
     } else {
         cmd.stdout(Stdio::null()).stdin(Stdio::null());
     }
+    cmd
+}
+
+fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, piped: bool) -> anyhow::Result<Proc> {
+    let mut cmd = command(exe, args, name, piped);
     // SAFETY: only async-signal-safe calls between fork and exec.
     let parent = unsafe { libc::getpid() };
     unsafe {
@@ -683,7 +708,12 @@ fn supervise(
             }
             return Ok(interrupted);
         }
-        for i in 1..procs.len() {
+        // (one system call when no child ended since the last look, instead of one per
+        // vehicle process: 257 of them every 10 ms were a tenth of a core's time)
+        let scan = clean_exit_seen.is_some()
+            || a_child_ended()
+            || procs.iter().any(|p| matches!(p.handle, Handle::Remote { .. }));
+        for i in (1..procs.len()).filter(|_| scan) {
             if let Some(st) = procs[i].poll() {
                 if interrupted || world_done || procs[i].expected_exit || procs[i].lost.is_some() {
                     continue;
@@ -737,6 +767,18 @@ fn supervise(
         }
         std::thread::sleep(timeouts::WATCH_PERIOD);
     }
+}
+
+/// Whether some child of this process has ended and waits to be reaped (it reaps
+/// nothing: the `Child` of each still takes its own status). True when it cannot tell.
+fn a_child_ended() -> bool {
+    // SAFETY: a zeroed siginfo_t is a valid value of the plain C struct.
+    let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+    // SAFETY: waitid with WNOHANG | WNOWAIT only writes `info`, which we own; it blocks
+    // on nothing and leaves every child as it was.
+    let r = unsafe { libc::waitid(libc::P_ALL, 0, &mut info, libc::WEXITED | libc::WNOHANG | libc::WNOWAIT) };
+    // SAFETY: waitid filled `info` (or left it zeroed: no child has ended).
+    r != 0 || unsafe { info.si_pid() } != 0
 }
 
 /// Carries out a process fault the world scheduled.
@@ -907,5 +949,48 @@ mod tests {
         assert_eq!(swarm_scenario::compact::load_any(&uav).unwrap(), s);
         assert_eq!(vehicle_scenario(&s, VehicleId::Ugv(2), &dir), dir.join("scenario.toml"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_look_for_an_ended_child_reaps_none() {
+        use std::time::Duration;
+        let mut child = Command::new("/bin/true").spawn().unwrap();
+        let t0 = std::time::Instant::now();
+        while !a_child_ended() {
+            assert!(t0.elapsed() < Duration::from_secs(20), "the child's end was not seen");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // the status is still the child's own to take
+        let st = loop {
+            if let Some(st) = child.try_wait().unwrap() {
+                break st;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        assert!(st.success());
+    }
+
+    #[test]
+    fn the_world_and_the_vehicles_start_without_rseq_and_keep_the_users_tunables() {
+        use std::ffi::{OsStr, OsString};
+        let t = |u: Option<&str>| glibc_tunables(u.map(OsStr::new));
+        assert_eq!(t(None), Some(OsString::from("glibc.pthread.rseq=0")));
+        assert_eq!(t(Some("")), Some(OsString::from("glibc.pthread.rseq=0")));
+        assert_eq!(
+            t(Some("glibc.malloc.check=3")),
+            Some(OsString::from("glibc.malloc.check=3:glibc.pthread.rseq=0"))
+        );
+        assert_eq!(t(Some("glibc.pthread.rseq=1")), None, "the user's own setting stands");
+        // and the command of every child carries it (the test's environment has none)
+        if std::env::var_os("GLIBC_TUNABLES").is_none() {
+            for name in ["world", "ugv-3"] {
+                let cmd = command(Path::new("/bin/true"), &[], name, name == "world");
+                let env: Vec<_> = cmd.get_envs().collect();
+                assert!(
+                    env.contains(&(OsStr::new("GLIBC_TUNABLES"), Some(OsStr::new("glibc.pthread.rseq=0")))),
+                    "{name}: {env:?}"
+                );
+            }
+        }
     }
 }

@@ -98,8 +98,11 @@ pub struct Metrics {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct WakeStats {
-    /// Lockstep ticks started by one broadcast on the futex barrier.
+    /// Lockstep ticks started on the futex barrier.
     pub barrier_ticks: u64,
+    /// The broadcasts that started them: one per release group a tick (see
+    /// `swarm_ipc::barrier::groups_for`), each once that group's inputs were out.
+    pub barrier_releases: u64,
     /// The world's waits on the barrier's reply counter (one per tick when nothing is late).
     pub barrier_waits: u64,
     /// Input events sent (to vehicles that do not wait on the barrier, and in realtime).

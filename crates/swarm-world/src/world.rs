@@ -50,6 +50,9 @@ pub struct World {
     in_contact: Vec<bool>,
     /// How many UGV–UGV pairs of `in_contact` are set (the sweep needs none).
     ugv_pairs_in_contact: usize,
+    /// The sweep's UGVs sorted by x at the last substep (x, index): the next sort starts
+    /// from it (nearly sorted: an insertion sort of a few moves), and keeps its room.
+    sweep_order: Vec<(f64, usize)>,
     formation: Formation,
     ok_since: Option<f64>,
     traj_every: u64,
@@ -94,6 +97,34 @@ struct Inputs {
 
 /// How far a vehicle that is not done must move to count as making progress (m).
 pub const STALL_PROGRESS_M: f64 = 0.05;
+
+/// Sorts `order` (x, index) by the current x of `ugvs`, starting from the order it holds
+/// (the last substep's, in which the UGVs barely moved): an insertion sort, a few moves;
+/// when it would take many (the first call, a shuffle), a full sort instead. Any order
+/// sorted by x gives the sweep the same results.
+fn sort_by_x(order: &mut Vec<(f64, usize)>, ugvs: &[UgvBody]) {
+    if order.len() != ugvs.len() {
+        order.clear();
+        order.extend((0..ugvs.len()).map(|i| (0.0, i)));
+    }
+    for e in order.iter_mut() {
+        e.0 = ugvs[e.1].state.x_m;
+    }
+    let budget = 4 * order.len();
+    let mut moves = 0;
+    for k in 1..order.len() {
+        let mut j = k;
+        while j > 0 && order[j - 1].0.total_cmp(&order[j].0).is_gt() {
+            order.swap(j - 1, j);
+            j -= 1;
+            moves += 1;
+        }
+        if moves > budget {
+            order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            return;
+        }
+    }
+}
 
 /// The most radio messages a vehicle may send in one control step: what the scenario's
 /// broadcast rates give per step, plus a margin of 3.
@@ -145,6 +176,7 @@ impl World {
             overlaps: 0,
             in_contact: vec![false; n_bodies * n_bodies],
             ugv_pairs_in_contact: 0,
+            sweep_order: Vec::new(),
             formation: Formation::default(),
             ok_since: None,
             traj_every,
@@ -653,8 +685,8 @@ impl World {
         let n = self.ugvs.len();
         let nb = n + self.s.obstacles.len();
         let reach = (self.min_gap_m.max(0.0) + 2.0 * r) * (1.0 + 1e-9) + 1e-9;
-        let mut order: Vec<(f64, usize)> = self.ugvs.iter().enumerate().map(|(i, u)| (u.state.x_m, i)).collect();
-        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let mut order = std::mem::take(&mut self.sweep_order);
+        sort_by_x(&mut order, &self.ugvs);
         // False for NaN too: NaN or infinite coordinates stop or skip here; their gap would
         // be NaN or infinite, which changes nothing in the full check either.
         let within = |d: f64| d <= reach;
@@ -668,6 +700,7 @@ impl World {
                 }
             }
         }
+        self.sweep_order = order;
         for i in 0..n {
             for j in n..nb {
                 self.check_pair(i, j);
@@ -1035,6 +1068,65 @@ mod tests {
         }
         assert!(swept > 100 && touching > 100, "swept {swept}, touching {touching}");
         assert!(a.overlaps > 100, "{}", a.overlaps);
+    }
+
+    /// The sweep's order, kept from substep to substep: always every UGV once, sorted by
+    /// x (NaN and infinities included), whether it came nearly sorted, reversed or new.
+    #[test]
+    fn the_sweep_order_is_every_ugv_sorted_by_x_whatever_it_started_from() {
+        use rand::{Rng, SeedableRng};
+        let s = swarm_scenario::default_scenario();
+        let mut w = World::new(&s);
+        let one = w.ugvs[0].state;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut order = Vec::new();
+        let check = |order: &[(f64, usize)], ugvs: &[UgvBody]| {
+            let mut idx: Vec<usize> = order.iter().map(|e| e.1).collect();
+            idx.sort_unstable();
+            assert_eq!(idx, (0..ugvs.len()).collect::<Vec<_>>(), "every UGV once");
+            for e in order {
+                assert_eq!(e.0.to_bits(), ugvs[e.1].state.x_m.to_bits(), "its current x");
+            }
+            assert!(order.windows(2).all(|p| p[0].0.total_cmp(&p[1].0).is_le()), "sorted");
+        };
+        for n in [1usize, 2, 17, 300] {
+            w.ugvs = (0..n)
+                .map(|_| UgvBody {
+                    state: one,
+                    ..w.ugvs[0]
+                })
+                .collect();
+            for k in 0..n {
+                w.ugvs[k].state.x_m = rng.gen_range(-50.0..50.0);
+            }
+            for step in 0..200 {
+                match step % 50 {
+                    // a shuffle: reversed order
+                    13 => {
+                        for k in 0..n {
+                            w.ugvs[k].state.x_m = -(k as f64);
+                        }
+                    }
+                    // figures no UGV should have, sorted all the same
+                    29 => {
+                        w.ugvs[0].state.x_m = f64::NAN;
+                        w.ugvs[n - 1].state.x_m = f64::NEG_INFINITY;
+                    }
+                    // small moves (a substep's)
+                    _ => {
+                        for u in &mut w.ugvs {
+                            if u.state.x_m.is_finite() {
+                                u.state.x_m += rng.gen_range(-0.05..0.05);
+                            } else {
+                                u.state.x_m = rng.gen_range(-50.0..50.0);
+                            }
+                        }
+                    }
+                }
+                sort_by_x(&mut order, &w.ugvs);
+                check(&order, &w.ugvs);
+            }
+        }
     }
 
     #[test]
