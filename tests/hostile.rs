@@ -416,14 +416,7 @@ fn scribbling_on_the_wake_up_barrier_changes_no_result_and_hangs_nothing() {
     println!("{scribbles} scribbles; the run took {took:?}");
     assert!(scribbles > 0);
     assert!(status.success(), "{status}");
-    run_ok(&[
-        "run",
-        file.to_str().unwrap(),
-        "--in-process",
-        "-q",
-        "--out",
-        dir_in.to_str().unwrap(),
-    ]);
+    run_in_process(&file, &dir_in);
     let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
     let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
     assert!(a == b, "a scribbled barrier changed the run");

@@ -86,27 +86,14 @@ fn vehicles_released_in_groups_give_the_same_run() {
     let (status, took) = wait_exit(&mut child, Duration::from_secs(60));
     assert!(status.success(), "{status}");
     println!("released in 3 groups, the run took {took:?}");
-    run_ok(&[
-        "run",
-        repo().join("tests/data/short.toml").to_str().unwrap(),
-        "--in-process",
-        "-q",
-        "--out",
-        dir_in.to_str().unwrap(),
-    ]);
+    short_in_process(&dir_in);
     let m = metrics(&dir);
     let w = &m["wakeups"];
     let ticks = m["ticks"].as_u64().unwrap();
     assert_eq!(w["barrier_ticks"].as_u64(), Some(ticks), "{w}");
     assert_eq!(w["barrier_releases"].as_u64(), Some(3 * ticks), "{w}");
     assert_eq!(w["input_events"], 0, "{w}");
-    let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
-    let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
-    assert!(
-        a == b,
-        "released in groups, the trajectory differs from the in-process one"
-    );
-    assert_eq!(m["state_digest"], metrics(&dir_in)["state_digest"]);
+    assert_same_run(&dir, &dir_in, "released in groups");
 }
 
 #[test]
@@ -149,13 +136,21 @@ fn vehicles_that_keep_the_events_give_the_same_run() {
     assert_eq!(w["barrier_ticks"], 0, "{w}");
     assert_eq!(w["barrier_waits"], 0, "{w}");
     assert_eq!(w["input_events"].as_u64(), Some(6 * ticks), "{w}");
+    assert_same_run(&dir, &dir_in, "over events");
+}
+
+/// The in-process run of tests/data/short.toml into `dir`.
+fn short_in_process(dir: &std::path::Path) {
+    run_in_process(&repo().join("tests/data/short.toml"), dir);
+}
+
+/// The run in `dir` is the in-process run in `dir_in`: its trajectory byte for byte, its
+/// state digest.
+fn assert_same_run(dir: &std::path::Path, dir_in: &std::path::Path, how: &str) {
     let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
     let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
-    assert!(
-        a == b,
-        "the lockstep trajectory over events differs from the in-process one"
-    );
-    assert_eq!(m["state_digest"], metrics(&dir_in)["state_digest"]);
+    assert!(a == b, "{how}, the lockstep trajectory differs from the in-process one");
+    assert_eq!(metrics(dir)["state_digest"], metrics(dir_in)["state_digest"], "{how}");
 }
 
 #[test]
@@ -171,14 +166,7 @@ fn lockstep_with_polling_before_blocking_is_still_the_in_process_run() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    run_ok(&[
-        "run",
-        repo().join("tests/data/short.toml").to_str().unwrap(),
-        "--in-process",
-        "-q",
-        "--out",
-        dir_in.to_str().unwrap(),
-    ]);
+    short_in_process(&dir_in);
     let a = std::fs::read(dir.join("trajectory.csv")).unwrap();
     let b = std::fs::read(dir_in.join("trajectory.csv")).unwrap();
     assert!(a.len() > 1000 && a == b, "polling changed the run");

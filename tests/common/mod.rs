@@ -33,6 +33,18 @@ pub fn out_dir(name: &str) -> PathBuf {
     d
 }
 
+/// `swarm run FILE --in-process` into `dir`, which must succeed.
+pub fn run_in_process(file: &Path, dir: &Path) -> Output {
+    run_ok(&[
+        "run",
+        file.to_str().expect("utf-8 path"),
+        "--in-process",
+        "-q",
+        "--out",
+        dir.to_str().expect("utf-8 path"),
+    ])
+}
+
 pub fn run_ok(args: &[&str]) -> Output {
     let out = swarm().args(args).stdin(Stdio::null()).output().expect("run swarm");
     assert!(
