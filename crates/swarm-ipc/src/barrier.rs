@@ -33,8 +33,8 @@
 //! A reply that comes late (a vehicle that missed its deadline answering the previous
 //! tick) only counts `done` up early: the world drains, finds a reply missing and waits
 //! again, and every arrival past `target` wakes it. [`Barrier::stop`] sets the `stop` word
-//! and releases every group: a vehicle that sees it looks at its stop event (the word itself is a
-//! hint: only the event stops it).
+//! and releases every group: a vehicle that sees it looks at its stop event (the word
+//! itself is a hint: only the event stops it).
 //!
 //! The file is created exclusively (`O_EXCL`, `O_NOFOLLOW`) with mode 0600 by the world;
 //! a vehicle maps it only when it is a regular file of this user that nobody else may

@@ -709,7 +709,7 @@ fn supervise(
             return Ok(interrupted);
         }
         // (one system call when no child ended since the last look, instead of one per
-        // vehicle process: 257 of them every 10 ms were a tenth of a core's time)
+        // vehicle process: 257 of them every 10 ms were 1.4 % of a core)
         let scan = clean_exit_seen.is_some()
             || a_child_ended()
             || procs.iter().any(|p| matches!(p.handle, Handle::Remote { .. }));
