@@ -217,6 +217,28 @@ fn in_private_shm(script: &str) -> Option<std::process::Output> {
 }
 
 #[test]
+fn finished_runs_leave_nothing_in_dev_shm_not_even_the_users_root() {
+    // (two runs side by side: the one that ends first leaves the root to the other, the
+    // last removes it; then one more run makes it again)
+    let (a, b, c) = (out_dir("root-a"), out_dir("root-b"), out_dir("root-c"));
+    let script = format!(
+        "\"$SWARM\" run tests/data/short.toml -q --out {0} & \
+         \"$SWARM\" run -q --out {1} && wait $! && echo after-two: && find /dev/shm -mindepth 1 && \
+         \"$SWARM\" run tests/data/short.toml -q --out {2} && echo after-three: && find /dev/shm -mindepth 1",
+        a.display(),
+        b.display(),
+        c.display()
+    );
+    let Some(o) = in_private_shm(&script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&o.stderr));
+    for d in [&a, &b, &c] {
+        assert_eq!(metrics(d)["success"], true, "{}", d.display());
+    }
+    assert_eq!(stdout.trim(), "after-two:\nafter-three:", "left in /dev/shm: {stdout}");
+}
+
+#[test]
 fn symlink_loops_in_dev_shm_do_not_hang_a_run() {
     let out = out_dir("symlink-loop");
     let script = format!(
@@ -266,6 +288,9 @@ fn every_file_of_a_run_is_private() {
         .into_iter()
         .filter_map(|f| std::fs::symlink_metadata(&f).ok().map(|m| (f, m.mode())))
         .collect();
+    // (the root too, while the run holds it: the last run to end removes it)
+    // SAFETY: getuid has no preconditions.
+    let root = std::fs::metadata(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() })).unwrap();
     signal(&child, libc::SIGINT);
     let _ = wait_exit(&mut child, Duration::from_secs(20));
     assert!(files.len() > 10, "{files:?}");
@@ -278,8 +303,6 @@ fn every_file_of_a_run_is_private() {
     }
     assert!(seen_mgmt, "the global_mgmt counter was looked at");
     assert!(seen_barrier, "the wake-up barrier was looked at");
-    // SAFETY: getuid has no preconditions.
-    let root = std::fs::metadata(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() })).unwrap();
     assert_eq!(root.mode() & 0o777, 0o700);
 }
 

@@ -13,6 +13,12 @@
 //!   file descriptor, whatever PID namespace it ran in and whatever pid comes next, so the
 //!   clean-up of orphans ([`remove_orphaned_runs`]) never touches a live run and always
 //!   finds a dead one.
+//! * **The root itself** goes when its last user does: every process that uses it holds a
+//!   shared `flock` on `<root>/.in-use` for its life ([`hold_root`]), and at its exit
+//!   ([`release_root`], also run by `atexit`) the one that can take that lock exclusively —
+//!   nobody else holds it — removes the root if nothing but the empty `nodes/` and
+//!   `services/` is left in it. A process arriving meanwhile waits for the lock, finds the
+//!   file unlinked and makes the root again.
 //! * **The scans** look at `/dev/shm` itself (no descent) and below the root (no symlink
 //!   followed, at most [`SCAN_DEPTH`] levels and [`SCAN_ENTRIES`] entries, at most
 //!   [`SCAN_TIME`]), and take only names that start with the exact prefix: nothing another
@@ -99,6 +105,85 @@ pub fn ensure_root() -> Result<PathBuf, IpcError> {
     Ok(root)
 }
 
+/// The file whose shared lock each process that uses the root holds (see the module doc).
+pub const ROOT_IN_USE: &str = ".in-use";
+
+/// This process's shared lock on the root's [`ROOT_IN_USE`] (taken once, held until exit).
+static ROOT_HELD: std::sync::Mutex<Option<File>> = std::sync::Mutex::new(None);
+
+/// [`ensure_root`], and a shared lock on the root held for the rest of this process's life
+/// (the root is not removed while it lives). Returns the root.
+pub fn hold_root() -> Result<PathBuf, IpcError> {
+    let mut held = ROOT_HELD.lock().unwrap_or_else(|e| e.into_inner());
+    loop {
+        let root = ensure_root()?;
+        if let Some(f) = held.as_ref() {
+            if f.metadata().is_ok_and(|m| m.nlink() > 0) {
+                return Ok(root);
+            }
+        }
+        let file = match open_lock(&root.join(ROOT_IN_USE)) {
+            Ok(f) => f,
+            // (the root went between the look and the open: make it again)
+            Err(IpcError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(e),
+        };
+        // SAFETY: flock on a descriptor we own; it waits only while a last user removes
+        // the root (a few rmdir calls).
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_SH) } != 0 {
+            return Err(IpcError::Io(std::io::Error::last_os_error()));
+        }
+        // unlinked by the last user meanwhile: this root is gone, make a new one
+        if file.metadata().map_err(IpcError::Io)?.nlink() == 0 {
+            continue;
+        }
+        if held.is_none() {
+            extern "C" fn at_exit() {
+                release_root();
+            }
+            // SAFETY: registers a function without arguments that only takes a lock of
+            // ours and makes file-system calls; run once at the process's normal exit.
+            unsafe {
+                libc::atexit(at_exit);
+            }
+        }
+        *held = Some(file);
+        return Ok(root);
+    }
+}
+
+/// Gives up this process's hold on the root; when no other process holds it, removes the
+/// root if nothing of any run is left in it (only empty `nodes/` and `services/`). Every
+/// removal is an `rmdir` or the in-use file's unlink: nothing with content is touched.
+pub fn release_root() {
+    let mut held = ROOT_HELD.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(file) = held.take() else {
+        return;
+    };
+    // SAFETY: flock on a descriptor we own (the conversion fails while another holds it).
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return;
+    }
+    let root = root_path();
+    // (a few looks: the last files of a run may still be on their way out)
+    for wait_ms in [0, 10, 20, 40] {
+        std::thread::sleep(Duration::from_millis(wait_ms));
+        for d in ["nodes", "services"] {
+            let _ = std::fs::remove_dir(root.join(d));
+        }
+        let only_ours = std::fs::read_dir(&root)
+            .map(|rd| rd.flatten().all(|e| e.file_name() == ROOT_IN_USE))
+            .unwrap_or(false);
+        if only_ours {
+            if std::fs::remove_file(root.join(ROOT_IN_USE)).is_ok() {
+                let _ = std::fs::remove_dir(&root);
+            }
+            break;
+        }
+    }
+    drop(file);
+}
+
 /// The lock a run's supervisor holds while it lives (`<root>/<prefix>.lock`).
 pub struct RunLock {
     _file: File,
@@ -108,7 +193,7 @@ pub struct RunLock {
 impl RunLock {
     /// Creates and locks the lock file of `prefix`.
     pub fn acquire(prefix: &str) -> Result<Self, IpcError> {
-        let root = ensure_root()?;
+        let root = hold_root()?;
         let path = root.join(format!("{prefix}.lock"));
         let file = open_lock(&path)?;
         // SAFETY: flock on a descriptor we own.

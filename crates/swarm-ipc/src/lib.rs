@@ -90,7 +90,7 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     // iceoryx2's own files (node and service descriptions) go to tmpfs next to the
     // shared memory rather than to /tmp, which may be a disk: starting 256 vehicles took
     // 4.7 s with the default root on this machine's ext4 /tmp and 3.5 s on tmpfs.
-    let root = cleanup::ensure_root()?;
+    let root = cleanup::hold_root()?;
     let mut root = root.into_os_string().into_encoded_bytes();
     root.push(b'/');
     cfg.global
