@@ -285,6 +285,51 @@ fn assert_valid_svg(path: &Path, must_say: &[&str]) {
     }
 }
 
+/// A run of processes is drawn as soon as the world has written its recording, while
+/// its processes end: here ugv-1 is frozen (SIGSTOP) from t = 1 s to past the end, so the
+/// supervisor waits its whole grace (1.5 s) for it after the world's results, then kills
+/// it; the pictures are finished before processes.json (written once every process is
+/// gone) and are the very bytes `swarm plot` draws of the run afterwards.
+#[test]
+fn a_run_of_processes_is_drawn_while_its_processes_end() {
+    let toml = std::fs::read_to_string(repo().join("configs/faults/kinematic-5-freeze-ugv1.toml"))
+        .unwrap()
+        .replace("time_limit_s = 180.0", "time_limit_s = 4.0")
+        .replace("at_s = 20.0\nduration_s = 5.0", "at_s = 1.0\nduration_s = 60.0");
+    assert!(toml.contains("duration_s = 60.0") && toml.contains("time_limit_s = 4.0"));
+    let file = out_dir("plot-beside-shutdown").with_extension("toml");
+    std::fs::write(&file, toml).unwrap();
+    let dir = record_run(Some(&file), &[], "plot-beside-shutdown");
+    let mtime = |f: &str| {
+        std::fs::metadata(dir.join(f))
+            .and_then(|m| m.modified())
+            .unwrap_or_else(|e| panic!("{f}: {e}"))
+    };
+    let ended = mtime("processes.json");
+    let pictures = ["xy", "uav", "formation", "radio"]
+        .iter()
+        .flat_map(|n| [format!("{n}.png"), format!("{n}.svg")]);
+    let mut drawn = Vec::new();
+    for f in pictures {
+        assert!(
+            mtime(&f) <= ended,
+            "{f} was drawn after the processes had ended ({:?} after processes.json)",
+            mtime(&f).duration_since(ended).unwrap_or_default()
+        );
+        drawn.push((f.clone(), std::fs::read(dir.join(&f)).unwrap()));
+    }
+    let out = swarm().args(["plot", &dir.display().to_string()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for (f, bytes) in drawn {
+        assert!(
+            std::fs::read(dir.join(&f)).unwrap() == bytes,
+            "{f} is not what `swarm plot` draws"
+        );
+    }
+    let _ = std::fs::remove_file(&file);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn the_pictures_are_valid_reproducible_and_follow_the_trajectory() {
     let a = record_run(None, &["--in-process", "--record"], "plot-a");

@@ -66,6 +66,8 @@ pub struct RunData {
     pub uav_att_refs: Vec<(f64, [f64; 3])>,
     /// Why the recording ends early, when it is an unfinished one.
     pub truncated: Option<String>,
+    /// Per UGV: (t, distance to its nearest UGV, centre to centre) at each sample.
+    pub nearest_ugv_m: Vec<Vec<(f64, f64)>>,
 }
 
 impl RunData {
@@ -110,8 +112,10 @@ impl RunData {
             .fold(0.0, f64::max);
         let (uav_pos_refs, uav_att_refs) = uav_references(&rec, &s, t_end)?;
         let truncated = rec.truncated.clone();
+        let nearest_ugv_m = nearest_ugv(&states[1..]);
         Ok(Self {
             truncated,
+            nearest_ugv_m,
             s,
             states,
             formation,
@@ -121,6 +125,63 @@ impl RunData {
             uav_att_refs,
         })
     }
+}
+
+/// Per UGV, (t, distance to its nearest UGV) at each sample that every UGV has: the
+/// least squared distance, then one root. Each sample is swept in order of x (a UGV looks
+/// on either side only while the gap in x alone is shorter than its nearest so far: at 255
+/// UGVs a few pairs each instead of 65 000 pairs a sample); the same squares, hence the
+/// same minimum, as comparing every pair, which a sample with a position that is not
+/// finite still does.
+fn nearest_ugv(ugvs: &[(String, Vec<StateRec>)]) -> Vec<Vec<(f64, f64)>> {
+    let n = ugvs.len();
+    let n_samples = ugvs.iter().map(|(_, s)| s.len()).min().unwrap_or(0);
+    let mut out: Vec<Vec<(f64, f64)>> = vec![Vec::with_capacity(n_samples); n];
+    if n < 2 {
+        return out;
+    }
+    let d2 = |a: &StateRec, b: &StateRec| {
+        let (dx, dy) = (b.pos_m[0] - a.pos_m[0], b.pos_m[1] - a.pos_m[1]);
+        dx * dx + dy * dy
+    };
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut best = vec![f64::INFINITY; n];
+    for k in 0..n_samples {
+        let at = |i: usize| &ugvs[i].1[k];
+        if (0..n).all(|i| at(i).pos_m[0].is_finite() && at(i).pos_m[1].is_finite()) {
+            order.sort_by(|&a, &b| at(a).pos_m[0].total_cmp(&at(b).pos_m[0]));
+            for (r, &i) in order.iter().enumerate() {
+                let me = at(i);
+                let mut b = f64::INFINITY;
+                let sides = [
+                    &mut order[r + 1..].iter() as &mut dyn Iterator<Item = &usize>,
+                    &mut order[..r].iter().rev(),
+                ];
+                for side in sides {
+                    for &j in side {
+                        let dx = at(j).pos_m[0] - me.pos_m[0];
+                        if dx * dx >= b {
+                            break;
+                        }
+                        b = b.min(d2(me, at(j)));
+                    }
+                }
+                best[i] = b;
+            }
+        } else {
+            for (i, b) in best.iter_mut().enumerate() {
+                *b = (0..n)
+                    .filter(|&j| j != i)
+                    .map(|j| d2(at(i), at(j)))
+                    .reduce(f64::min)
+                    .unwrap_or(f64::NAN);
+            }
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            o.push((at(i).t_s, best[i].sqrt()));
+        }
+    }
+    out
 }
 
 /// The built-in UAV controller's references: its planned trajectory (from the scenario)
@@ -500,27 +561,9 @@ fn formation<DB: DrawingBackend>(d: &RunData, root: &DrawingArea<DB, Shift>) -> 
     let panels = rest.split_evenly((3, 1));
     let t1 = t_end(d);
     let markers: Vec<f64> = d.faults.iter().map(|f| f.0).collect();
-    // nearest neighbour (centre to centre) of each UGV at each sample (the least square,
-    // then one root: at 255 UGVs 65 000 pairs a sample)
-    let ugvs = &d.states[1..];
-    let n_samples = ugvs.iter().map(|(_, s)| s.len()).min().unwrap_or(0);
     let mut lines = Vec::new();
-    for (i, (name, st)) in ugvs.iter().enumerate() {
-        let pts: Vec<(f64, f64)> = (0..n_samples)
-            .filter_map(|k| {
-                let me = &st[k];
-                ugvs.iter()
-                    .enumerate()
-                    .filter(|(j, _)| *j != i)
-                    .map(|(_, (_, o))| {
-                        let (dx, dy) = (o[k].pos_m[0] - me.pos_m[0], o[k].pos_m[1] - me.pos_m[1]);
-                        dx * dx + dy * dy
-                    })
-                    .reduce(f64::min)
-                    .map(|d2| (me.t_s, d2.sqrt()))
-            })
-            .collect();
-        lines.push((name.clone(), vehicle_color(i + 1), false, pts));
+    for (i, ((name, _), pts)) in d.states[1..].iter().zip(&d.nearest_ugv_m).enumerate() {
+        lines.push((name.clone(), vehicle_color(i + 1), false, pts.clone()));
     }
     let two_r = 2.0 * d.s.ugv.body.radius_m;
     lines.push((
@@ -650,4 +693,102 @@ fn smooth(pts: &[(f64, f64)], n: usize) -> Vec<(f64, f64)> {
             (pts[i].0, w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn at(t_s: f64, x: f64, y: f64) -> StateRec {
+        StateRec {
+            t_s,
+            pos_m: [x, y, 0.0],
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: 0.0,
+            speed_mps: 0.0,
+            turn_radps: 0.0,
+            phase: None,
+            alive: true,
+        }
+    }
+
+    /// Every pair compared, as the picture did before the sweep.
+    fn every_pair(ugvs: &[(String, Vec<StateRec>)]) -> Vec<Vec<(f64, f64)>> {
+        let n_samples = ugvs.iter().map(|(_, s)| s.len()).min().unwrap_or(0);
+        (0..ugvs.len())
+            .map(|i| {
+                (0..n_samples)
+                    .filter_map(|k| {
+                        let me = &ugvs[i].1[k];
+                        (0..ugvs.len())
+                            .filter(|&j| j != i)
+                            .map(|j| {
+                                let o = &ugvs[j].1[k];
+                                let (dx, dy) = (o.pos_m[0] - me.pos_m[0], o.pos_m[1] - me.pos_m[1]);
+                                dx * dx + dy * dy
+                            })
+                            .reduce(f64::min)
+                            .map(|d2| (me.t_s, d2.sqrt()))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn same(a: &[Vec<(f64, f64)>], b: &[Vec<(f64, f64)>]) -> bool {
+        a.len() == b.len()
+            && a.iter().zip(b).all(|(p, q)| {
+                p.len() == q.len()
+                    && p.iter()
+                        .zip(q)
+                        .all(|(x, y)| x.0.to_bits() == y.0.to_bits() && x.1.to_bits() == y.1.to_bits())
+            })
+    }
+
+    #[test]
+    fn the_nearest_ugv_swept_in_x_is_that_of_every_pair_bit_for_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for n in [0usize, 1, 2, 3, 17, 120, 255] {
+            for spread in [0.5, 30.0, 1e4] {
+                let ugvs: Vec<(String, Vec<StateRec>)> = (0..n)
+                    .map(|i| {
+                        let st = (0..6)
+                            .map(|k| {
+                                // a few on one spot, a few on one x, the rest anywhere
+                                let (x, y) = match i % 7 {
+                                    0 => (1.0, 2.0),
+                                    1 => (-3.0, rng.gen_range(-spread..spread)),
+                                    _ => (rng.gen_range(-spread..spread), rng.gen_range(-spread..spread)),
+                                };
+                                at(k as f64 * 0.5, x, y)
+                            })
+                            .collect();
+                        (format!("ugv-{i}"), st)
+                    })
+                    .collect();
+                let swept = nearest_ugv(&ugvs);
+                assert!(same(&swept, &every_pair(&ugvs)), "{n} UGVs over {spread} m");
+                assert_eq!(swept.len(), n);
+            }
+        }
+        // a position that is not finite: that sample compares every pair
+        let mut ugvs: Vec<(String, Vec<StateRec>)> = (0..5)
+            .map(|i| {
+                (
+                    format!("ugv-{i}"),
+                    vec![at(0.0, i as f64, 0.0), at(0.5, i as f64 * 2.0, 1.0)],
+                )
+            })
+            .collect();
+        ugvs[2].1[1].pos_m[0] = f64::NAN;
+        ugvs[4].1[0].pos_m[1] = f64::INFINITY;
+        assert!(same(&nearest_ugv(&ugvs), &every_pair(&ugvs)));
+        // UGVs with fewer samples: as many points as the shortest has
+        ugvs[3].1.pop();
+        let swept = nearest_ugv(&ugvs);
+        assert!(swept.iter().all(|p| p.len() == 1));
+        assert!(same(&swept, &every_pair(&ugvs)));
+    }
 }

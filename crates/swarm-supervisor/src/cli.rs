@@ -221,22 +221,13 @@ pub fn main() -> i32 {
                 },
                 live_view,
             };
-            let result = crate::run_with(&req, &instr, &shutdown);
-            // a run that ended (well or not) is plotted from its recording
-            let dir = match &result {
-                Ok((_, dir, _)) | Err(SwarmError::Interrupted(dir)) => Some(dir.clone()),
-                // (a failed run says why; `swarm plot` draws what its recording holds)
-                Err(SwarmError::Runtime(_)) | Err(SwarmError::Invalid(_)) => None,
-            };
-            if let (Some(dir), false, false) = (&dir, no_record, no_plot) {
-                match swarm_plot::plot_run(dir) {
-                    Ok(p) => {
-                        if !quiet {
-                            println!("  plots: {}", p.files.join(", "));
-                        }
-                    }
-                    Err(e) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
-                }
+            // the pictures are drawn from the recording (a failed run's only when its
+            // world wrote its results; `swarm plot` draws what a recording holds)
+            let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !no_plot);
+            match plots {
+                Some(Ok(p)) if !quiet => println!("  plots: {}", p.files.join(", ")),
+                Some(Ok(_)) | None => {}
+                Some(Err(e)) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
             }
             match result {
                 Ok((m, dir, prof)) => {

@@ -151,6 +151,57 @@ pub fn run_with(
     instr: &Instrument,
     shutdown: &AtomicBool,
 ) -> Result<(Metrics, PathBuf, Option<swarm_profile::report::Profile>), SwarmError> {
+    run_calling(req, instr, shutdown, &mut |_| {})
+}
+
+/// The pictures of a run, or why they could not be drawn.
+pub type PlotResult = Result<swarm_plot::Plotted, swarm_plot::PlotError>;
+
+/// `swarm run`: [`run_with`], and the run's pictures drawn from its recording (when it
+/// records) once the world has written the run's results — also those of a run that a
+/// fault ended, which fails all the same — or when an interrupted run left its directory
+/// (`swarm plot` draws what any recording holds). A multi-process run is drawn beside its
+/// processes' shutdown (at 256 vehicles each took about 0.15 s of a 10 s run's 3.3 s, one
+/// after the other). Returns the run's result and the plots'.
+pub fn run_and_plot(
+    req: &RunRequest,
+    instr: &Instrument,
+    shutdown: &AtomicBool,
+    plot: bool,
+) -> (Result<RunOutcome, SwarmError>, Option<PlotResult>) {
+    let mut drawing: Option<std::thread::JoinHandle<PlotResult>> = None;
+    let plot = plot && instr.record.is_some();
+    let result = run_calling(req, instr, shutdown, &mut |dir| {
+        if plot && drawing.is_none() {
+            let dir = dir.to_path_buf();
+            drawing = Some(std::thread::spawn(move || swarm_plot::plot_run(&dir)));
+        }
+    });
+    // (joined on every path: no picture is left half-written)
+    let drawn = drawing.map(|h| {
+        h.join().unwrap_or_else(|_| {
+            Err(swarm_plot::PlotError::Draw {
+                path: PathBuf::new(),
+                message: "the drawing thread panicked".into(),
+            })
+        })
+    });
+    let plots = match (drawn, &result) {
+        (Some(p), _) => Some(p),
+        (None, Ok((_, dir, _)) | Err(SwarmError::Interrupted(dir))) if plot => Some(swarm_plot::plot_run(dir)),
+        _ => None,
+    };
+    (result, plots)
+}
+
+/// [`run_with`], calling `results_written(run dir)` once the run's results (metrics.json,
+/// run.mcap) are complete on disk; a multi-process run's processes may still be ending.
+fn run_calling(
+    req: &RunRequest,
+    instr: &Instrument,
+    shutdown: &AtomicBool,
+    results_written: &mut dyn FnMut(&Path),
+) -> Result<RunOutcome, SwarmError> {
     // Every check that can refuse the run comes before anything is written.
     if req.in_process && instr.any() {
         return Err(SwarmError::Invalid(anyhow::anyhow!(
@@ -240,10 +291,14 @@ pub fn run_with(
         }
     }
     let ended = if req.in_process {
-        run_here(&s, req, instr.record, shutdown, &mut out, &dir)
+        let ended = run_here(&s, req, instr.record, shutdown, &mut out, &dir);
+        if ended.is_ok() {
+            results_written(&dir);
+        }
+        ended
     } else {
         drop(out);
-        run_as_processes(&s, req, &instr, spin, shutdown, &dir, hosts.as_ref())
+        run_as_processes(&s, req, &instr, spin, shutdown, &dir, hosts.as_ref(), results_written)
     };
     let result = ended.and_then(|e| results(&dir, e));
     if let Err(SwarmError::Runtime(e)) = &result {
@@ -258,7 +313,8 @@ pub fn run_with(
 /// The file in a run directory that says why the run failed (a runtime failure).
 pub const ERROR_FILE: &str = "error.txt";
 
-type RunOutcome = (Metrics, PathBuf, Option<swarm_profile::report::Profile>);
+/// A finished run: its metrics, its directory and the merged profile when it was profiled.
+pub type RunOutcome = (Metrics, PathBuf, Option<swarm_profile::report::Profile>);
 
 /// How a run's processes (or its in-process loop) ended: interrupted or not, and the
 /// merged profile when there is one. The results themselves are in the run directory.
@@ -304,6 +360,7 @@ fn run_here(
 }
 
 /// The run as processes: the world process writes trajectory.csv and metrics.json.
+#[allow(clippy::too_many_arguments)]
 fn run_as_processes(
     s: &Scenario,
     req: &RunRequest,
@@ -312,6 +369,7 @@ fn run_as_processes(
     shutdown: &AtomicBool,
     dir: &Path,
     hosts: Option<&swarm_hosts::HostsFile>,
+    results_written: &mut dyn FnMut(&Path),
 ) -> Result<Ended, SwarmError> {
     #[cfg(feature = "hosts")]
     let mut cluster = match hosts {
@@ -337,7 +395,10 @@ fn run_as_processes(
         dir,
         req.mode,
         shutdown,
-        &mut |t| bar.update(t, ""),
+        &mut |n| match n {
+            procs::RunNews::Progress(t) => bar.update(t, ""),
+            procs::RunNews::ResultsWritten => results_written(dir),
+        },
         instr,
         spin,
         hosts,

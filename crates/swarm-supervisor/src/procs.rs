@@ -366,6 +366,16 @@ fn write_compact_scenario(s: &Scenario, dir: &Path) -> Result<(), SwarmError> {
     swarm_world::output::write_atomic(&path, &bytes).map_err(|e| SwarmError::Runtime(e.into()))
 }
 
+/// What the supervisor's watch tells its caller while a run goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RunNews {
+    /// Sim time reached (s).
+    Progress(f64),
+    /// The world has written the run's results (metrics.json, and run.mcap when the run
+    /// records): what reads them may start while the processes end.
+    ResultsWritten,
+}
+
 /// Runs `s` (whose resolved scenario.toml is already in `dir`) as processes.
 pub fn run_processes(
     s: &Scenario,
@@ -374,7 +384,12 @@ pub fn run_processes(
     shutdown: &AtomicBool,
     progress: &mut dyn FnMut(f64),
 ) -> Result<ProcsOutcome, SwarmError> {
-    run_processes_with(s, dir, mode, shutdown, progress, &Instrument::default(), 0, None)
+    let mut news = |n: RunNews| {
+        if let RunNews::Progress(t) = n {
+            progress(t)
+        }
+    };
+    run_processes_with(s, dir, mode, shutdown, &mut news, &Instrument::default(), 0, None)
 }
 
 /// [`run_processes`] with profiling, tracing and live status as `instr` asks: every child
@@ -388,7 +403,7 @@ pub fn run_processes_with(
     dir: &Path,
     mode: Mode,
     shutdown: &AtomicBool,
-    progress: &mut dyn FnMut(f64),
+    news: &mut dyn FnMut(RunNews),
     instr: &Instrument,
     spin_us: u64,
     mut hosts: Option<&mut (dyn Hosts + 'static)>,
@@ -427,7 +442,7 @@ pub fn run_processes_with(
         dir,
         mode,
         shutdown,
-        progress,
+        news,
         &prefix,
         &exe,
         &mut procs,
@@ -554,7 +569,7 @@ fn supervise(
     dir: &Path,
     mode: Mode,
     shutdown: &AtomicBool,
-    progress: &mut dyn FnMut(f64),
+    news: &mut dyn FnMut(RunNews),
     prefix: &str,
     exe: &Path,
     procs: &mut Vec<Proc>,
@@ -681,10 +696,15 @@ fn supervise(
         while let Ok(line) = rx.try_recv() {
             match line {
                 WorldLine::Progress(t) => {
-                    progress(t);
+                    news(RunNews::Progress(t));
                     sim_t_s = t;
                 }
-                WorldLine::Done => world_done = true,
+                WorldLine::Done => {
+                    if !world_done {
+                        news(RunNews::ResultsWritten);
+                    }
+                    world_done = true;
+                }
                 WorldLine::Fault(a, id) => inject(s, procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
                 WorldLine::Shared | WorldLine::Ready | WorldLine::Running => {}
             }
