@@ -25,10 +25,11 @@
 //! 2. vehicle: waits on its group's `gen` ([`Barrier::wait_generation`], having read it
 //!    before looking at its subscriber, so no release is lost), takes its input, sends its
 //!    reply on iceoryx2, then [`Barrier::arrive`] (`done` += 1; the arrival that reaches
-//!    `target`, and every one after it, wakes the waiter on `done`);
+//!    `target`, and every one after it, wakes the waiter on `done`; with several groups
+//!    so does the one that reaches `early`, [`early_for`]: all groups but one, on average);
 //! 3. world: reads `done` before it drains the replies; while some are missing it waits on
 //!    `done` with that value ([`Barrier::wait_done`]), which returns at once if an arrival
-//!    came meanwhile.
+//!    came meanwhile (woken early, it drains what is in while the last group runs).
 //!
 //! A reply that comes late (a vehicle that missed its deadline answering the previous
 //! tick) only counts `done` up early: the world drains, finds a reply missing and waits
@@ -66,8 +67,8 @@ struct Words {
     head: Line<[AtomicU32; 2]>,
     /// Each release group's generation (vehicle `i` is in group `i mod groups`).
     gen: [Line<AtomicU32>; MAX_GROUPS],
-    /// `done` and `target` together: an arrival reads both.
-    count: Line<[AtomicU32; 2]>,
+    /// `done`, `target` and `early` together: an arrival reads all three.
+    count: Line<[AtomicU32; 3]>,
     stop: Line<AtomicU32>,
 }
 
@@ -80,6 +81,19 @@ pub const MAX_GROUPS: usize = 4;
 /// on the other cores, instead of every core but the world's waiting for the last input.
 pub fn groups_for(n_vehicles: usize) -> usize {
     (n_vehicles / 64).clamp(1, MAX_GROUPS)
+}
+
+/// The arrival of a tick of `target` that wakes the world early, with `groups` release
+/// groups: once all groups but one have arrived, on average (`target − target / groups`),
+/// so that the world drains their replies while the last group's vehicles still run,
+/// instead of draining every reply after the last arrival with the other cores idle.
+/// None (0, which no arrival reaches) with one group. The word is a hint like the others:
+/// a vehicle that does not wake early (a Python vehicle) only leaves the draining late.
+pub fn early_for(target: u32, groups: usize) -> u32 {
+    match groups {
+        0 | 1 => 0,
+        g => target - target / g as u32,
+    }
 }
 
 /// The environment variable that sets the number of release groups (tests, benchmarks).
@@ -262,10 +276,16 @@ impl Barrier {
         &self.w().count.0[1]
     }
 
+    fn early_word(&self) -> &AtomicU32 {
+        &self.w().count.0[2]
+    }
+
     /// World: a tick begins; `target` vehicles are expected to arrive. Call before
     /// publishing the tick's inputs.
     pub fn begin(&self, target: u32) {
         self.target_word().store(target, Ordering::Relaxed);
+        self.early_word()
+            .store(early_for(target, self.groups()), Ordering::Relaxed);
         self.done_word().store(0, Ordering::Release);
     }
 
@@ -330,15 +350,18 @@ impl Barrier {
     }
 
     /// Vehicle: its reply is sent; the last expected arrival (and any after it) wakes
-    /// the world.
-    pub fn arrive(&self) {
-        let prev = self.done_word().fetch_add(1, Ordering::AcqRel);
+    /// the world, and so does the early one ([`early_for`]). Returns whether it woke.
+    pub fn arrive(&self) -> bool {
+        let now = self.done_word().fetch_add(1, Ordering::AcqRel).wrapping_add(1);
         let target = self.target_word().load(Ordering::Acquire);
-        if prev.wrapping_add(1) >= target {
+        let early = self.early_word().load(Ordering::Acquire);
+        let wake = now >= target || (early != 0 && now == early);
+        if wake {
             // every waiter: a process of the user waiting on the word too cannot take the
             // world's wake-up
             futex_wake(self.done_word(), i32::MAX);
         }
+        wake
     }
 
     /// Vehicle: the stop word is set (a hint: the stop event decides).
@@ -512,6 +535,35 @@ mod tests {
         }
         // at most a wake-up per arrival; with a barrier, far fewer
         assert!(wakes <= u64::from(ticks * n), "{wakes}");
+    }
+
+    #[test]
+    fn with_groups_the_arrival_of_all_groups_but_one_wakes_the_world_early() {
+        assert_eq!(early_for(256, 4), 192);
+        assert_eq!(early_for(255, 4), 192);
+        assert_eq!(early_for(130, 2), 65);
+        assert_eq!(early_for(3, 4), 3, "below one a group: the last arrival");
+        assert_eq!(early_for(256, 1), 0, "one group: none");
+        assert_eq!(early_for(0, 4), 0);
+        for (groups, target, wakers) in [(4, 8u32, vec![6u32, 8, 9]), (1, 8, vec![8, 9]), (2, 5, vec![3, 5, 9])] {
+            let p = prefix(&format!("early-{groups}"));
+            let world = Barrier::create(&p, groups).unwrap();
+            let v = Barrier::open(&p).unwrap();
+            // two ticks: the early arrival is set afresh by each begin
+            for _ in 0..2 {
+                world.begin(target);
+                let woke: Vec<u32> = (1..=target + 1).filter(|_| v.arrive()).collect();
+                let want: Vec<u32> = wakers.iter().copied().filter(|&k| k != 9).chain([target + 1]).collect();
+                assert_eq!(woke, want, "{groups} groups, target {target}");
+            }
+            // scribbled words: a wrapped count does not pass for the early arrival of a
+            // barrier without one, a scribbled early word only moves a wake-up
+            world.begin(target);
+            world.done_word().store(u32::MAX, Ordering::Release);
+            assert!(!v.arrive(), "a wrapped count is no early arrival");
+            world.early_word().store(2, Ordering::Release);
+            assert!(!v.arrive() && v.arrive(), "the arrival the scribbled word names");
+        }
     }
 
     #[test]

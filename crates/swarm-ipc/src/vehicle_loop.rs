@@ -540,7 +540,9 @@ fn send(
             notifier.notify().map_err(iox("notify reply"))?;
         }
         // after the send: the world that counts this arrival finds the sample
-        Reply::Barrier(b) => b.arrive(),
+        Reply::Barrier(b) => {
+            b.arrive();
+        }
     }
     Ok(())
 }
