@@ -254,11 +254,20 @@ pub fn plot_run(dir: &Path) -> Result<Plotted, PlotError> {
                 scope.spawn(move || {
                     let file = format!("{name}.{}", if svg { "svg" } else { "png" });
                     let path = dir.join(&file);
-                    if svg {
-                        render(name, d, SVGBackend::new(&path, size).into_drawing_area(), &path)?;
-                    } else {
-                        render(name, d, BitMapBackend::new(&path, size).into_drawing_area(), &path)?;
-                    }
+                    written_whole(
+                        &path,
+                        |p| {
+                            if svg {
+                                render(name, d, SVGBackend::new(p, size).into_drawing_area(), p)
+                            } else {
+                                render(name, d, BitMapBackend::new(p, size).into_drawing_area(), p)
+                            }
+                        },
+                        |e| PlotError::Draw {
+                            path: path.clone(),
+                            message: format!("cannot move the drawn picture into place: {e}"),
+                        },
+                    )?;
                     Ok(file)
                 })
             })
@@ -280,6 +289,35 @@ pub fn plot_run(dir: &Path) -> Result<Plotted, PlotError> {
         files: written,
         truncated: d.truncated,
     })
+}
+
+/// The name beside `path` that a picture is drawn into before it takes `path`'s name
+/// (`.xy.part.png` for `xy.png`: a backend picks the format by the extension).
+pub fn part_of(path: &Path) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default();
+    let name = match path.extension() {
+        Some(e) => format!(".{stem}.part.{}", e.to_string_lossy()),
+        None => format!(".{stem}.part"),
+    };
+    path.with_file_name(name)
+}
+
+/// Writes `path` whole or not at all: `write` writes [`part_of`] `path`, which then takes
+/// the picture's name in one rename (`moved` says why it could not); a failed write leaves
+/// no part and the picture of before, and one killed on the way a part file, never a
+/// picture cut short.
+pub fn written_whole<E>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+    moved: impl FnOnce(std::io::Error) -> E,
+) -> Result<(), E> {
+    let part = part_of(path);
+    let removed = |e: E| {
+        let _ = std::fs::remove_file(&part);
+        e
+    };
+    write(&part).map_err(removed)?;
+    std::fs::rename(&part, path).map_err(|e| removed(moved(e)))
 }
 
 /// Draws picture `name` of `d` on `root` and writes it to `path`.
@@ -745,6 +783,50 @@ mod tests {
                         .zip(q)
                         .all(|(x, y)| x.0.to_bits() == y.0.to_bits() && x.1.to_bits() == y.1.to_bits())
             })
+    }
+
+    #[test]
+    fn a_picture_is_written_whole_or_not_at_all() {
+        let dir = std::env::temp_dir().join(format!("swarm-plot-whole-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("xy.png");
+        let part = part_of(&path);
+        assert_eq!(part, dir.join(".xy.part.png"));
+        assert_eq!(part_of(&dir.join("plot")), dir.join(".plot.part"));
+        std::fs::write(&path, b"the picture of before").unwrap();
+        let moved = |e: std::io::Error| e.to_string();
+        // a draw that fails half-way: the picture of before stays, no part is left
+        let failed = written_whole(
+            &path,
+            |p| {
+                std::fs::write(p, b"half a pic").unwrap();
+                Err("stopped".to_string())
+            },
+            moved,
+        );
+        assert_eq!(failed, Err("stopped".to_string()));
+        assert_eq!(std::fs::read(&path).unwrap(), b"the picture of before");
+        assert!(!part.exists());
+        // a whole one takes the name
+        written_whole(
+            &path,
+            |p| std::fs::write(p, b"the new picture").map_err(|e| e.to_string()),
+            moved,
+        )
+        .unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"the new picture");
+        assert!(!part.exists());
+        // one that cannot take the name says why and leaves no part
+        let into_a_dir = dir.join("a-dir.png");
+        std::fs::create_dir_all(into_a_dir.join("inside")).unwrap();
+        let r = written_whole(
+            &into_a_dir,
+            |p| std::fs::write(p, b"x").map_err(|e| e.to_string()),
+            moved,
+        );
+        assert!(r.is_err(), "{r:?}");
+        assert!(!part_of(&into_a_dir).exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -26,8 +26,18 @@ pub(super) struct Series {
 pub(super) fn plot(svg: &Path, png: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
     // (both backends measure text with the registered font)
     swarm_plot::register_font().map_err(|e| e.to_string())?;
-    draw(SVGBackend::new(svg, (1200, 480)).into_drawing_area(), plan, stats)?;
-    draw(BitMapBackend::new(png, (1200, 480)).into_drawing_area(), plan, stats)
+    // each whole or not at all (drawn beside, then renamed)
+    let moved = |e: std::io::Error| format!("cannot move the drawn picture into place: {e}");
+    swarm_plot::written_whole(
+        svg,
+        |p| draw(SVGBackend::new(p, (1200, 480)).into_drawing_area(), plan, stats),
+        moved,
+    )?;
+    swarm_plot::written_whole(
+        png,
+        |p| draw(BitMapBackend::new(p, (1200, 480)).into_drawing_area(), plan, stats),
+        moved,
+    )
 }
 
 fn err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String {
