@@ -152,12 +152,9 @@ fn nearest_ugv(ugvs: &[(String, Vec<StateRec>)]) -> Vec<Vec<(f64, f64)>> {
             order.sort_by(|&a, &b| at(a).pos_m[0].total_cmp(&at(b).pos_m[0]));
             for (r, &i) in order.iter().enumerate() {
                 let me = at(i);
-                let mut b = f64::INFINITY;
-                let sides = [
-                    &mut order[r + 1..].iter() as &mut dyn Iterator<Item = &usize>,
-                    &mut order[..r].iter().rev(),
-                ];
-                for side in sides {
+                // the nearest so far `b`, walking one side away from `me` in x until the
+                // gap in x alone is as long
+                let along = |mut b: f64, side: &mut dyn Iterator<Item = &usize>| {
                     for &j in side {
                         let dx = at(j).pos_m[0] - me.pos_m[0];
                         if dx * dx >= b {
@@ -165,8 +162,10 @@ fn nearest_ugv(ugvs: &[(String, Vec<StateRec>)]) -> Vec<Vec<(f64, f64)>> {
                         }
                         b = b.min(d2(me, at(j)));
                     }
-                }
-                best[i] = b;
+                    b
+                };
+                let right = along(f64::INFINITY, &mut order[r + 1..].iter());
+                best[i] = along(right, &mut order[..r].iter().rev());
             }
         } else {
             for (i, b) in best.iter_mut().enumerate() {
@@ -302,22 +301,15 @@ pub fn part_of(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
-/// Writes `path` whole or not at all: `write` writes [`part_of`] `path`, which then takes
-/// the picture's name in one rename (`moved` says why it could not); a failed write leaves
-/// no part and the picture of before, and one killed on the way a part file, never a
-/// picture cut short.
+/// Writes picture `path` whole or not at all ([`swarm_world::output::replace_whole`]
+/// through [`part_of`] `path`): a failed draw leaves no part and the picture of before,
+/// one killed on the way a part file, never a picture cut short.
 pub fn written_whole<E>(
     path: &Path,
     write: impl FnOnce(&Path) -> Result<(), E>,
     moved: impl FnOnce(std::io::Error) -> E,
 ) -> Result<(), E> {
-    let part = part_of(path);
-    let removed = |e: E| {
-        let _ = std::fs::remove_file(&part);
-        e
-    };
-    write(&part).map_err(removed)?;
-    std::fs::rename(&part, path).map_err(|e| removed(moved(e)))
+    swarm_world::output::replace_whole(path, &part_of(path), write, moved)
 }
 
 /// Draws picture `name` of `d` on `root` and writes it to `path`.

@@ -169,19 +169,19 @@ pub fn run_and_plot(
     shutdown: &AtomicBool,
     plot: bool,
 ) -> (Result<RunOutcome, SwarmError>, Option<PlotResult>) {
-    let mut drawing: Option<std::thread::JoinHandle<PlotResult>> = None;
+    let mut drawing: Option<(PathBuf, std::thread::JoinHandle<PlotResult>)> = None;
     let plot = plot && instr.record.is_some();
     let result = run_calling(req, instr, shutdown, &mut |dir| {
         if plot && drawing.is_none() {
-            let dir = dir.to_path_buf();
-            drawing = Some(std::thread::spawn(move || swarm_plot::plot_run(&dir)));
+            let d = dir.to_path_buf();
+            drawing = Some((dir.to_path_buf(), std::thread::spawn(move || swarm_plot::plot_run(&d))));
         }
     });
     // (joined on every path: no picture is left half-written)
-    let drawn = drawing.map(|h| {
+    let drawn = drawing.map(|(dir, h)| {
         h.join().unwrap_or_else(|_| {
             Err(swarm_plot::PlotError::Draw {
-                path: PathBuf::new(),
+                path: dir,
                 message: "the drawing thread panicked".into(),
             })
         })

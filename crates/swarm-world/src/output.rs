@@ -12,18 +12,31 @@ use swarm_scenario::Scenario;
 
 /// Writes `contents` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    let r = (|| {
-        let mut f = File::create(&tmp)?;
+    let write = |tmp: &Path| {
+        let mut f = File::create(tmp)?;
         f.write_all(contents)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    r.map_err(|e| {
-        // nothing half-written is left
-        let _ = std::fs::remove_file(&tmp);
-        named(path, e)
-    })
+        f.sync_all()
+    };
+    replace_whole(path, &path.with_extension("tmp"), write, |e| e).map_err(|e| named(path, e))
+}
+
+/// Makes `path` whole or not at all: `write` writes `tmp` (beside it), which then takes
+/// the name in one rename (`moved` says why it could not). A failed write or rename
+/// leaves no `tmp` and whatever `path` held before; one killed on the way leaves `tmp`,
+/// never `path` cut short.
+pub fn replace_whole<E>(
+    path: &Path,
+    tmp: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+    moved: impl FnOnce(std::io::Error) -> E,
+) -> Result<(), E> {
+    // nothing half-written is left
+    let removed = |e: E| {
+        let _ = std::fs::remove_file(tmp);
+        e
+    };
+    write(tmp).map_err(removed)?;
+    std::fs::rename(tmp, path).map_err(|e| removed(moved(e)))
 }
 
 /// `e`, saying which file it is about (`No space left on device` alone names nothing).
