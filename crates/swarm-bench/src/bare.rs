@@ -4,13 +4,49 @@
 //! answers with a 64-byte sample (an `OutHeader`'s size) and a notify on the shared reply
 //! service; the world blocks on the reply event until all N answered. The services have
 //! exactly the limits swarm's world gives its own. N = 1 is the ping-pong.
+//!
+//! [`BareWake::Barrier`]: the same samples on the same services, but woken as swarm's
+//! lockstep is — the world wakes each release group with one broadcast on swarm's futex
+//! barrier (`swarm_ipc::barrier`, [`groups_for`](swarm_ipc::barrier::groups_for) groups),
+//! each child counts its reply on it and the last one wakes the world; the children run
+//! under `SCHED_BATCH` as swarm's vehicles do. Nothing else of swarm: no physics, no
+//! controller, no decoding, no radio frame. It is the floor of swarm's lockstep design on
+//! this machine, what a swarm tick with trivial controllers cannot go below.
 
 use crate::common::{ix, since, spawn_on, Hist, Pcts, Procs};
 use anyhow::{anyhow, Result};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use std::time::{Duration, Instant};
+use swarm_ipc::barrier::{self, Barrier};
 use swarm_ipc::clock::mono_ns;
+
+/// How the bare loop wakes its children and is woken by their replies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BareWake {
+    /// An event (a unix datagram) per child per tick, each way: bare iceoryx2.
+    Events,
+    /// swarm's futex barrier: one broadcast per release group, one wake-up back.
+    Barrier,
+}
+
+impl BareWake {
+    fn arg(self) -> &'static str {
+        match self {
+            BareWake::Events => "events",
+            BareWake::Barrier => "barrier",
+        }
+    }
+
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "events" => Ok(BareWake::Events),
+            "barrier" => Ok(BareWake::Barrier),
+            _ => Err(anyhow!("bare child: wake-up `{s}`: expected events or barrier")),
+        }
+    }
+}
 
 /// World → child: 384 bytes, like swarm's `InHeader` (128 B) + 4 `WireRadio` (64 B each).
 #[repr(C)]
@@ -25,14 +61,19 @@ pub struct Ping {
 /// Child → world: 64 bytes, like swarm's `OutHeader` with an empty outbox.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("swbench.Pong.v1")]
+#[type_name("swbench.Pong.v2")]
 pub struct Pong {
     pub tick: u64,
     pub sent_ns: u64,
     pub index: u32,
-    pub _pad: u32,
+    /// How many of the child's waits since its first sample ended by their timeout
+    /// instead of a wake-up (none, when every tick's wake-up reaches it).
+    pub timeouts: u32,
     pub body: [u64; 5],
 }
+
+/// How long a child waits for a wake-up before it looks whether the bench is still there.
+pub const CHILD_WAIT: Duration = Duration::from_millis(500);
 
 const EVENT_DATA: usize = 0;
 const EVENT_STOP: usize = 1;
@@ -49,6 +90,7 @@ fn sn(s: &str) -> Result<ServiceName> {
 #[derive(Debug, Clone, Serialize)]
 pub struct BareResult {
     pub n: usize,
+    pub wake: BareWake,
     pub ticks: u64,
     pub ticks_per_s: f64,
     /// World: first publish → last reply received.
@@ -58,6 +100,9 @@ pub struct BareResult {
     /// One-way child → world.
     pub to_world: Pcts,
     pub startup_s: f64,
+    /// The children's waits that ended by their timeout ([`CHILD_WAIT`]) instead of a
+    /// wake-up, after their first sample: none when every tick's wake-up reaches them.
+    pub child_timeouts: u64,
     /// The histograms behind `tick`, `to_child`, `to_world` (for [`merge`]).
     #[serde(skip)]
     pub raw: Vec<Hist>,
@@ -69,12 +114,14 @@ pub fn merge(runs: Vec<BareResult>) -> BareResult {
     let Some(mut m) = it.next() else {
         return BareResult {
             n: 0,
+            wake: BareWake::Events,
             ticks: 0,
             ticks_per_s: f64::NAN,
             tick: Pcts::default(),
             to_child: Pcts::default(),
             to_world: Pcts::default(),
             startup_s: f64::NAN,
+            child_timeouts: 0,
             raw: Vec::new(),
         };
     };
@@ -83,6 +130,7 @@ pub fn merge(runs: Vec<BareResult>) -> BareResult {
         m.ticks += r.ticks;
         m.ticks_per_s += r.ticks_per_s;
         m.startup_s += r.startup_s;
+        m.child_timeouts += r.child_timeouts;
         for (a, b) in m.raw.iter_mut().zip(&r.raw) {
             a.add(b);
         }
@@ -97,11 +145,17 @@ pub fn merge(runs: Vec<BareResult>) -> BareResult {
 }
 
 /// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children (all
-/// pinned to `child_cpu` when given).
-pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> Result<BareResult> {
+/// pinned to `child_cpu` when given), woken by `wake`.
+pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wake: BareWake) -> Result<BareResult> {
     let mut procs = Procs::new();
     let cfg = swarm_ipc::config(&procs.prefix)?;
     let node = swarm_ipc::node(&cfg, "bare-world")?;
+    // (before the services: a child that finds its input finds the barrier)
+    let bar = match wake {
+        BareWake::Barrier => Some(Barrier::create(&procs.prefix, barrier::groups_for(n))?),
+        BareWake::Events => None,
+    };
+    let groups = bar.as_ref().map_or(1, |b| b.groups());
     let mut ins = Vec::with_capacity(n);
     for i in 0..n {
         let name = sn(&in_name(i))?;
@@ -158,7 +212,12 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
     let exe = std::env::current_exe()?;
     let t0 = Instant::now();
     for i in 0..n {
-        let args = vec!["bare-child".into(), procs.prefix.clone(), i.to_string()];
+        let args = vec![
+            "bare-child".into(),
+            procs.prefix.clone(),
+            i.to_string(),
+            wake.arg().into(),
+        ];
         procs.kids.push(spawn_on(&exe, &args, &[], child_cpu)?);
     }
     loop {
@@ -182,6 +241,8 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
     let mut to_world = Hist::new()?;
     let mut sent = vec![0u64; n];
     let mut seen = vec![false; n];
+    // each child's count of timed-out waits, as its latest reply says
+    let mut timeouts = vec![0u32; n];
     let mut start = Instant::now();
     for tick in 0..warmup + ticks {
         if tick == warmup {
@@ -189,23 +250,36 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
         }
         let record = tick >= warmup;
         let ts = Instant::now();
-        for (i, (_, publisher, notifier)) in ins.iter().enumerate() {
-            seen[i] = false;
-            let sample = publisher.loan_uninit().map_err(ix("loan"))?;
-            sent[i] = mono_ns();
-            let sample = sample.write_payload(Ping {
-                tick,
-                sent_ns: sent[i],
-                body: [tick; 46],
-            });
-            sample.send().map_err(ix("send"))?;
-            notifier
-                .notify_with_custom_event_id(EventId::new(EVENT_DATA))
-                .map_err(ix("notify"))?;
+        if let Some(b) = &bar {
+            b.begin(n as u32);
+        }
+        // release group by release group (all of them in group 0 on events), as swarm's world
+        for g in 0..groups {
+            for (i, (_, publisher, notifier)) in ins.iter().enumerate().skip(g).step_by(groups) {
+                seen[i] = false;
+                let sample = publisher.loan_uninit().map_err(ix("loan"))?;
+                sent[i] = mono_ns();
+                let sample = sample.write_payload(Ping {
+                    tick,
+                    sent_ns: sent[i],
+                    body: [tick; 46],
+                });
+                sample.send().map_err(ix("send"))?;
+                if bar.is_none() {
+                    notifier
+                        .notify_with_custom_event_id(EventId::new(EVENT_DATA))
+                        .map_err(ix("notify"))?;
+                }
+            }
+            if let Some(b) = &bar {
+                b.release_group(g);
+            }
         }
         let deadline = Instant::now() + Duration::from_secs(30);
         let mut got = 0;
         loop {
+            // (read before draining: an arrival after this ends the wait at once)
+            let arrived = bar.as_ref().map_or(0, |b| b.done());
             while let Some(s) = sub.receive().map_err(ix("receive"))? {
                 let now = mono_ns();
                 let i = s.index as usize;
@@ -213,6 +287,7 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
                     continue;
                 }
                 seen[i] = true;
+                timeouts[i] = s.timeouts;
                 got += 1;
                 if record {
                     to_child.record_ns(since(s.sent_ns, sent[i]));
@@ -226,7 +301,15 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
             if now >= deadline {
                 return Err(anyhow!("bare lockstep: tick {tick}: {got} of {n} replies"));
             }
-            swarm_ipc::wait_at_most(&listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
+            let wait = (deadline - now).min(Duration::from_millis(100));
+            match &bar {
+                Some(b) => {
+                    let _ = b.wait_done(arrived, wait);
+                }
+                None => {
+                    swarm_ipc::wait_at_most(&listener, wait, |_| {})?;
+                }
+            }
         }
         if record {
             tick_h.record(ts.elapsed());
@@ -236,22 +319,27 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>) -> 
     for (_, _, notifier) in &ins {
         let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
     }
+    if let Some(b) = &bar {
+        b.stop();
+    }
     procs.finish(Duration::from_secs(5));
     Ok(BareResult {
         n,
+        wake,
         ticks,
         ticks_per_s: ticks as f64 / wall,
         tick: tick_h.pcts(),
         to_child: to_child.pcts(),
         to_world: to_world.pcts(),
         startup_s,
+        child_timeouts: timeouts.iter().map(|&t| u64::from(t)).sum(),
         raw: vec![tick_h, to_child, to_world],
     })
 }
 
 /// The child side: answer every sample at once, stop on the stop event or when the
 /// bench is gone.
-pub fn child(prefix: &str, index: usize) -> Result<()> {
+pub fn child(prefix: &str, index: usize, wake: BareWake) -> Result<()> {
     let mut cfg = swarm_ipc::config(prefix)?;
     // Diagnostic (`SWBENCH_NO_DEAD_NODE_CLEANUP=1 swarm-bench --only bare`): without
     // iceoryx2's dead-node scans at node creation and service open, which make N
@@ -287,25 +375,55 @@ pub fn child(prefix: &str, index: usize) -> Result<()> {
     let listener = in_ev.listener_builder().create().map_err(ix("listener"))?;
     let publisher = out_ps.publisher_builder().create().map_err(ix("publisher"))?;
     let notifier = out_ev.notifier_builder().create().map_err(ix("notifier"))?;
+    let bar = match wake {
+        BareWake::Barrier => {
+            // as swarm's lockstep vehicles (a refusal only makes the floor higher)
+            let _ = barrier::batch_scheduling();
+            Some(Barrier::open(prefix)?)
+        }
+        BareWake::Events => None,
+    };
+    let group = bar.as_ref().map_or(0, |b| b.group_of(index as u16));
     // SAFETY: getppid has no preconditions.
     let parent = unsafe { libc::getppid() };
+    let mut answered = false;
+    let mut timeouts = 0u32;
     loop {
         let mut stop = false;
-        swarm_ipc::wait_at_most(&listener, Duration::from_millis(200), |a| {
-            stop |= a.id.as_value() == EVENT_STOP
-        })?;
+        let timed_out = match &bar {
+            // as swarm's vehicle: the generation first, then a look for a queued sample
+            Some(b) => {
+                let g = b.generation(group);
+                let woke = sub.has_samples().map_err(ix("has samples"))?
+                    || b.wait_generation(group, g, CHILD_WAIT) != barrier::Wake::TimedOut;
+                stop = b.stopping();
+                !woke
+            }
+            None => swarm_ipc::wait_at_most(&listener, CHILD_WAIT, |a| stop |= a.id.as_value() == EVENT_STOP)? == 0,
+        };
+        if timed_out && answered {
+            timeouts = timeouts.saturating_add(1);
+        }
         while let Some(s) = sub.receive().map_err(ix("receive"))? {
+            answered = true;
             let tick = s.tick;
             let sample = publisher.loan_uninit().map_err(ix("loan"))?;
             let sample = sample.write_payload(Pong {
                 tick,
                 sent_ns: mono_ns(),
                 index: index as u32,
-                _pad: 0,
+                timeouts,
                 body: [0; 5],
             });
             sample.send().map_err(ix("send"))?;
-            notifier.notify().map_err(ix("notify"))?;
+            match &bar {
+                Some(b) => {
+                    b.arrive();
+                }
+                None => {
+                    notifier.notify().map_err(ix("notify"))?;
+                }
+            }
         }
         // SAFETY: as above.
         if stop || unsafe { libc::getppid() } != parent {

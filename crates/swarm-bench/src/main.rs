@@ -66,7 +66,13 @@ struct Cli {
 enum Sub {
     /// (internal) a bare iceoryx2 child.
     #[command(hide = true)]
-    BareChild { prefix: String, index: usize },
+    BareChild {
+        prefix: String,
+        index: usize,
+        /// events or barrier
+        #[arg(default_value = "events")]
+        wake: String,
+    },
     /// (internal) a Unix-socket ping-pong child.
     #[command(hide = true)]
     UdsChild { path: String },
@@ -82,7 +88,9 @@ enum Sub {
 fn main() {
     let cli = Cli::parse();
     let r = match &cli.child {
-        Some(Sub::BareChild { prefix, index }) => bare::child(prefix, *index),
+        Some(Sub::BareChild { prefix, index, wake }) => {
+            bare::BareWake::parse(wake).and_then(|w| bare::child(prefix, *index, w))
+        }
         Some(Sub::UdsChild { path }) => uds::child(path),
         Some(Sub::Scenario { n, ticks }) => {
             print!("{}", scaling::scenario((*n).max(2), *ticks, 1).to_toml());
@@ -147,7 +155,13 @@ fn run(cli: &Cli) -> Result<()> {
                 200,
                 child,
             )?);
-            bare_pp.push(bare::lockstep(1, q(20_000) / rounds, 200, child)?);
+            bare_pp.push(bare::lockstep(
+                1,
+                q(20_000) / rounds,
+                200,
+                child,
+                bare::BareWake::Events,
+            )?);
             uds_pp.push(uds::pingpong(q(20_000) / rounds, 200, child)?);
         }
         step("latency: swarm realtime (50 Hz)");
@@ -173,7 +187,13 @@ fn run(cli: &Cli) -> Result<()> {
             let s = scaling::scenario(n, ticks + warmup + 1, 1);
             let file = scaling::write_scenario(&s, &tmp)?;
             step(&format!("scaling N={n}: bare iceoryx2"));
-            res.bare_scaling.push(bare::lockstep(n, ticks, warmup, None)?);
+            res.bare_scaling
+                .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Events)?);
+            step(&format!(
+                "scaling N={n}: bare iceoryx2 on swarm's futex barrier (the floor of swarm's design)"
+            ));
+            res.bare_barrier_scaling
+                .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Barrier)?);
             step(&format!("scaling N={n}: swarm, trivial controllers (futex barrier)"));
             res.swarm_scaling.push(scaling::swarm(&s, &file, true, false, warmup)?);
             step(&format!(
@@ -192,7 +212,11 @@ fn run(cli: &Cli) -> Result<()> {
     if want("bare") {
         for &n in &cli.ns {
             step(&format!("bare iceoryx2 lockstep N={n}"));
-            res.bare_scaling.push(bare::lockstep(n, q(1000), 50, None)?);
+            res.bare_scaling
+                .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Events)?);
+            step(&format!("bare iceoryx2 on swarm's futex barrier N={n}"));
+            res.bare_barrier_scaling
+                .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Barrier)?);
         }
     }
 

@@ -62,6 +62,8 @@ pub struct Results {
     pub bare_pingpong: Option<BareResult>,
     pub uds_pingpong: Option<BareResult>,
     pub bare_scaling: Vec<BareResult>,
+    /// The same bare loop woken by swarm's futex barrier: the floor of swarm's design.
+    pub bare_barrier_scaling: Vec<BareResult>,
     pub swarm_scaling: Vec<SwarmScaling>,
     pub compute: Vec<Compute>,
     pub thesis: Vec<RunFigures>,
@@ -85,6 +87,7 @@ impl Results {
             bare_pingpong: None,
             uds_pingpong: None,
             bare_scaling: Vec::new(),
+            bare_barrier_scaling: Vec::new(),
             swarm_scaling: Vec::new(),
             compute: Vec::new(),
             thesis: Vec::new(),
@@ -252,22 +255,59 @@ pub fn markdown(r: &Results) -> String {
             );
         }
         md += "\n";
-        md += "CPU per tick (on-CPU time over the recorded ticks, `/proc/<pid>/schedstat` of \
-               every vehicle process and the world loop's thread; cores busy = all / mean \
-               tick: near the number of cores, the run is bound by CPU, not by waiting):\n\n";
-        md += "| N | controllers | world µs | per vehicle µs | all processes µs | mean tick µs | cores busy |\n|---|---|---|---|---|---|---|\n";
-        for s in &r.swarm_scaling {
-            let _ = writeln!(
-                md,
-                "| {} | {} | {} | {} | {} | {} | {:.2} |",
-                s.n,
-                s.controllers,
-                f(s.cpu_world_us),
-                f(s.cpu_vehicles_us / s.n as f64),
-                f(s.cpu_world_us + s.cpu_vehicles_us),
-                f(1e6 / s.ticks_per_s),
-                s.cores_busy(),
-            );
+        if !r.bare_barrier_scaling.is_empty() {
+            md += "The floor of swarm's design: the bare loop's samples (the same services and \
+                   limits) woken as swarm's lockstep is, by its futex barrier (one broadcast per \
+                   release group, the last reply wakes the world; children under `SCHED_BATCH`), \
+                   with nothing else of swarm — no physics, no controller, no decoding. A swarm \
+                   tick with trivial controllers cannot go below it; swarm / floor is what swarm \
+                   adds. Child timeouts: waits that ended by their timeout, not a wake-up (0: \
+                   every wake-up arrived).\n\n";
+            md += "| N | bare p50 (events) | floor p50 (barrier) | floor / bare (p50, 1/ticks·s⁻¹) | swarm trivial p50 | swarm / floor (p50, 1/ticks·s⁻¹) | child timeouts |\n";
+            md += "|---|---|---|---|---|---|---|\n";
+            for fl in &r.bare_barrier_scaling {
+                let b = r.bare_scaling.iter().find(|b| b.n == fl.n);
+                let t = r
+                    .swarm_scaling
+                    .iter()
+                    .find(|s| s.n == fl.n && s.controllers == "trivial");
+                let pair = |num: f64, den: f64, num_rate: f64, den_rate: f64| {
+                    format!("{:.2}× / {:.2}×", num / den, den_rate / num_rate)
+                };
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {} | {} | {} |",
+                    fl.n,
+                    b.map(|b| f(b.tick.p50_us)).unwrap_or_else(|| "-".into()),
+                    f(fl.tick.p50_us),
+                    b.map(|b| pair(fl.tick.p50_us, b.tick.p50_us, fl.ticks_per_s, b.ticks_per_s))
+                        .unwrap_or_else(|| "-".into()),
+                    t.map(|t| f(t.tick.p50_us)).unwrap_or_else(|| "-".into()),
+                    t.map(|t| pair(t.tick.p50_us, fl.tick.p50_us, t.ticks_per_s, fl.ticks_per_s))
+                        .unwrap_or_else(|| "-".into()),
+                    fl.child_timeouts,
+                );
+            }
+            md += "\n";
+        }
+        if !r.swarm_scaling.is_empty() {
+            md += "CPU per tick (on-CPU time over the recorded ticks, `/proc/<pid>/schedstat` of \
+                   every vehicle process and the world loop's thread; cores busy = all / mean \
+                   tick: near the number of cores, the run is bound by CPU, not by waiting):\n\n";
+            md += "| N | controllers | world µs | per vehicle µs | all processes µs | mean tick µs | cores busy |\n|---|---|---|---|---|---|---|\n";
+            for s in &r.swarm_scaling {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} | {} | {} | {:.2} |",
+                    s.n,
+                    s.controllers,
+                    f(s.cpu_world_us),
+                    f(s.cpu_vehicles_us / s.n as f64),
+                    f(s.cpu_world_us + s.cpu_vehicles_us),
+                    f(1e6 / s.ticks_per_s),
+                    s.cores_busy(),
+                );
+            }
         }
         md += "\n";
         if !r.compute.is_empty() {
@@ -406,11 +446,27 @@ pub fn markdown(r: &Results) -> String {
             let ratio = t.tick.p50_us / b.tick.p50_us;
             let per_s = b.ticks_per_s / t.ticks_per_s;
             if b.n >= 64 {
+                let ok = ratio <= 0.5 && per_s <= 0.5;
+                // the floor of the design beside it: a target below the floor is out of
+                // reach of any swarm tick on this machine, and the table says so
+                let floor = r
+                    .bare_barrier_scaling
+                    .iter()
+                    .find(|fl| fl.n == b.n)
+                    .map(|fl| (fl.tick.p50_us / b.tick.p50_us, b.ticks_per_s / fl.ticks_per_s));
+                let floor_cell = floor
+                    .map(|(p, q)| format!("; the floor of the design {p:.2}×, {q:.2}×"))
+                    .unwrap_or_default();
+                let v = match floor {
+                    Some((p, q)) if !ok && (p > 0.5 || q > 0.5) => {
+                        "**missed**: the floor of the design itself is above 0.5×"
+                    }
+                    _ => verdict(ok),
+                };
                 let _ = writeln!(
                     tg,
-                    "| swarm lockstep tick ≤ 0.5× bare iceoryx2, N = {} (trivial controllers) | {ratio:.2}× (p50), {per_s:.2}× (1/ticks·s⁻¹) | {} |",
+                    "| swarm lockstep tick ≤ 0.5× bare iceoryx2, N = {} (trivial controllers) | {ratio:.2}× (p50), {per_s:.2}× (1/ticks·s⁻¹){floor_cell} | {v} |",
                     b.n,
-                    verdict(ratio <= 0.5 && per_s <= 0.5)
                 );
             } else {
                 let _ = writeln!(

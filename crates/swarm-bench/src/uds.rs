@@ -58,12 +58,15 @@ pub fn pingpong(iters: u64, warmup: u64, child_cpu: Option<usize>) -> Result<Bar
     procs.finish(std::time::Duration::from_secs(5));
     Ok(BareResult {
         n: 1,
+        // (a datagram each way, as the events)
+        wake: crate::bare::BareWake::Events,
         ticks: iters,
         ticks_per_s: iters as f64 / wall,
         tick: rt.pcts(),
         to_child: to_child.pcts(),
         to_world: to_world.pcts(),
         startup_s,
+        child_timeouts: 0,
         raw: vec![rt, to_child, to_world],
     })
 }

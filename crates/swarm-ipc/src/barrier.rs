@@ -96,6 +96,23 @@ pub fn early_for(target: u32, groups: usize) -> u32 {
     }
 }
 
+/// Puts this process under `SCHED_BATCH` (no privilege needed), as a process waiting on
+/// the barrier in lockstep should be: the world wakes every vehicle of a release group
+/// with one broadcast, and a vehicle woken so should queue behind the one running, not
+/// preempt it. Under `SCHED_OTHER` each wake-up could preempt the vehicle running on the
+/// other core (an interrupt between the cores for each, and a switch); under
+/// `SCHED_BATCH` the wake-ups only queue, each vehicle runs its step to its wait. The
+/// world stays `SCHED_OTHER` (it is on every tick's critical path), and so does a
+/// realtime vehicle (its timer must preempt).
+pub fn batch_scheduling() -> std::io::Result<()> {
+    let p = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler on this process (pid 0) only reads the sched_param we own.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &p) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// The environment variable that sets the number of release groups (tests, benchmarks).
 pub const GROUPS_ENV: &str = "SWARM_BARRIER_GROUPS";
 

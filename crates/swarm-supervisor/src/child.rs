@@ -573,23 +573,12 @@ fn run_vehicle(
     Ok(())
 }
 
-/// A lockstep vehicle process runs under `SCHED_BATCH` (no privilege needed): the world
-/// wakes every vehicle of a release group with one broadcast, and a vehicle woken so
-/// should queue behind the one running, not preempt it. Under `SCHED_OTHER` each wake-up
-/// could preempt the vehicle running on the other core (an interrupt between the cores
-/// for each, and a switch); under `SCHED_BATCH` the wake-ups only queue, each vehicle
-/// runs its step to its wait. The world stays `SCHED_OTHER` (it is on every tick's
-/// critical path), and so does a realtime vehicle (its timer must preempt).
+/// A lockstep vehicle process runs under `SCHED_BATCH` ([`swarm_ipc::barrier::batch_scheduling`]):
+/// a refusal is said on stderr and changes nothing else.
 fn lockstep_scheduling(id: VehicleId) {
-    let p = libc::sched_param { sched_priority: 0 };
-    // SAFETY: sched_setscheduler on this process (pid 0) only reads the sched_param we own.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &p) } != 0 {
+    if let Err(e) = swarm_ipc::barrier::batch_scheduling() {
         // (a sandbox may forbid it: the run is the same, only slower)
-        eprintln!(
-            "{}: SCHED_BATCH refused ({}); staying on SCHED_OTHER",
-            id.name(),
-            std::io::Error::last_os_error()
-        );
+        eprintln!("{}: SCHED_BATCH refused ({e}); staying on SCHED_OTHER", id.name());
     }
 }
 
