@@ -80,7 +80,7 @@ enum Sub {
     /// profile it by hand: `swarm-bench scenario 256 --ticks 500 > s.toml`.
     Scenario {
         n: usize,
-        #[arg(long, default_value_t = 500)]
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
         ticks: u64,
     },
 }

@@ -49,6 +49,8 @@ pub fn scenario(n: usize, ticks: u64, seed: u64) -> Scenario {
     s.time.time_limit_s = ticks as f64 * s.time.dt_s();
     s.time.stop_on_formation = false;
     s.time.hold_s = s.time.hold_s.min(s.time.time_limit_s / 2.0);
+    // (a restart's back-off must fall within the time limit, however short the run)
+    s.restart.backoff_s = s.restart.backoff_s.min(s.time.time_limit_s);
     s
 }
 
@@ -387,6 +389,24 @@ mod tests {
     /// The CPU figures count what a process and this thread really ran: a busy child's
     /// time grows by about its busy time, an idle one's not, and a pid that is gone
     /// counts nothing.
+    /// Regression: `swarm-bench scenario 256 --ticks 1` printed a scenario that `swarm run`
+    /// refused (`restart.backoff_s` 0.5 s beyond a 0.02 s time limit). Every size and
+    /// length the command takes gives a scenario that validates and loads back.
+    #[test]
+    fn the_bench_scenario_is_valid_however_short_the_run() {
+        for n in [2, 3, 17, 256] {
+            for ticks in [1, 2, 24, 25, 26, 500] {
+                let s = scenario(n, ticks, 1);
+                s.validate("bench")
+                    .unwrap_or_else(|e| panic!("{n} vehicles, {ticks} ticks: {e}"));
+                assert_eq!(s.ugvs.len() + 1, n);
+                let back = swarm_scenario::parse(&s.to_toml(), "bench.toml")
+                    .unwrap_or_else(|e| panic!("{n} vehicles, {ticks} ticks: {e}"));
+                assert_eq!(back.to_toml(), s.to_toml());
+            }
+        }
+    }
+
     #[test]
     fn on_cpu_time_follows_work() {
         let spin = |d: Duration| {
