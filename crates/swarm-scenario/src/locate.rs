@@ -15,7 +15,32 @@ pub const MAX_MAGNITUDE: f64 = 1e6;
 /// The first number of `tree` that is NaN, infinite where it may not be, or larger in
 /// magnitude than [`MAX_MAGNITUDE`]: (field path, message).
 pub fn bad_number(tree: &toml::Table) -> Option<(String, String)> {
-    fn walk(v: &Value, path: &str, last_key: &str) -> Option<(String, String)> {
+    /// One step of the path to a value: a key or an index (the path is written out only
+    /// for the bad number, not for every value on the way: a vehicle loads its scenario
+    /// with some 2 000 numbers per 100 UGVs at start-up).
+    enum Step<'a> {
+        Key(&'a str),
+        Index(usize),
+    }
+    fn written(path: &[Step]) -> String {
+        let mut out = String::new();
+        for step in path {
+            match step {
+                Step::Key(k) => {
+                    if !out.is_empty() {
+                        out.push('.');
+                    }
+                    out.push_str(k);
+                }
+                Step::Index(i) => {
+                    use std::fmt::Write;
+                    let _ = write!(out, "[{i}]");
+                }
+            }
+        }
+        out
+    }
+    fn walk<'a>(v: &'a Value, path: &mut Vec<Step<'a>>, last_key: &str) -> Option<(String, String)> {
         match v {
             Value::Float(x) => {
                 let inf_ok = MAY_BE_INFINITE.contains(&last_key) && *x == f64::INFINITY;
@@ -26,32 +51,38 @@ pub fn bad_number(tree: &toml::Table) -> Option<(String, String)> {
                         ""
                     };
                     return Some((
-                        path.to_string(),
+                        written(path),
                         format!("must be a finite number of magnitude at most {MAX_MAGNITUDE:e}{allowed}, got {x}"),
                     ));
                 }
                 None
             }
             Value::Integer(i) if (*i as f64).abs() > MAX_MAGNITUDE && last_key != "seed" => Some((
-                path.to_string(),
+                written(path),
                 format!("must be at most {MAX_MAGNITUDE:e} in magnitude, got {i}"),
             )),
-            Value::Array(a) => a
-                .iter()
-                .enumerate()
-                .find_map(|(i, x)| walk(x, &format!("{path}[{i}]"), last_key)),
+            Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| {
+                path.push(Step::Index(i));
+                let bad = walk(x, path, last_key);
+                path.pop();
+                bad
+            }),
             Value::Table(t) => t.iter().find_map(|(k, x)| {
-                let p = if path.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{path}.{k}")
-                };
-                walk(x, &p, k)
+                path.push(Step::Key(k));
+                let bad = walk(x, path, k);
+                path.pop();
+                bad
             }),
             _ => None,
         }
     }
-    tree.iter().find_map(|(k, v)| walk(v, k, k))
+    let mut path = Vec::new();
+    tree.iter().find_map(|(k, v)| {
+        path.push(Step::Key(k));
+        let bad = walk(v, &mut path, k);
+        path.pop();
+        bad
+    })
 }
 
 /// The segments of a field path: `faults[0].at_s` → `faults`, 0, `at_s`.
@@ -148,16 +179,18 @@ mod tests {
         let ok: toml::Table =
             toml::from_str("[radio.ugv_to_ugv]\nrange_m = inf\n[[faults]]\nduration_s = inf\n").unwrap();
         assert_eq!(bad_number(&ok), None);
-        for bad in [
-            "x = -inf",
-            "range_m = -inf",
-            "a = 1e9",
-            "[t]\nb = inf",
-            "n = 1000000000000",
-            "[a]\nb = [[nan]]",
+        for (bad, at) in [
+            ("x = -inf", "x"),
+            ("range_m = -inf", "range_m"),
+            ("a = 1e9", "a"),
+            ("[t]\nb = inf", "t.b"),
+            ("n = 1000000000000", "n"),
+            ("[a]\nb = [[1.0, 2.0], [3.0, nan]]", "a.b[1][1]"),
+            ("[[faults]]\nat_s = 1.0\n[[faults]]\nat_s = nan", "faults[1].at_s"),
+            ("[x]\ny = 1.0\n[x.z]\nw = [0.0, {q = nan}]", "x.z.w[1].q"),
         ] {
             let t: toml::Table = toml::from_str(bad).unwrap();
-            assert!(bad_number(&t).is_some(), "{bad}");
+            assert_eq!(bad_number(&t).map(|(f, _)| f).as_deref(), Some(at), "{bad}");
         }
         let seed: toml::Table = toml::from_str("seed = 123456789012").unwrap();
         assert_eq!(bad_number(&seed), None, "a seed is any u64");
