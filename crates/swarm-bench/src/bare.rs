@@ -9,7 +9,7 @@
 //! lockstep is — the world wakes each release group with one broadcast on swarm's futex
 //! barrier (`swarm_ipc::barrier`, [`groups_for`](swarm_ipc::barrier::groups_for) groups),
 //! each child counts its reply on it and the last one wakes the world; the children run
-//! under `SCHED_BATCH` as swarm's vehicles do. Nothing else of swarm: no physics, no
+//! under `SCHED_BATCH` and reply on swarm's 16 output shards, as swarm's vehicles do. Nothing else of swarm: no physics, no
 //! controller, no decoding, no radio frame. It is the floor of swarm's lockstep design on
 //! this machine, what a swarm tick with trivial controllers cannot go below.
 
@@ -82,6 +82,17 @@ fn in_name(i: usize) -> String {
     format!("bare/in/{i}")
 }
 const OUT_NAME: &str = "bare/out";
+
+/// The reply service child `index` publishes on: on events the one `bare/out` (bare
+/// iceoryx2); on the barrier, as swarm's vehicles, shard `index mod 16`
+/// (`swarm_wire::output_shard`), so that no subscriber of the world looks at more than
+/// N / 16 publishers on each receive.
+fn out_name(index: usize, wake: BareWake) -> String {
+    match wake {
+        BareWake::Events => OUT_NAME.to_string(),
+        BareWake::Barrier => format!("{OUT_NAME}/{}", swarm_wire::output_shard(index as u16)),
+    }
+}
 
 fn sn(s: &str) -> Result<ServiceName> {
     ServiceName::new(s).map_err(ix("service name"))
@@ -183,17 +194,35 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         ins.push((ps, publisher, notifier));
     }
     let out = sn(OUT_NAME)?;
-    let out_ps = node
-        .service_builder(&out)
-        .publish_subscribe::<Pong>()
-        .max_publishers(n)
-        .max_subscribers(1)
-        .max_nodes(n + 2)
-        .subscriber_max_buffer_size(4 * n + 4)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .create()
-        .map_err(ix("create out service"))?;
+    // the reply services: one, or one per shard (the children of each counted)
+    let mut on_shard: Vec<(String, usize)> = Vec::new();
+    for i in 0..n {
+        let name = out_name(i, wake);
+        match on_shard.iter_mut().find(|(s, _)| *s == name) {
+            Some((_, k)) => *k += 1,
+            None => on_shard.push((name, 1)),
+        }
+    }
+    let mut outs = Vec::with_capacity(on_shard.len());
+    for (name, k) in &on_shard {
+        let ps = node
+            .service_builder(&sn(name)?)
+            .publish_subscribe::<Pong>()
+            .max_publishers(*k)
+            .max_subscribers(1)
+            .max_nodes(k + 2)
+            .subscriber_max_buffer_size(4 * k + 4)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(ix("create out service"))?;
+        let sub = ps
+            .subscriber_builder()
+            .buffer_size(4 * k + 4)
+            .create()
+            .map_err(ix("out subscriber"))?;
+        outs.push((ps, sub, *k));
+    }
     let out_ev = node
         .service_builder(&out)
         .event()
@@ -202,11 +231,6 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         .max_nodes(n + 2)
         .create()
         .map_err(ix("create out event"))?;
-    let sub = out_ps
-        .subscriber_builder()
-        .buffer_size(4 * n + 4)
-        .create()
-        .map_err(ix("out subscriber"))?;
     let listener = out_ev.listener_builder().create().map_err(ix("out listener"))?;
 
     let exe = std::env::current_exe()?;
@@ -225,7 +249,10 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
             .iter()
             .filter(|(ps, _, _)| ps.dynamic_config().number_of_subscribers() >= 1)
             .count();
-        if subs == n && out_ps.dynamic_config().number_of_publishers() >= n {
+        let publishers_in = outs
+            .iter()
+            .all(|(ps, _, k)| ps.dynamic_config().number_of_publishers() >= *k);
+        if subs == n && publishers_in {
             break;
         }
         procs.check_alive()?;
@@ -280,18 +307,20 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         loop {
             // (read before draining: an arrival after this ends the wait at once)
             let arrived = bar.as_ref().map_or(0, |b| b.done());
-            while let Some(s) = sub.receive().map_err(ix("receive"))? {
-                let now = mono_ns();
-                let i = s.index as usize;
-                if s.tick != tick || i >= n || seen[i] {
-                    continue;
-                }
-                seen[i] = true;
-                timeouts[i] = s.timeouts;
-                got += 1;
-                if record {
-                    to_child.record_ns(since(s.sent_ns, sent[i]));
-                    to_world.record_ns(since(now, s.sent_ns));
+            for (_, sub, _) in &outs {
+                while let Some(s) = sub.receive().map_err(ix("receive"))? {
+                    let now = mono_ns();
+                    let i = s.index as usize;
+                    if s.tick != tick || i >= n || seen[i] {
+                        continue;
+                    }
+                    seen[i] = true;
+                    timeouts[i] = s.timeouts;
+                    got += 1;
+                    if record {
+                        to_child.record_ns(since(s.sent_ns, sent[i]));
+                        to_world.record_ns(since(now, s.sent_ns));
+                    }
                 }
             }
             if got == n {
@@ -351,6 +380,7 @@ pub fn child(prefix: &str, index: usize, wake: BareWake) -> Result<()> {
     let node = swarm_ipc::node(&cfg, &format!("bare-{index}"))?;
     let name = sn(&in_name(index))?;
     let out = sn(OUT_NAME)?;
+    let out_shard = sn(&out_name(index, wake))?;
     let in_ps = node
         .service_builder(&name)
         .publish_subscribe::<Ping>()
@@ -362,7 +392,7 @@ pub fn child(prefix: &str, index: usize, wake: BareWake) -> Result<()> {
         .open()
         .map_err(ix("open in event"))?;
     let out_ps = node
-        .service_builder(&out)
+        .service_builder(&out_shard)
         .publish_subscribe::<Pong>()
         .open()
         .map_err(ix("open out"))?;
