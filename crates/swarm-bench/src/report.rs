@@ -135,6 +135,16 @@ fn verdict(ok: bool) -> &'static str {
     }
 }
 
+impl Results {
+    /// The scaling run of `n` vehicles with `controllers` ("trivial", "trivial, events",
+    /// "real"), if there is one.
+    fn swarm_at(&self, n: usize, controllers: &str) -> Option<&SwarmScaling> {
+        self.swarm_scaling
+            .iter()
+            .find(|s| s.n == n && s.controllers == controllers)
+    }
+}
+
 pub fn markdown(r: &Results) -> String {
     let mut md = String::new();
     let m = &r.machine;
@@ -214,15 +224,9 @@ pub fn markdown(r: &Results) -> String {
         md += "| N | bare ticks/s | bare p50 / p99 | swarm trivial ticks/s | trivial p50 / p99 | ratio to bare (p50, 1/ticks·s⁻¹) | trivial on events ticks/s | barrier / events (ticks/s) | swarm real ticks/s | real p50 / p99 | real × real time @ 50 Hz | start-up of N s |\n";
         md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for b in &r.bare_scaling {
-            let t = r
-                .swarm_scaling
-                .iter()
-                .find(|s| s.n == b.n && s.controllers == "trivial");
-            let re = r.swarm_scaling.iter().find(|s| s.n == b.n && s.controllers == "real");
-            let ev = r
-                .swarm_scaling
-                .iter()
-                .find(|s| s.n == b.n && s.controllers == "trivial, events");
+            let t = r.swarm_at(b.n, "trivial");
+            let re = r.swarm_at(b.n, "real");
+            let ev = r.swarm_at(b.n, "trivial, events");
             let evs = ev.map(|e| f(e.ticks_per_s)).unwrap_or_else(|| "-".into());
             let speedup = match (t, ev) {
                 (Some(t), Some(e)) => format!("{:.2}×", t.ticks_per_s / e.ticks_per_s),
@@ -259,18 +263,15 @@ pub fn markdown(r: &Results) -> String {
             md += "The floor of swarm's design: the bare loop's samples (the same services and \
                    limits) woken as swarm's lockstep is, by its futex barrier (one broadcast per \
                    release group, the last reply wakes the world; children under `SCHED_BATCH`), \
-                   with nothing else of swarm — no physics, no controller, no decoding. A swarm \
-                   tick with trivial controllers cannot go below it; swarm / floor is what swarm \
-                   adds. Child timeouts: waits that ended by their timeout, not a wake-up (0: \
+                   with nothing else of swarm — no physics, no controller, no decoding: what a \
+                   swarm tick with trivial controllers does at the least, on swarm's 16 reply \
+                   shards. Swarm / floor is what swarm adds. Child timeouts: waits that ended by their timeout, not a wake-up (0: \
                    every wake-up arrived).\n\n";
             md += "| N | bare p50 (events) | floor p50 (barrier) | floor / bare (p50, 1/ticks·s⁻¹) | swarm trivial p50 | swarm / floor (p50, 1/ticks·s⁻¹) | child timeouts |\n";
             md += "|---|---|---|---|---|---|---|\n";
             for fl in &r.bare_barrier_scaling {
                 let b = r.bare_scaling.iter().find(|b| b.n == fl.n);
-                let t = r
-                    .swarm_scaling
-                    .iter()
-                    .find(|s| s.n == fl.n && s.controllers == "trivial");
+                let t = r.swarm_at(fl.n, "trivial");
                 let pair = |num: f64, den: f64, num_rate: f64, den_rate: f64| {
                     format!("{:.2}× / {:.2}×", num / den, den_rate / num_rate)
                 };
@@ -316,11 +317,8 @@ pub fn markdown(r: &Results) -> String {
             md += "| N | bare p50 per vehicle | world, trivial answers | of which `advance` | trivial: IPC per vehicle | world, real answers | agents (sum) | real: IPC + agents per vehicle |\n|---|---|---|---|---|---|---|---|\n";
             for c in &r.compute {
                 let b = r.bare_scaling.iter().find(|b| b.n == c.n);
-                let t = r
-                    .swarm_scaling
-                    .iter()
-                    .find(|s| s.n == c.n && s.controllers == "trivial");
-                let re = r.swarm_scaling.iter().find(|s| s.n == c.n && s.controllers == "real");
+                let t = r.swarm_at(c.n, "trivial");
+                let re = r.swarm_at(c.n, "real");
                 let n = c.n as f64;
                 let _ = writeln!(
                     md,
@@ -438,11 +436,7 @@ pub fn markdown(r: &Results) -> String {
     // Targets.
     let mut tg = String::new();
     for b in &r.bare_scaling {
-        if let Some(t) = r
-            .swarm_scaling
-            .iter()
-            .find(|s| s.n == b.n && s.controllers == "trivial")
-        {
+        if let Some(t) = r.swarm_at(b.n, "trivial") {
             let ratio = t.tick.p50_us / b.tick.p50_us;
             let per_s = b.ticks_per_s / t.ticks_per_s;
             if b.n >= 64 {
@@ -476,11 +470,7 @@ pub fn markdown(r: &Results) -> String {
                     verdict(ratio <= 1.3)
                 );
             }
-            if let Some(e) = r
-                .swarm_scaling
-                .iter()
-                .find(|s| s.n == b.n && s.controllers == "trivial, events")
-            {
+            if let Some(e) = r.swarm_at(b.n, "trivial, events") {
                 if b.n <= 16 {
                     let slower = e.ticks_per_s / t.ticks_per_s;
                     let _ = writeln!(
@@ -538,7 +528,7 @@ pub fn markdown(r: &Results) -> String {
             verdict(k.realtime_factor >= 150.0)
         );
     }
-    if let Some(s) = r.swarm_scaling.iter().find(|s| s.n == 256 && s.controllers == "real") {
+    if let Some(s) = r.swarm_at(256, "real") {
         let _ = writeln!(
             tg,
             "| 256 vehicle processes at 50 Hz ≥ 5× real time (world loop, real controllers) | {}× | {} |",
