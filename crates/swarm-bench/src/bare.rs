@@ -9,9 +9,10 @@
 //! lockstep is — the world wakes each release group with one broadcast on swarm's futex
 //! barrier (`swarm_ipc::barrier`, [`groups_for`](swarm_ipc::barrier::groups_for) groups),
 //! each child counts its reply on it and the last one wakes the world; the children run
-//! under `SCHED_BATCH` and reply on swarm's 16 output shards, as swarm's vehicles do. Nothing else of swarm: no physics, no
-//! controller, no decoding, no radio frame. It is the floor of swarm's lockstep design on
-//! this machine, what a swarm tick with trivial controllers cannot go below.
+//! under `SCHED_BATCH` and reply on swarm's 16 output shards, as swarm's vehicles do.
+//! Nothing else of swarm: no physics, no controller, no decoding, no radio frame. It is
+//! the floor of swarm's lockstep design on this machine: what a swarm tick with trivial
+//! controllers does at the least.
 
 use crate::common::{ix, since, spawn_on, Hist, Pcts, Procs};
 use anyhow::{anyhow, Result};
