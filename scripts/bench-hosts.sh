@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Figures of runs across hosts (README "Beyond one machine", docs/HOSTS.md), with hosts
+# Figures of runs across hosts (docs/HOSTS.md), with hosts
 # made on this machine as tests/hosts.rs makes them: network namespaces w (the world's),
 # b and c joined to w by veth pairs, every process with a private tmpfs on /dev/shm.
 # Needs root (ip netns). Prints, in one sitting, rounds taken in turn:

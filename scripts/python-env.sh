@@ -9,9 +9,15 @@
 #
 # Idempotent: an existing .venv is kept, and iceoryx2 is installed only when the
 # version below is not already there. Needs Python ≥ 3.11 (tomllib) with venv, and
-# access to the package index (or a pip configured for a mirror).
+# access to the package index (or a pip configured for a mirror). Safe to start several
+# times at once (the tests' binaries do): one runs at a time, under a lock on .venv.lock.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+if command -v flock >/dev/null; then
+    exec 9>.venv.lock
+    flock -w 900 9 || { echo "python-env: waited 15 min for .venv.lock (another setup holds it)" >&2; exit 1; }
+fi
 
 IOX2_VERSION=0.10.0
 MCAP_VERSION=1.6.0

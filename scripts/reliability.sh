@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The long reliability loops of the README's "Reliability and security": SIGKILL of each
+# The long reliability loops of docs/USAGE.md's "Reliability and security": SIGKILL of each
 # kind of process at a random moment (supervisor, world, a vehicle), runs in a row and
 # runs at once; after each, no process and no file of the run may be left, and the
 # lockstep results must be identical. Prints the figures; exits 1 on the first defect.

@@ -12,15 +12,41 @@ use common::*;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
-/// target/<profile>/goto-slot: built by `cargo test --workspace` (the goto-slot crate's
-/// own tests need it) or `cargo build --release -p goto-slot`.
+/// target/<profile>/goto-slot, the example controller's executable: built beside the
+/// test binary by `cargo test --workspace` (the goto-slot crate's own tests need it), and
+/// built here when this test binary runs alone (`--test controllers`), once, under
+/// cargo's own lock of the target directory.
 fn goto_slot_exe() -> PathBuf {
-    let exe = Path::new(env!("CARGO_BIN_EXE_swarm")).with_file_name("goto-slot");
-    assert!(
-        exe.is_file(),
-        "{} is missing: build it with `cargo build --release -p goto-slot` (the README's `cargo test --workspace --release` does)",
-        exe.display()
-    );
+    static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    let swarm = Path::new(env!("CARGO_BIN_EXE_swarm"));
+    let exe = swarm.with_file_name("goto-slot");
+    let built = BUILT.get_or_init(|| {
+        if exe.is_file() {
+            return Ok(());
+        }
+        let profile_dir = swarm.parent().expect("the profile's directory");
+        let target = profile_dir.parent().expect("the target directory");
+        let profile = profile_dir.file_name().and_then(|p| p.to_str()).unwrap_or("debug");
+        let profile = if profile == "debug" { "dev" } else { profile };
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let out = std::process::Command::new(cargo)
+            .args(["build", "-p", "goto-slot", "--bin", "goto-slot", "--profile", profile])
+            .arg("--target-dir")
+            .arg(target)
+            .current_dir(repo())
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| format!("cargo does not start: {e}"))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(String::from_utf8_lossy(&out.stderr).into_owned())
+        }
+    });
+    if let Err(e) = built {
+        panic!("cannot build {}: {e}", exe.display());
+    }
+    assert!(exe.is_file(), "{} is missing after its build", exe.display());
     exe
 }
 

@@ -1,7 +1,7 @@
 //! Determinism at the bit level: for every scenario under configs/, the digest of every
 //! body's f64 bits at every tick (`state_digest`) and of every figure of metrics.json is
 //! the same in-process and as processes, from one run to the next, and as recorded in
-//! tests/data/digests.txt (the results before the one-stepper refactor; a change of the
+//! tests/data/digests.txt (the blessed results; a change of the
 //! models that changes results on purpose rewrites it with SWARM_BLESS=1 and says so).
 
 mod common;

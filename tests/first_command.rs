@@ -1,7 +1,6 @@
 //! A new user's first command, and starts that are refused: every refusal exits 2 with a
 //! message naming the option or path, and leaves no run directory; a failure after the
 //! processes started leaves a run directory whose error.txt says what happened.
-//! (Regression tests of issue "A new user's first command works on a fresh clone".)
 
 mod common;
 

@@ -1,5 +1,4 @@
-//! Hostile input and hostile neighbours (regression tests of the issue "Hostile input and
-//! hostile neighbours"): a rogue vehicle process, invalid and odd scenario files, other
+//! Hostile input and hostile neighbours: a rogue vehicle process, invalid and odd scenario files, other
 //! users' files in /dev/shm, a second supervisor in another PID namespace. Nothing hangs,
 //! nothing is silently corrupted.
 
@@ -376,6 +375,26 @@ fn a_full_disk_names_the_file_and_leaves_no_temporary_file() {
         "{stderr}"
     );
     assert!(!stdout.contains(".tmp"), "{stdout}");
+}
+
+#[test]
+fn a_recording_that_fills_the_disk_names_its_file_and_leaves_no_part() {
+    // (as processes, the default scenario: the world's recording is what runs out of room)
+    let script = "mkdir -p /tmp/swarm-full-$$ && mount -t tmpfs -o size=256k tmpfs /tmp/swarm-full-$$ && \
+         \"$SWARM\" run -q --out /tmp/swarm-full-$$/run; echo \"exit=$?\"; ls -a /tmp/swarm-full-$$/run; \
+         umount /tmp/swarm-full-$$; rmdir /tmp/swarm-full-$$";
+    let Some(o) = in_private_shm(script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stdout.contains("exit=1"), "{stdout} {stderr}");
+    // (the recording runs out of room first, or, in some runs, the trajectory beside it)
+    assert!(
+        (stderr.contains("run/run.mcap.part: ") || stderr.contains("run/trajectory.csv: "))
+            && stderr.contains("No space left on device"),
+        "{stderr}"
+    );
+    assert!(!stdout.contains(".part"), "a part was left: {stdout}");
+    assert!(!stdout.contains("metrics.json"), "{stdout}");
 }
 
 #[test]

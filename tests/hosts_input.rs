@@ -80,6 +80,8 @@ fn a_bad_hosts_file_names_file_line_and_field_and_nothing_runs() {
 
 #[test]
 fn a_user_controller_is_never_placed_on_an_agent() {
+    // the scenario's controller is .venv/bin/python, which must exist to be valid
+    let _ = python();
     let (code, stderr, run) = run_with_hosts(
         "hosts-user-controller",
         "[[hosts]]\nname = \"b\"\nendpoint = \"tcp/127.0.0.1:1\"\nvehicles = [\"ugv-1\"]\n",

@@ -1,7 +1,11 @@
 //! The live view (`swarm run --live-view`, cargo feature `live-view`): a WebSocket client
 //! speaking the Foxglove protocol connects to a running swarm, gets the server's info and
 //! the advertisement of the recording's channels with their schemas, subscribes and
-//! receives scene messages as the run goes, and the run still ends cleanly.
+//! receives scene messages as the run goes, and the run still ends cleanly. The clients:
+//! one of this test's own (the frames' bytes), and the official client library
+//! `@foxglove/ws-protocol` (tests/js/live-view-client.mjs) under both names of the
+//! protocol, `foxglove.websocket.v1` (the published specification's, Lichtblick's,
+//! PlotJuggler's) and `foxglove.sdk.v1` (the `foxglove` crate's).
 //!
 //! Built only with the feature: `cargo test --release --features live-view --test
 //! live_view` (`.ci/run` runs it).
@@ -24,7 +28,9 @@ fn a_foxglove_client_gets_the_channels_and_the_scene_of_a_running_swarm() {
     // a realtime run of 10 s of the default scenario
     let mut s = swarm_scenario::default_scenario();
     s.name = "live-view".into();
-    s.time.time_limit_s = 10.0;
+    s.time.time_limit_s = 20.0;
+    // (node and its readers are ready before the run starts)
+    let _ = node_readers();
     let file = dir.with_extension("toml");
     std::fs::write(&file, s.to_toml()).unwrap();
     let mut run = swarm()
@@ -130,6 +136,51 @@ fn a_foxglove_client_gets_the_channels_and_the_scene_of_a_running_swarm() {
     assert!(scene_messages >= 3, "{scene_messages} scene messages in 30 s");
     assert!(times > 0, "no sim time was broadcast");
     drop(ws);
+    // the official client library, under each name of the protocol
+    for protocol in ["foxglove.websocket.v1", "foxglove.sdk.v1"] {
+        let out = node_script("live-view-client.mjs", &[&format!("ws://{addr}"), protocol]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{protocol}: {}\n{stdout}\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let seen: serde_json::Value = serde_json::from_str(stdout.trim()).expect("the client prints JSON");
+        assert_eq!(seen["subprotocol"], protocol, "{seen}");
+        assert_eq!(seen["serverInfo"]["name"], "swarm", "{seen}");
+        assert!(
+            seen["serverInfo"]["capabilities"]
+                .as_array()
+                .is_some_and(|c| c.iter().any(|c| c == "time")),
+            "{seen}"
+        );
+        assert!(seen["scene"].as_u64().unwrap() >= 3, "{seen}");
+        assert!(seen["time"].as_u64().unwrap() >= 1, "{seen}");
+        for (topic, schema) in [
+            ("/scene", "foxglove.SceneUpdate"),
+            ("/tf", "foxglove.FrameTransforms"),
+            ("/log", "foxglove.Log"),
+            ("/vehicle/ugv-0/state", "swarm.VehicleState"),
+        ] {
+            let c = &seen["channels"][topic];
+            assert_eq!(c["schemaName"], schema, "{topic}: {seen}");
+            assert_eq!(c["encoding"], "json", "{topic}: {seen}");
+            assert_eq!(c["schemaEncoding"], "jsonschema", "{topic}: {seen}");
+            assert!(c["schemaBytes"].as_u64().unwrap() > 0, "{topic}: {seen}");
+        }
+    }
+    // a client offering no name of the protocol is refused
+    let mut req = format!("ws://{addr}").into_client_request().unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "other.v1".parse().unwrap());
+    match tungstenite::connect(req) {
+        Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 400),
+        other => panic!(
+            "a client offering other.v1 was not refused with 400: {:?}",
+            other.map(|_| ())
+        ),
+    }
     let (status, _) = wait_exit(&mut run, Duration::from_secs(60));
     assert!(status.success(), "{status}");
     assert!(dir.join("run/run.mcap").is_file());

@@ -4,6 +4,9 @@
 //! - a `--record` run's run.mcap, read by an independent reader (the `mcap` package from
 //!   PyPI, in .venv), has every channel with its schema, message counts that agree with
 //!   metrics.json, and sim-time stamps;
+//! - every message of it on a `foxglove.*` channel is valid by Foxglove's own JSON
+//!   Schemas (`@foxglove/schemas`), read with the official TypeScript reader
+//!   (`@mcap/core`: tests/js/check-mcap.mjs), and every other by the schema it carries;
 //! - the default recording holds the view channels and none of the replay ones;
 //! - the PNG and SVG pictures are valid files, the same for the same run, and change when
 //!   the trajectory changes;
@@ -197,6 +200,68 @@ fn a_recorded_run_reads_back_with_the_python_mcap_reader_and_agrees_with_metrics
     let toml = std::fs::read_to_string(dir.join("scenario.toml")).unwrap();
     assert_eq!(r["attachments"]["scenario.toml"], toml);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_foxglove_message_of_a_recording_is_valid_by_foxgloves_own_schemas() {
+    // an impaired radio (faults, losses: every kind of log line), a full recording
+    let file = repo().join("configs/faults/kinematic-5-impaired.toml");
+    let dir = record_run(Some(&file), &["--record", "--no-plot"], "rec-schemas");
+    let out = node_script("check-mcap.mjs", &[dir.join("run.mcap").to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (topic, schema) in [
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/log", "foxglove.Log"),
+    ] {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("{topic}\t{schema}\t")))
+            .unwrap_or_else(|| panic!("{topic} not read: {stdout}"));
+        assert!(line.contains("\t0 invalid\t(@foxglove/schemas)"), "{line}");
+        assert!(!line.contains("\t0 messages"), "{line}");
+    }
+    assert!(stdout.contains(", 0 invalid"), "{stdout}");
+    // the check fails on an invalid message: a scene whose entities are no array
+    let bad = dir.join("bad.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&bad).unwrap())).unwrap();
+        let schema = w
+            .add_schema("foxglove.SceneUpdate", "jsonschema", b"{\"type\": \"object\"}")
+            .unwrap();
+        let ch = w
+            .add_channel(schema, "/scene", "json", &std::collections::BTreeMap::new())
+            .unwrap();
+        for (k, body) in [
+            r#"{"deletions": [], "entities": []}"#,
+            r#"{"deletions": [], "entities": 3}"#,
+        ]
+        .iter()
+        .enumerate()
+        {
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: k as u64,
+                publish_time: k as u64,
+            };
+            w.write_to_known_channel(&h, body.as_bytes()).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let out = node_script("check-mcap.mjs", &[bad.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("1 messages valid, 1 invalid"), "{stdout}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("/scene at 1 ns"),
+        "{stdout}"
+    );
 }
 
 #[test]

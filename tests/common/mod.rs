@@ -223,10 +223,11 @@ pub fn assert_every_ugv_restarted_once(run: &Path, n_ugvs: usize, code: i64) {
 const SETUP: &str =
     "run `bash scripts/python-env.sh` in the repository root (it creates .venv with iceoryx2==0.10.0 and mcap==1.6.0)";
 
-/// .venv/bin/python, checked to import iceoryx2 and mcap (the Python reader of run.mcap). Where it is missing, the test sets it up
-/// first with scripts/python-env.sh (once per test binary: the README's test command
-/// needs nothing else on a fresh clone but Python ≥ 3.11 with venv and the package index);
-/// where that fails, the test fails saying how to set it up.
+/// .venv/bin/python, checked to import iceoryx2 and mcap (the Python reader of run.mcap).
+/// Where it is missing, the test sets it up first with scripts/python-env.sh (once per
+/// test binary, under the script's lock when several binaries start at once: the
+/// README's test command needs nothing else on a fresh clone but Python ≥ 3.11 with venv
+/// and the package index); where that fails, the test fails saying how to set it up.
 pub fn python() -> PathBuf {
     static SETUP_ONCE: std::sync::Once = std::sync::Once::new();
     let py = repo().join(".venv/bin/python");
@@ -265,4 +266,49 @@ pub fn python() -> PathBuf {
         String::from_utf8_lossy(&out.stderr).trim()
     );
     py
+}
+
+const NODE_SETUP: &str =
+    "run `bash scripts/node-env.sh` in the repository root (it needs Node.js ≥ 18 with npm and the npm registry)";
+
+/// tests/js with its node_modules: the independent readers (the official Foxglove
+/// WebSocket client, the MCAP reader, Foxglove's JSON Schemas), set up by
+/// scripts/node-env.sh (once per test binary, under the script's lock; a no-op when
+/// node_modules was made from the same lock file). Where that fails, the test fails
+/// saying why.
+pub fn node_readers() -> PathBuf {
+    static SETUP: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    let done = SETUP.get_or_init(|| {
+        let out = Command::new("bash")
+            .arg(repo().join("scripts/node-env.sh"))
+            .current_dir(repo())
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| format!("bash does not start: {e}"))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        }
+    });
+    if let Err(e) = done {
+        panic!("scripts/node-env.sh failed: {e}\n{NODE_SETUP}");
+    }
+    repo().join("tests/js")
+}
+
+/// `node tests/js/<script> <args>`, after [`node_readers`].
+pub fn node_script(script: &str, args: &[&str]) -> Output {
+    let dir = node_readers();
+    Command::new("node")
+        .arg(dir.join(script))
+        .args(args)
+        .current_dir(&dir)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("node does not start ({e}): {NODE_SETUP}"))
 }

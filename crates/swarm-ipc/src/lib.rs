@@ -20,6 +20,15 @@ pub mod vehicle_loop;
 
 use iceoryx2::prelude::*;
 
+/// The open files a run's world process needs for `n_vehicles` vehicles (its iceoryx2
+/// services and their segments: measured about 90 for 6 vehicles, 290 for 21, 730 for 61,
+/// 11 more per vehicle), with room to spare; a vehicle process needs fewer (measured:
+/// 36). Below it, iceoryx2's creation of a service fails with no more than
+/// `InternalFailure`, or a segment is not mapped and a tick's radio is lost.
+pub fn world_open_files(n_vehicles: usize) -> u64 {
+    64 + 16 * n_vehicles as u64
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     #[error("iceoryx2: {op}: {detail}")]

@@ -12,6 +12,8 @@
 //!   process and compares every answer with the recorded one bit for bit.
 
 pub mod live;
+#[cfg(feature = "live-view")]
+mod live_front;
 pub mod read;
 pub mod replay;
 pub mod schema;

@@ -3,6 +3,10 @@
 //! The writer thread hands each message to it as it writes it to run.mcap (the same bytes,
 //! the same sim-time stamps), and broadcasts the sim time, so Foxglove's clock follows the
 //! run. Built with the cargo feature `live-view`; without it [`LiveView::start`] says so.
+//!
+//! The crate's server listens on a loopback port of its own; the user's address is served
+//! by the front door of `live_front`, which lets clients offer the protocol under its
+//! published name `foxglove.websocket.v1` as well as under the crate's `foxglove.sdk.v1`.
 
 use crate::RecordError;
 
@@ -67,6 +71,7 @@ impl LiveView {
 #[cfg(feature = "live-view")]
 mod imp {
     use super::ChannelInfo;
+    use crate::live_front::Front;
     use crate::RecordError;
     use foxglove::websocket::Capability;
     use foxglove::{
@@ -76,6 +81,8 @@ mod imp {
     use std::sync::Arc;
 
     pub struct Server {
+        /// (dropped first: its clients are closed before the server stops)
+        front: Option<Front>,
         handle: Option<WebSocketServerHandle>,
         /// (held: the server and the channels keep only a weak reference to it)
         _ctx: Arc<Context>,
@@ -108,13 +115,22 @@ mod imp {
             }
             let handle = WebSocketServer::new()
                 .name("swarm")
-                .bind(sock.ip().to_string(), sock.port())
+                .bind("127.0.0.1", 0)
                 .capabilities([Capability::Time])
                 .context(&ctx)
                 .start_blocking()
                 .map_err(|e| bad(addr, e))?;
-            let addr = format!("{}:{}", sock.ip(), handle.port());
+            let upstream = std::net::SocketAddr::from(([127, 0, 0, 1], handle.port()));
+            let front = match Front::start(sock, upstream) {
+                Ok(f) => f,
+                Err(e) => {
+                    handle.stop().wait_blocking();
+                    return Err(bad(addr, e));
+                }
+            };
+            let addr = front.addr().to_string();
             Ok(Server {
+                front: Some(front),
                 handle: Some(handle),
                 _ctx: ctx,
                 channels: chans,
@@ -142,6 +158,7 @@ mod imp {
 
     impl Drop for Server {
         fn drop(&mut self) {
+            drop(self.front.take());
             if let Some(h) = self.handle.take() {
                 h.stop().wait_blocking();
             }

@@ -191,9 +191,18 @@ fn ns(t_s: f64) -> u64 {
 }
 
 fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
-    move |e| RecordError::Mcap {
-        path: path.to_path_buf(),
-        message: e.to_string(),
+    move |e| {
+        // (mcap's I/O error says only "I/O error from writing…": its source says which)
+        let mut message = e.to_string();
+        let mut source = std::error::Error::source(&e);
+        while let Some(s) = source {
+            message = format!("{message}: {s}");
+            source = s.source();
+        }
+        RecordError::Mcap {
+            path: path.to_path_buf(),
+            message,
+        }
     }
 }
 
@@ -207,7 +216,22 @@ impl Recorder {
     /// [`Recorder::create`], and with `live_view` (an address `host:port`) also serves the
     /// recording's channels to Foxglove as the run goes; returns the address it listens
     /// on.
+    /// Nothing is left behind where it fails (a full disk, a live view's address in use).
     pub fn create_with_live_view(
+        dir: &Path,
+        s: &Scenario,
+        mode: &str,
+        detail: Detail,
+        live_view: Option<&str>,
+    ) -> Result<(Self, Option<String>), RecordError> {
+        let started = Self::start(dir, s, mode, detail, live_view);
+        if started.is_err() {
+            let _ = std::fs::remove_file(dir.join(format!("{RECORDING_FILE}.part")));
+        }
+        started
+    }
+
+    fn start(
         dir: &Path,
         s: &Scenario,
         mode: &str,
@@ -288,50 +312,59 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || -> Result<(), RecordError> {
-                idle_priority();
-                let err = mcap_err(&thread_part);
-                let spent_tx: Sender<Vec<Job>> = spent_tx;
-                // a chunk is closed (and on disk) every CHUNK_EVERY_NS of sim time: a world
-                // that dies loses at most that much of its recording
-                let mut chunk_end_ns = CHUNK_EVERY_NS;
-                for mut jobs in rx {
-                    for job in jobs.drain(..) {
-                        enc.encode(job);
-                    }
-                    // (the recorder may be gone: then the vector is simply freed here)
-                    let _ = spent_tx.send(jobs);
-                    let batch = &mut enc.batch;
-                    for r in &batch.recs {
-                        let h = MessageHeader {
-                            channel_id: r.channel,
-                            sequence: r.sequence,
-                            log_time: r.log_time,
-                            publish_time: r.log_time,
-                        };
-                        let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
-                        w.write_to_known_channel(&h, data).map_err(&err)?;
-                        if let Some(l) = &live {
-                            l.log(r.channel, r.log_time, data);
+                // a recording that could not be written (a full disk) is no recording:
+                // the error names the file, and no part of it is left behind
+                let part = thread_part.clone();
+                let written = (move || -> Result<(), RecordError> {
+                    idle_priority();
+                    let err = mcap_err(&thread_part);
+                    let spent_tx: Sender<Vec<Job>> = spent_tx;
+                    // a chunk is closed (and on disk) every CHUNK_EVERY_NS of sim time: a world
+                    // that dies loses at most that much of its recording
+                    let mut chunk_end_ns = CHUNK_EVERY_NS;
+                    for mut jobs in rx {
+                        for job in jobs.drain(..) {
+                            enc.encode(job);
                         }
-                    }
-                    if let (Some(l), Some(last)) = (&live, batch.recs.last()) {
-                        l.time(last.log_time);
-                    }
-                    if let Some(last) = batch.recs.last() {
-                        if last.log_time >= chunk_end_ns {
-                            w.flush().map_err(&err)?;
-                            chunk_end_ns = (last.log_time / CHUNK_EVERY_NS + 1) * CHUNK_EVERY_NS;
+                        // (the recorder may be gone: then the vector is simply freed here)
+                        let _ = spent_tx.send(jobs);
+                        let batch = &mut enc.batch;
+                        for r in &batch.recs {
+                            let h = MessageHeader {
+                                channel_id: r.channel,
+                                sequence: r.sequence,
+                                log_time: r.log_time,
+                                publish_time: r.log_time,
+                            };
+                            let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
+                            w.write_to_known_channel(&h, data).map_err(&err)?;
+                            if let Some(l) = &live {
+                                l.log(r.channel, r.log_time, data);
+                            }
                         }
+                        if let (Some(l), Some(last)) = (&live, batch.recs.last()) {
+                            l.time(last.log_time);
+                        }
+                        if let Some(last) = batch.recs.last() {
+                            if last.log_time >= chunk_end_ns {
+                                w.flush().map_err(&err)?;
+                                chunk_end_ns = (last.log_time / CHUNK_EVERY_NS + 1) * CHUNK_EVERY_NS;
+                            }
+                        }
+                        batch.bytes.clear();
+                        batch.recs.clear();
                     }
-                    batch.bytes.clear();
-                    batch.recs.clear();
+                    w.finish().map_err(&err)?;
+                    drop(w);
+                    std::fs::rename(&thread_part, &thread_path).map_err(|e| RecordError::Io {
+                        path: thread_path.clone(),
+                        source: e,
+                    })
+                })();
+                if written.is_err() {
+                    let _ = std::fs::remove_file(&part);
                 }
-                w.finish().map_err(&err)?;
-                drop(w);
-                std::fs::rename(&thread_part, &thread_path).map_err(|e| RecordError::Io {
-                    path: thread_path.clone(),
-                    source: e,
-                })
+                written
             })
             .map_err(|e| RecordError::Io {
                 path: part.clone(),

@@ -1,5 +1,5 @@
 //! Which controller runs each vehicle: the thesis's built-in agents, or a user's
-//! executable (see the README, "Your own controller").
+//! executable (docs/USAGE.md, "Your own controller").
 //!
 //! ```toml
 //! [controllers.ugv]                          # every UGV ("uav" for the UAV)

@@ -195,9 +195,19 @@ pub const MAX_NAME_BYTES: usize = 200;
 /// Parses scenario text; `origin` names the file in errors, which give the line and
 /// column of the field.
 pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-    let parse_err = |e: toml::de::Error| ScenarioError::Parse {
-        path: origin.to_string(),
-        message: e.to_string().trim_end().to_string(),
+    // a syntax or type error: its place and its field, where the field can be told
+    let parse_err = |e: toml::de::Error| match e.span().and_then(|s| Some((s.start, locate::field_at(text, s.start)?)))
+    {
+        Some((at, field)) => ScenarioError::Invalid {
+            path: origin.to_string(),
+            at: Some(locate::line_col(text, at)),
+            field,
+            message: e.message().trim_end().to_string(),
+        },
+        None => ScenarioError::Parse {
+            path: origin.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        },
     };
     let tree: toml::Table = toml::from_str(text).map_err(parse_err)?;
     if let Some((field, message)) = locate::bad_number(&tree) {

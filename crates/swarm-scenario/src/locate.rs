@@ -143,10 +143,140 @@ pub fn locate(text: &str, field: &str) -> Option<(usize, usize)> {
         span = s.or(span);
     }
     let at = span?.start;
-    let before = text.get(..at)?;
+    text.get(..at)?;
+    Some(line_col(text, at))
+}
+
+/// Line and column (1-based, in characters) of byte `at` of `text` (its end if beyond).
+pub fn line_col(text: &str, at: usize) -> (usize, usize) {
+    let mut at = at.min(text.len());
+    while !text.is_char_boundary(at) {
+        at -= 1;
+    }
+    let before = &text[..at];
     let line = before.matches('\n').count() + 1;
     let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    Some((line, col))
+    (line, col)
+}
+
+/// The path of the field whose value holds byte `offset` of the TOML `text`
+/// (`ugvs[1].heading_deg`, `uav.start_m[2]`): for the message of a type error, which
+/// toml gives with its place but without its field. For text that does not parse (a
+/// syntax error), the key of the line that holds `offset`, under the last table header
+/// above it. None when no key is found.
+pub fn field_at(text: &str, offset: usize) -> Option<String> {
+    match toml_edit::ImDocument::parse(text) {
+        Ok(doc) => {
+            let mut path = String::new();
+            in_table(doc.as_table(), offset, &mut path).then_some(path)
+        }
+        Err(_) => field_of_line(text, offset),
+    }
+}
+
+fn contains(span: Span, offset: usize) -> bool {
+    span.is_some_and(|s| s.start <= offset && offset < s.end.max(s.start + 1))
+}
+
+fn push_key(path: &mut String, key: &str) {
+    if !path.is_empty() {
+        path.push('.');
+    }
+    path.push_str(key);
+}
+
+fn in_table(t: &toml_edit::Table, offset: usize, path: &mut String) -> bool {
+    use toml_edit::Item;
+    for (key, item) in t.iter() {
+        let len = path.len();
+        push_key(path, key);
+        let hit = match item {
+            Item::Value(v) => in_value(v, offset, path),
+            Item::Table(t) => in_table(t, offset, path),
+            Item::ArrayOfTables(a) => a.iter().enumerate().any(|(i, t)| {
+                let len = path.len();
+                path.push_str(&format!("[{i}]"));
+                let hit = in_table(t, offset, path);
+                if !hit {
+                    path.truncate(len);
+                }
+                hit
+            }),
+            Item::None => false,
+        };
+        if hit {
+            return true;
+        }
+        path.truncate(len);
+    }
+    false
+}
+
+fn in_value(v: &toml_edit::Value, offset: usize, path: &mut String) -> bool {
+    if !contains(v.span(), offset) {
+        return false;
+    }
+    if let Some(a) = v.as_array() {
+        for (i, x) in a.iter().enumerate() {
+            let len = path.len();
+            path.push_str(&format!("[{i}]"));
+            if in_value(x, offset, path) {
+                return true;
+            }
+            path.truncate(len);
+        }
+    } else if let Some(t) = v.as_inline_table() {
+        for (key, x) in t.iter() {
+            let len = path.len();
+            push_key(path, key);
+            if in_value(x, offset, path) {
+                return true;
+            }
+            path.truncate(len);
+        }
+    }
+    true
+}
+
+/// The key of the line holding `offset` under the last header above it, counting the
+/// entries of arrays of tables (`[[ugvs]]`) to give their index.
+fn field_of_line(text: &str, offset: usize) -> Option<String> {
+    let upto = text.get(..offset.min(text.len()))?;
+    let line_start = upto.rfind('\n').map_or(0, |k| k + 1);
+    let line_end = text[line_start..].find('\n').map_or(text.len(), |k| line_start + k);
+    let line = text[line_start..line_end].trim();
+    let mut table = String::new();
+    let mut counts: std::collections::HashMap<String, usize> = Default::default();
+    for l in text[..line_start].lines().map(str::trim) {
+        if let Some(name) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+            let name = name.trim().to_string();
+            let n = counts.entry(name.clone()).or_insert(0);
+            table = format!("{name}[{n}]");
+            *n += 1;
+        } else if let Some(name) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+            table = name.trim().to_string();
+        }
+    }
+    let header = |l: &str| {
+        l.strip_prefix('[').map(|r| {
+            r.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string()
+        })
+    };
+    if let Some(h) = header(line) {
+        return (!h.is_empty()).then_some(h);
+    }
+    let key = line.split_once('=').map(|(k, _)| k.trim().trim_matches('"'))?;
+    if key.is_empty() || key.contains(char::is_whitespace) {
+        return None;
+    }
+    let mut path = table;
+    push_key(&mut path, key);
+    Some(path)
 }
 
 #[cfg(test)]
@@ -154,6 +284,29 @@ mod tests {
     use super::*;
 
     const TEXT: &str = "name = \"x\"\n[radio.ugv_to_ugv]\nloss = 0.5\n\n[[faults]]\nkind = \"kill\"\nat_s = 3.0\n\n[[faults]]\nkind = \"crash\"\nat_s = 4.0\n[uav]\nstart_m = [1.0, nan, 3.0]\n";
+
+    #[test]
+    fn the_field_of_a_place_is_its_path() {
+        let at = |needle: &str| TEXT.find(needle).unwrap();
+        assert_eq!(field_at(TEXT, at("0.5")).as_deref(), Some("radio.ugv_to_ugv.loss"));
+        assert_eq!(field_at(TEXT, at("4.0")).as_deref(), Some("faults[1].at_s"));
+        assert_eq!(field_at(TEXT, at("\"kill\"")).as_deref(), Some("faults[0].kind"));
+        assert_eq!(field_at(TEXT, at("nan")).as_deref(), Some("uav.start_m[1]"));
+        let inline = "[uav]\nagent = { gain = \"a\", rate = 2 }\n";
+        assert_eq!(
+            field_at(inline, inline.find("\"a\"").unwrap()).as_deref(),
+            Some("uav.agent.gain")
+        );
+        // text that does not parse: the key of the line, under its header
+        let broken = "[[ugvs]]\nx_m = 1\n[[ugvs]]\nx_m = 1 2\n[time]\nlimit = [\n";
+        assert_eq!(
+            field_at(broken, broken.find("1 2").unwrap() + 2).as_deref(),
+            Some("ugvs[1].x_m")
+        );
+        assert_eq!(field_at(broken, broken.len() - 2).as_deref(), Some("time.limit"));
+        assert_eq!(field_at("[a\n", 2).as_deref(), Some("a"));
+        assert_eq!(field_at("x y = 1 1\n", 8), None);
+    }
 
     #[test]
     fn fields_are_found_at_their_line_and_column() {

@@ -39,8 +39,51 @@ pub enum SwarmError {
     Invalid(anyhow::Error),
     #[error(transparent)]
     Runtime(anyhow::Error),
-    #[error("interrupted; partial results are in {}", .0.display())]
+    #[error("{}", interrupted(.0))]
     Interrupted(PathBuf),
+}
+
+/// Makes sure the processes of a run of `n_vehicles` may open the files they need: raises
+/// this process's soft limit of open files (which its children inherit) up to its hard
+/// limit where needed, and refuses the run, before anything starts, where even that is
+/// too few.
+fn open_files_for(n_vehicles: usize) -> Result<(), SwarmError> {
+    let need = swarm_ipc::world_open_files(n_vehicles);
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the rlimit we own.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 || lim.rlim_cur >= need {
+        return Ok(());
+    }
+    if lim.rlim_max >= need {
+        let raised = libc::rlimit {
+            rlim_cur: need,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: setrlimit reads the rlimit we own; a soft limit up to the hard one is
+        // always allowed.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            return Ok(());
+        }
+    }
+    Err(SwarmError::Runtime(anyhow::anyhow!(
+        "too many open files (limit {}): a run of {n_vehicles} vehicles needs {need} open files in its world process (its shared-memory services); raise the limit (`ulimit -n {need}`) or run fewer vehicles",
+        lim.rlim_cur
+    )))
+}
+
+/// What an interrupted run left: partial results only where its metrics were written.
+fn interrupted(dir: &Path) -> String {
+    if dir.join("metrics.json").is_file() {
+        format!("interrupted; partial results are in {}", dir.display())
+    } else {
+        format!(
+            "interrupted before any result was written (no metrics.json in {})",
+            dir.display()
+        )
+    }
 }
 
 impl SwarmError {
@@ -232,6 +275,9 @@ fn run_calling(
     // a profiled run also writes live status, so `swarm top` can follow it
     instr.live |= instr.profile;
     let s = resolve_scenario(req.scenario.as_deref(), req.seed)?;
+    if !req.in_process {
+        open_files_for(s.ugvs.len() + 1)?;
+    }
     if req.in_process {
         if let Some((key, c)) = s.controllers.iter().next() {
             return Err(SwarmError::Invalid(anyhow::anyhow!(
@@ -240,7 +286,7 @@ fn run_calling(
             )));
         }
     } else {
-        procs::check_controllers(&s)?;
+        procs::check_controllers(&s, req.scenario.as_deref())?;
     }
     let hosts = match &req.hosts {
         Some(p) => {

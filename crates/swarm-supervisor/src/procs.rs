@@ -216,7 +216,9 @@ fn with_controller_args(s: &Scenario, id: VehicleId, args: Vec<String>) -> Vec<S
 
 /// Checks every user controller's command before anything is written: it must be an
 /// executable file (a path with a `/` from the current directory, a bare name in `PATH`).
-pub fn check_controllers(s: &Scenario) -> Result<(), SwarmError> {
+/// The error names the scenario file `file` (where the scenario came from one) and the
+/// command's line and column in it.
+pub fn check_controllers(s: &Scenario, file: Option<&Path>) -> Result<(), SwarmError> {
     for (key, c) in &s.controllers {
         let field = format!("controllers.{key}.command");
         let path = PathBuf::from(&c.command);
@@ -242,7 +244,21 @@ pub fn check_controllers(s: &Scenario) -> Result<(), SwarmError> {
             },
         };
         if let Some(why) = why {
-            return Err(SwarmError::Invalid(anyhow::anyhow!("scenario field {field}: {why}")));
+            let Some(file) = file else {
+                return Err(SwarmError::Invalid(anyhow::anyhow!("scenario field {field}: {why}")));
+            };
+            let at = swarm_scenario::read_text(file, swarm_scenario::MAX_FILE_BYTES)
+                .ok()
+                .and_then(|text| swarm_scenario::locate::locate(&text, &field));
+            return Err(SwarmError::Invalid(
+                swarm_scenario::ScenarioError::Invalid {
+                    path: file.display().to_string(),
+                    at,
+                    field,
+                    message: why,
+                }
+                .into(),
+            ));
         }
     }
     Ok(())
@@ -722,8 +738,8 @@ fn supervise(
             }
             if !st.success() && !interrupted {
                 return Err(SwarmError::Runtime(anyhow!(
-                    "the world process failed ({}); see its message above",
-                    describe(st)
+                    "{}",
+                    world_failed(st, sim_t_s, world_done)
                 )));
             }
             return Ok(interrupted);
@@ -912,8 +928,52 @@ fn describe(st: ExitStatus) -> String {
                 .unwrap_or_else(|| "its free space unknown".into());
             format!("killed by SIGBUS: shared memory ran out, /dev/shm has {room}")
         }
-        (None, Some(s)) => format!("killed by signal {s}"),
+        (None, Some(s)) => match signal_name(s) {
+            Some(name) => format!("killed by signal {s} ({name})"),
+            None => format!("killed by signal {s}"),
+        },
         _ => "unknown status".into(),
+    }
+}
+
+/// The name of the signals a process is commonly ended by.
+fn signal_name(s: i32) -> Option<&'static str> {
+    Some(match s {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGQUIT => "SIGQUIT",
+        libc::SIGHUP => "SIGHUP",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGILL => "SIGILL",
+        libc::SIGFPE => "SIGFPE",
+        libc::SIGPIPE => "SIGPIPE",
+        libc::SIGXCPU => "SIGXCPU",
+        _ => return None,
+    })
+}
+
+/// What is known of a world that ended badly while the run went on: how it ended, the
+/// last sim time it reported, and whether its results were written. A world killed by a
+/// signal printed nothing of its own; one that exited with a status said why on stderr.
+fn world_failed(st: ExitStatus, sim_t_s: f64, results_written: bool) -> String {
+    let when = format!("at sim time {sim_t_s:.1} s (the last it reported)");
+    let results = if results_written {
+        "after it wrote metrics.json"
+    } else {
+        "before it wrote its results"
+    };
+    if st.signal().is_some() {
+        format!(
+            "the world process was {} {when}, {results}; a process killed by a signal prints nothing of its own (another process or the kernel's OOM killer sent it: see `dmesg` for the latter)",
+            describe(st)
+        )
+    } else {
+        format!(
+            "the world process failed ({}) {when}, {results}; see its message above",
+            describe(st)
+        )
     }
 }
 
@@ -931,10 +991,17 @@ fn wait_line(
             Err(mpsc::RecvTimeoutError::Disconnected) => {
                 procs[0].wait(timeouts::STOP_GRACE);
                 let st = procs[0].status;
-                return Err(anyhow!(
-                    "the world process exited during start-up ({}); see its message above",
-                    st.map(describe).unwrap_or_default()
-                ));
+                return Err(match st {
+                    Some(st) if st.signal().is_some() => anyhow!(
+                        "the world process was {} during start-up; a process killed by a signal prints nothing of its own",
+                        describe(st)
+                    ),
+                    Some(st) => anyhow!(
+                        "the world process exited during start-up ({}); see its message above",
+                        describe(st)
+                    ),
+                    None => anyhow!("the world process closed its output during start-up and did not exit"),
+                });
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
         }

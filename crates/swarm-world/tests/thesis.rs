@@ -90,7 +90,7 @@ fn a_different_seed_changes_a_lossy_run() {
 }
 
 /// Beyond the thesis: n = 2..=12 UGVs from seeded random starts, both models, 20 seeds
-/// each. Prints the success-rate table of the README; no overlap is ever allowed.
+/// each. Prints the success-rate table of docs/RESULTS.md; no overlap is ever allowed.
 #[test]
 fn random_starts_success_table() {
     let seeds = 20u64;
@@ -127,7 +127,7 @@ fn random_starts_success_table() {
     for f in &failures {
         println!("failed: {f}");
     }
-    // The README reports this table: every run succeeds.
+    // docs/RESULTS.md reports this table: every run succeeds.
     assert!(
         failures.is_empty(),
         "{} of {} runs failed",

@@ -1,4 +1,4 @@
-//! goto-slot: an example of a user's own UGV controller for swarm (README, "Your own
+//! goto-slot: an example of a user's own UGV controller for swarm (docs/USAGE.md, "Your own
 //! controller").
 //!
 //! Each UGV waits for the UAV to say it hovers on T, then the UGVs agree by consensus on
