@@ -151,7 +151,7 @@ def output_service(index: int) -> str:
 
 
 def radio_capacity(n_vehicles: int) -> int:
-    """Capacity of one inbox / outbox sample (``swarm_seam::inbox_capacity``)."""
+    """Capacity of one inbox / outbox sample (``swarm_controller::inbox_capacity``)."""
     return 4 * n_vehicles + 16
 
 

@@ -1,8 +1,11 @@
 //! The crates are layered by what they know (docs/ARCHITECTURE.md, "Crates"): the
-//! vehicle/world boundary (`swarm-seam`) sits below the wire types, and nothing a vehicle
-//! process runs on (`swarm-seam`, `swarm-wire`, `swarm-ipc`) depends on the world's
-//! physics, radio medium or result writing (`swarm-world`) — as `cargo tree -p swarm-ipc`
-//! shows. This test reads the manifests, so a dependency added the wrong way fails here.
+//! controller interface (`swarm-controller`) sits below the wire types, and nothing a
+//! vehicle process runs on (`swarm-controller`, `swarm-wire`, `swarm-ipc`, the SDK
+//! `swarm-vehicle`) depends on the world's physics, radio medium or result writing
+//! (`swarm-world`) — as `cargo tree -p swarm-ipc` shows. This test reads the manifests,
+//! so a dependency added the wrong way fails here; and every crate under examples/ (a
+//! user's controller) links, by `cargo tree`, none of the world, the recorder, the
+//! pictures, the hosts or the supervisor.
 
 mod common;
 
@@ -41,9 +44,16 @@ fn closure(g: &BTreeMap<String, Vec<String>>, of: &str) -> BTreeSet<String> {
 #[test]
 fn a_vehicle_links_nothing_of_the_world() {
     let g = graph();
-    for vehicle_side in ["swarm-seam", "swarm-wire", "swarm-ipc"] {
+    for vehicle_side in ["swarm-controller", "swarm-wire", "swarm-ipc", "swarm-vehicle"] {
         let deps = closure(&g, vehicle_side);
-        for world_side in ["swarm-world", "swarm-ipc-world", "swarm-supervisor"] {
+        for world_side in [
+            "swarm-world",
+            "swarm-ipc-world",
+            "swarm-supervisor",
+            "swarm-record",
+            "swarm-plot",
+            "swarm-hosts",
+        ] {
             assert!(
                 !deps.contains(world_side),
                 "{vehicle_side} depends on {world_side}: {deps:?}"
@@ -53,7 +63,9 @@ fn a_vehicle_links_nothing_of_the_world() {
     let wire = closure(&g, "swarm-wire");
     assert_eq!(
         wire,
-        ["swarm-model", "swarm-scenario", "swarm-seam"].map(String::from).into(),
+        ["swarm-model", "swarm-scenario", "swarm-controller"]
+            .map(String::from)
+            .into(),
         "swarm-wire depends on nothing above the seam"
     );
 }
@@ -76,4 +88,50 @@ fn the_world_is_below_its_transports_and_the_supervisor() {
     for c in g.keys() {
         assert!(!closure(&g, c).contains(c), "{c} depends on itself");
     }
+}
+
+#[test]
+fn a_users_controller_crate_links_nothing_of_the_world_or_the_supervisor() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut examples = 0;
+    for e in std::fs::read_dir(common::repo().join("examples")).unwrap().flatten() {
+        let manifest = e.path().join("Cargo.toml");
+        if !manifest.is_file() {
+            continue;
+        }
+        let t: toml::Table = toml::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+        let name = t["package"]["name"].as_str().unwrap().to_string();
+        let out = std::process::Command::new(&cargo)
+            .args(["tree", "--offline", "-e", "normal", "--prefix", "none", "-p", &name])
+            .current_dir(common::repo())
+            .output()
+            .expect("cargo tree");
+        assert!(
+            out.status.success(),
+            "cargo tree -p {name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let tree: BTreeSet<String> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+            .collect();
+        assert!(tree.contains("swarm-vehicle"), "{name} does not use the SDK: {tree:?}");
+        for forbidden in [
+            "swarm-world",
+            "swarm-ipc-world",
+            "swarm-record",
+            "swarm-plot",
+            "swarm-hosts",
+            "swarm-supervisor",
+            "swarm",
+            "plotters",
+            "chrono",
+            "indicatif",
+            "mcap",
+        ] {
+            assert!(!tree.contains(forbidden), "{name} links {forbidden}: {tree:?}");
+        }
+        examples += 1;
+    }
+    assert!(examples > 0, "no crate under examples/");
 }

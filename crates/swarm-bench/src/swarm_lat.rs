@@ -14,11 +14,11 @@ use iceoryx2::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 use std::time::{Duration, Instant};
+use swarm_controller::OwnState;
 use swarm_ipc::clock::mono_ns;
 use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::Vector2;
-use swarm_seam::OwnState;
 use swarm_wire::{FrameHeader, InHeader, WireRadio, WireRef, EVENT_DATA, EVENT_STOP};
 
 #[derive(Debug, Clone, Serialize)]

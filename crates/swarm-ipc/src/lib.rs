@@ -168,7 +168,7 @@ pub fn service_name(s: &str) -> Result<ServiceName, IpcError> {
 
 /// Capacity of one inbox / outbox sample for a run with `n_vehicles`.
 pub fn radio_capacity(n_vehicles: usize) -> usize {
-    swarm_seam::inbox_capacity(n_vehicles)
+    swarm_controller::inbox_capacity(n_vehicles)
 }
 
 /// How many radio frames a vehicle's subscriber holds: a vehicle that lags finds the

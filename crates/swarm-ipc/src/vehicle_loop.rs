@@ -14,11 +14,11 @@ use crate::{clock, iox, radio_capacity, service_name, IpcError};
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_controller::{BoxedController, BuildContext, ControllerFactory, Mode, VehicleInput};
 use swarm_model::radio::{Payload, Phase};
 use swarm_model::VehicleId;
 use swarm_profile::{Probe, H};
 use swarm_scenario::Scenario;
-use swarm_seam::{BoxedController, BuildContext, ControllerFactory, Mode, VehicleInput};
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef, EVENT_STOP};
 
 pub struct VehicleOptions {
@@ -426,7 +426,7 @@ fn on_receive(probe: &mut Probe, issued_ns: u64, input: &VehicleInput) {
 
 /// Probe: a control step that began at `s0` is done (compute time, each radio message's
 /// wait for this step, the mission phase for the live view).
-fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_seam::VehicleOutput) {
+fn on_step(probe: &mut Probe, s0: u64, input: &VehicleInput, out: &swarm_controller::VehicleOutput) {
     let s1 = probe.now();
     probe.record(H::Compute, s1 - s0);
     for d in &input.inbox {
@@ -461,7 +461,7 @@ fn build(
     s: &Scenario,
     id: VehicleId,
     t0_s: f64,
-    own: Option<swarm_seam::OwnState>,
+    own: Option<swarm_controller::OwnState>,
 ) -> Result<BoxedController, IpcError> {
     let ctx = BuildContext {
         scenario: s,
@@ -469,9 +469,9 @@ fn build(
         t0_s,
         own,
     };
-    factory.build(&ctx).map_err(|message| IpcError::Vehicle {
+    factory.build(&ctx).map_err(|e| IpcError::Vehicle {
         vehicle: id.name(),
-        message,
+        message: e.chain(),
     })
 }
 
@@ -504,7 +504,7 @@ fn answer(
     publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
     wake: Reply<'_>,
     probe: &Probe,
-) -> Result<(u64, swarm_seam::VehicleOutput), IpcError> {
+) -> Result<(u64, swarm_controller::VehicleOutput), IpcError> {
     let s0 = probe.now();
     let v = ensure_built(vehicle, factory, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
@@ -526,7 +526,7 @@ fn send(
     wake: Reply<'_>,
     id: VehicleId,
     tick: u64,
-    out: &swarm_seam::VehicleOutput,
+    out: &swarm_controller::VehicleOutput,
 ) -> Result<(), IpcError> {
     let mut sample = publisher
         .loan_slice_uninit(out.outbox.len())

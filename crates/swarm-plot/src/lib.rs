@@ -192,11 +192,11 @@ fn uav_references(rec: &Recording, s: &Scenario, t_end: f64) -> Result<Refs, Plo
     if s.controller_for(VehicleId::Uav).is_some() {
         return Ok((Vec::new(), Vec::new()));
     }
-    let Ok(mut v) = swarm_seam::Vehicle::build(s, VehicleId::Uav) else {
+    let Ok(mut v) = swarm_controller::Vehicle::build(s, VehicleId::Uav) else {
         return Ok((Vec::new(), Vec::new()));
     };
     let mut pos = Vec::new();
-    if let swarm_seam::Vehicle::Uav(a) = &v {
+    if let swarm_controller::Vehicle::Uav(a) = &v {
         let n = (t_end * 10.0).ceil() as usize;
         for k in 0..=n {
             let t = k as f64 / 10.0;
@@ -210,12 +210,12 @@ fn uav_references(rec: &Recording, s: &Scenario, t_end: f64) -> Result<Refs, Plo
     for (_, r) in &inputs {
         let Ok(input) = r.to_input() else { continue };
         if r.rebuilt {
-            if let Ok(n) = swarm_seam::Vehicle::rejoin(s, VehicleId::Uav, input.t_s, Some(input.own)) {
+            if let Ok(n) = swarm_controller::Vehicle::rejoin(s, VehicleId::Uav, input.t_s, Some(input.own)) {
                 v = n;
             }
         }
         let _ = v.step(dt, &input);
-        if let swarm_seam::Vehicle::Uav(a) = &v {
+        if let swarm_controller::Vehicle::Uav(a) = &v {
             let d = a.desired_attitude();
             att.push((input.t_s, [d.x, d.y, d.z]));
         }

@@ -13,9 +13,9 @@ use crate::schema::{Field, InputRec, OutputRec};
 use crate::RecordError;
 use std::collections::BTreeMap;
 use std::fmt;
+use swarm_controller::{BuildContext, ControllerFactory};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
-use swarm_seam::{BuildContext, ControllerFactory};
 
 /// The first answer that differs from the recording.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,9 +99,9 @@ pub fn replay(
         .map(|(_, o)| (o.tick, o))
         .collect();
     let dt = s.time.dt_s();
-    let build_err = |message: String| RecordError::Build {
+    let build_err = |e: swarm_controller::BuildError| RecordError::Build {
         vehicle: name.clone(),
-        message,
+        message: e.chain(),
     };
     let mut ctl = factory
         .build(&BuildContext {

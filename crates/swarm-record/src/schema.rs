@@ -11,10 +11,10 @@
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::borrow::Cow;
+use swarm_controller::{Command, OwnState, VehicleInput, VehicleOutput};
 use swarm_model::radio::{Delivery, Payload, Phase, USER_PAYLOAD_MAX};
 use swarm_model::unicycle::{UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3};
-use swarm_seam::{Command, OwnState, VehicleInput, VehicleOutput};
 
 /// A float from another process: finite as a number, else spelled out.
 #[derive(Debug, Clone, Copy, PartialEq)]

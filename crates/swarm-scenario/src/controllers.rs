@@ -15,7 +15,7 @@
 //! A vehicle without an entry (by name, then by class) runs the built-in controller. The
 //! command is started with the arguments of `swarm vehicle` (the vehicle's name, the run's
 //! iceoryx2 prefix, the scenario file…): a program whose `main` calls
-//! `swarm_supervisor::child::controller_main` with its controller. A path with a `/` is
+//! `swarm_vehicle::controller_main` with its controller. A path with a `/` is
 //! taken relative to the current directory; a bare name is looked up in `PATH`.
 
 use serde::{Deserialize, Serialize};

@@ -17,10 +17,8 @@ use std::str::FromStr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
-use swarm_ipc::vehicle_loop::{self, VehicleOptions};
 use swarm_ipc_world::{WorldOptions, WorldPorts};
 use swarm_model::VehicleId;
-use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, Vehicle};
 use swarm_world::faults::Action;
 use swarm_world::output::RunDir;
 use swarm_world::stepper::Observer;
@@ -28,34 +26,9 @@ use swarm_world::TrajectoryRow;
 
 /// The hidden subcommand that runs the world process.
 pub const WORLD_SUBCOMMAND: &str = "world";
-/// The hidden subcommand that runs a vehicle process.
-pub const VEHICLE_SUBCOMMAND: &str = "vehicle";
-
-/// A number of seconds from a command line: finite and positive, at most a day.
-fn seconds(v: &str) -> Result<f64, String> {
-    match v.trim().parse::<f64>() {
-        Ok(s) if s.is_finite() && s > 0.0 && s <= 86_400.0 => Ok(s),
-        _ => Err(format!("`{v}`: expected seconds, more than 0 and at most 86400")),
-    }
-}
-
-/// µs to poll before blocking: at most one second.
-fn spin_micros(v: &str) -> Result<u64, String> {
-    match v.trim().parse::<u64>() {
-        Ok(us) if us <= 1_000_000 => Ok(us),
-        _ => Err(format!("`{v}`: expected µs, 0 to 1000000")),
-    }
-}
-
-fn vehicle_name(v: &str) -> Result<VehicleId, String> {
-    VehicleId::parse(v).ok_or_else(|| format!("`{v}` is not a vehicle name (uav-0, ugv-0, ugv-1, …)"))
-}
-
-fn flag(v: &mut Vec<String>, on: bool, name: &str) {
-    if on {
-        v.push(name.to_string());
-    }
-}
+use swarm_vehicle::args::{flag, seconds, spin_micros};
+pub use swarm_vehicle::args::{VehicleArgs, VEHICLE_SUBCOMMAND};
+pub use swarm_vehicle::vehicle_main;
 
 /// `swarm world`: the world process of a run.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
@@ -125,85 +98,6 @@ impl WorldArgs {
 
 fn detail(v: &str) -> Result<swarm_record::Detail, String> {
     swarm_record::Detail::parse(v).ok_or_else(|| format!("`{v}`: expected view or full"))
-}
-
-/// `swarm vehicle NAME`: one vehicle's process (`uav-0`, `ugv-3`, …).
-#[derive(Debug, Clone, PartialEq, clap::Args)]
-pub struct VehicleArgs {
-    /// The vehicle: uav-0, ugv-0, ugv-1, …
-    #[arg(value_parser = vehicle_name)]
-    pub name: VehicleId,
-    /// The run's iceoryx2 prefix.
-    #[arg(long)]
-    pub prefix: String,
-    /// The scenario: a scenario.toml, or a compact copy (`*.msgpack`: the run's
-    /// config/scenario.msgpack, which the supervisor hands its built-in vehicles);
-    /// default: the embedded kinematic-5.
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
-    /// Timing mode.
-    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
-    pub mode: Mode,
-    /// The world's pid: exit when it is gone.
-    #[arg(long)]
-    pub world_pid: Option<i32>,
-    /// Seconds to look for the world's services before giving up.
-    #[arg(long, default_value_t = crate::timeouts::WORLD_CONNECT.as_secs_f64(), value_parser = seconds)]
-    pub connect_timeout_s: f64,
-    /// A restart: say hello to the world, and build the controller from the body's
-    /// current state on the first input.
-    #[arg(long)]
-    pub rejoin: bool,
-    /// Where profile, trace and live files go (default: the current directory).
-    #[arg(long)]
-    pub run_dir: Option<PathBuf>,
-    /// Lockstep: µs to poll for the next sample before blocking on its event.
-    #[arg(long, default_value_t = 0, value_parser = spin_micros)]
-    pub spin_us: u64,
-    /// Measure this process; write profile-<name>-<pid>.json at exit.
-    #[arg(long)]
-    pub profile: bool,
-    /// Record a timeline; write trace-<name>-<pid>.json at exit.
-    #[arg(long)]
-    pub trace: bool,
-    /// Rewrite live-<name>.json every 0.5 s (`swarm top`).
-    #[arg(long)]
-    pub live: bool,
-}
-
-impl VehicleArgs {
-    /// The command line (after the executable) that starts this vehicle process.
-    pub fn to_args(&self) -> Vec<String> {
-        let mut v = vec![
-            VEHICLE_SUBCOMMAND.to_string(),
-            self.name.name(),
-            "--prefix".into(),
-            self.prefix.clone(),
-            "--mode".into(),
-            self.mode.to_string(),
-            "--connect-timeout-s".into(),
-            self.connect_timeout_s.to_string(),
-            "--spin-us".into(),
-            self.spin_us.to_string(),
-        ];
-        if let Some(s) = &self.scenario {
-            v.push("--scenario".into());
-            v.push(s.display().to_string());
-        }
-        if let Some(pid) = self.world_pid {
-            v.push("--world-pid".into());
-            v.push(pid.to_string());
-        }
-        if let Some(d) = &self.run_dir {
-            v.push("--run-dir".into());
-            v.push(d.display().to_string());
-        }
-        flag(&mut v, self.rejoin, "--rejoin");
-        flag(&mut v, self.profile, "--profile");
-        flag(&mut v, self.trace, "--trace");
-        flag(&mut v, self.live, "--live");
-        v
-    }
 }
 
 /// One line of the world's standard output to the supervisor.
@@ -454,131 +348,6 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
             dir.flush()?;
             Err(e.into())
         }
-    }
-}
-
-/// Runs one vehicle process with the built-in controllers; returns its exit status.
-pub fn vehicle_main(args: &VehicleArgs) -> i32 {
-    // SWARM_TRIVIAL_CONTROLLER=1 (inherited from the supervisor; used by `swarm-bench`):
-    // answer every input with a zero command and no radio messages, so a run measures the
-    // IPC and the world alone.
-    if std::env::var("SWARM_TRIVIAL_CONTROLLER").is_ok_and(|v| v == "1") {
-        let mut trivial = |_: &BuildContext<'_>| -> Result<BoxedController, String> { Ok(Box::new(Vehicle::Trivial)) };
-        return vehicle_main_with(args, &mut trivial);
-    }
-    vehicle_main_with(args, &mut Builtin)
-}
-
-/// The `main` of a user's vehicle executable (README, "Your own controller"): parses the
-/// command line the supervisor starts a vehicle with (`<exe> vehicle NAME --prefix …`, as
-/// for `swarm vehicle`) and runs the vehicle with the controllers `factory` builds, under
-/// the same protocol, deadlines, faults, restarts and profiling as a built-in one.
-/// Returns the exit status.
-///
-/// ```no_run
-/// use swarm_supervisor::child::controller_main;
-/// use swarm_supervisor::seam::{BoxedController, BuildContext, Vehicle};
-///
-/// fn main() {
-///     std::process::exit(controller_main(|ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
-///         // the thesis's agent, as a stand-in for one's own
-///         Vehicle::build(ctx.scenario, ctx.id).map(|v| Box::new(v) as BoxedController).map_err(|e| e.to_string())
-///     }))
-/// }
-/// ```
-pub fn controller_main<F: ControllerFactory>(mut factory: F) -> i32 {
-    #[derive(clap::Parser)]
-    #[command(about = "A swarm vehicle process (started by `swarm run`)")]
-    enum Cli {
-        /// One vehicle process of a run.
-        Vehicle(VehicleArgs),
-    }
-    let cli = match <Cli as clap::Parser>::try_parse() {
-        Ok(c) => c,
-        Err(e) => {
-            let _ = e.print();
-            return if e.use_stderr() {
-                crate::EXIT_INVALID
-            } else {
-                crate::EXIT_OK
-            };
-        }
-    };
-    let Cli::Vehicle(args) = cli;
-    vehicle_main_with(&args, &mut factory)
-}
-
-/// Runs one vehicle process whose controller `factory` builds; returns its exit status.
-pub fn vehicle_main_with(args: &VehicleArgs, factory: &mut dyn ControllerFactory) -> i32 {
-    let name = args.name.name();
-    swarm_ipc::set_process_name(&name);
-    let mut probe = swarm_profile::Probe::new(swarm_profile::ProbeConfig {
-        name: name.clone(),
-        role: "vehicle".into(),
-        mode: args.mode.to_string(),
-        dir: args.run_dir.clone().unwrap_or_else(|| PathBuf::from(".")),
-        profile: args.profile,
-        trace: args.trace,
-        live: args.live,
-    });
-    let r = run_vehicle(args, factory, &mut probe);
-    if let Err(e) = probe.finish() {
-        eprintln!("{name}: writing the profile: {e}");
-    }
-    match r {
-        Ok(()) => 0,
-        Err(e) => {
-            eprintln!("{name}: {e:#}");
-            1
-        }
-    }
-}
-
-fn run_vehicle(
-    args: &VehicleArgs,
-    factory: &mut dyn ControllerFactory,
-    probe: &mut swarm_profile::Probe,
-) -> anyhow::Result<()> {
-    let id = args.name;
-    let shutdown = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&shutdown)).context("signal handler")?;
-    // SIGINT from a terminal reaches the whole process group: the supervisor decides.
-    // SAFETY: the handler does nothing, which is async-signal-safe.
-    unsafe {
-        signal_hook::low_level::register(signal_hook::consts::SIGINT, || {}).context("SIGINT")?;
-    }
-    let s = match &args.scenario {
-        Some(p) => swarm_scenario::compact::load_any(p)?,
-        None => swarm_scenario::default_scenario(),
-    };
-    if let VehicleId::Ugv(k) = id {
-        anyhow::ensure!(
-            (k as usize) < s.ugvs.len(),
-            "the scenario has only {} UGVs",
-            s.ugvs.len()
-        );
-    }
-    if args.mode == Mode::Lockstep {
-        lockstep_scheduling(id);
-    }
-    let opts = VehicleOptions {
-        mode: args.mode,
-        connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
-        world_pid: args.world_pid,
-        rejoin: args.rejoin,
-        spin: Duration::from_micros(args.spin_us),
-    };
-    vehicle_loop::run_profiled(&s, &args.prefix, id, factory, &opts, &shutdown, probe)
-        .context("building or running the onboard controller")?;
-    Ok(())
-}
-
-/// A lockstep vehicle process runs under `SCHED_BATCH` ([`swarm_ipc::barrier::batch_scheduling`]):
-/// a refusal is said on stderr and changes nothing else.
-fn lockstep_scheduling(id: VehicleId) {
-    if let Err(e) = swarm_ipc::barrier::batch_scheduling() {
-        // (a sandbox may forbid it: the run is the same, only slower)
-        eprintln!("{}: SCHED_BATCH refused ({e}); staying on SCHED_OTHER", id.name());
     }
 }
 

@@ -98,14 +98,7 @@ impl SwarmError {
 
 pub use swarm_ipc::timeouts;
 
-/// The pure models (states, commands, radio payloads) a controller works with.
-pub use swarm_model as model;
-/// Scenarios, for a controller that reads its own parameters.
-pub use swarm_scenario as scenario;
-/// The vehicle/world seam, for a user's controller crate: [`seam::Controller`],
-/// [`seam::VehicleInput`], [`seam::VehicleOutput`], [`seam::BuildContext`] …
-pub use swarm_seam as seam;
-pub use swarm_seam::Mode;
+pub use swarm_controller::Mode;
 
 /// What `swarm run` was asked to do.
 #[derive(Debug, Clone)]
@@ -529,7 +522,7 @@ pub fn replay_vehicle(
     if let Some(why) = &rec.truncated {
         eprintln!("swarm: warning: {why}: the replay ends where it does");
     }
-    swarm_record::replay(&rec, &s, id, &mut swarm_seam::Builtin)
+    swarm_record::replay(&rec, &s, id, &mut swarm_controller::Builtin)
         .context("replay")
         .map_err(invalid)
 }

@@ -10,13 +10,13 @@ use anyhow::{anyhow, bail, Context};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use swarm_controller::Mode;
 use swarm_hosts::net::gateway::{Gateway, GatewaySpec};
 use swarm_hosts::net::Session;
 use swarm_hosts::proto::{self, Reply, Request};
 use swarm_hosts::{Host, HostsFile};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
-use swarm_seam::Mode;
 use zenoh::Wait;
 
 /// One host's agent.

@@ -14,11 +14,11 @@
 //! | `swarm/out` | event | reply ready | every vehicle → world |
 
 use iceoryx2::prelude::*;
+use swarm_controller::{Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 use swarm_model::quadrotor::QuadState;
 use swarm_model::radio::{Delivery, Payload, Phase};
 use swarm_model::unicycle::{UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3};
-use swarm_seam::{Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 
 /// Event id of "a new input is ready" / "a reply is ready".
 pub const EVENT_DATA: usize = 0;
@@ -377,16 +377,18 @@ pub fn decode_input_into(
                     frame_index: r.frame_index,
                     delivered_s: r.delivered_s,
                 });
-                if let Err((bad, e)) =
-                    swarm_seam::resolve_inbox(refs, |k| frame.get(k as usize).map(decode_message), &mut deliveries)
-                {
+                if let Err((bad, e)) = swarm_controller::resolve_inbox(
+                    refs,
+                    |k| frame.get(k as usize).map(decode_message),
+                    &mut deliveries,
+                ) {
                     lost += bad;
                     first_error.get_or_insert(match e {
-                        swarm_seam::ResolveError::Missing(index) => DecodeError::Reference {
+                        swarm_controller::ResolveError::Missing(index) => DecodeError::Reference {
                             index,
                             len: frame.len(),
                         },
-                        swarm_seam::ResolveError::Decode(e) => e,
+                        swarm_controller::ResolveError::Decode(e) => e,
                     });
                 }
             }

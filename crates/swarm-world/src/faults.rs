@@ -17,12 +17,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use swarm_controller::stream_seed;
+use swarm_controller::OwnState;
 use swarm_model::unicycle::{self, UgvCommand, UgvParams};
 use swarm_model::VehicleId;
 use swarm_scenario::faults::{Fault, RestartConfig, RestartPolicy, Wheel};
 use swarm_scenario::Scenario;
-use swarm_seam::stream_seed;
-use swarm_seam::OwnState;
 
 /// A vehicle's process status, as the world schedules it.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -3,7 +3,7 @@
 //! drives every run over a [`Transport`]: the in-process transport
 //! ([`stepper::InProcess`]) calls the controllers directly, the world process's iceoryx2
 //! transport (`swarm-ipc-world`) reaches the vehicle processes. The vehicles' side of the
-//! seam (inputs, answers, controllers) is `swarm-seam`, below this crate.
+//! seam (inputs, answers, controllers) is `swarm-controller`, below this crate.
 
 pub mod faults;
 pub mod metrics;

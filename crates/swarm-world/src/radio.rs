@@ -92,9 +92,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use shared::SharedLog;
 use std::collections::{BTreeMap, VecDeque};
+use swarm_controller::{stream_seed, Message};
 use swarm_model::radio::{Delivery, LinkClass, Payload};
 use swarm_scenario::{vehicle_index, DelayDistribution, LinkConfig, RadioConfig, PARETO_SHAPE};
-use swarm_seam::{stream_seed, Message};
 
 /// Message counts of one link class (one count per sender → recipient copy); see the
 /// module documentation for what each counts.

@@ -12,9 +12,9 @@ use crate::output::TrajectoryRow;
 use crate::radio::CopyRecord;
 use crate::world::{Tick, World};
 use std::sync::atomic::{AtomicBool, Ordering};
+use swarm_controller::{BoxedController, BuildContext, Builtin, ControllerFactory, VehicleOutput};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
-use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, VehicleOutput};
 
 /// Whether a tick's exchange went through or the run was interrupted meanwhile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -241,9 +241,9 @@ impl InProcess {
                     t0_s: 0.0,
                     own: None,
                 };
-                factory.build(&ctx).map(Some).map_err(|message| BuildError {
+                factory.build(&ctx).map(Some).map_err(|e| BuildError {
                     vehicle: id.name(),
-                    message,
+                    message: e.chain(),
                 })
             })
             .collect::<Result<_, _>>()?;
@@ -275,9 +275,9 @@ impl Transport for InProcess {
                     t0_s: input.t_s,
                     own: Some(input.own),
                 };
-                let built = self.factory.build(&ctx).map_err(|message| BuildError {
+                let built = self.factory.build(&ctx).map_err(|e| BuildError {
                     vehicle: id.name(),
-                    message,
+                    message: e.chain(),
                 })?;
                 *v = Some(built);
             }

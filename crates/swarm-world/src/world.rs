@@ -10,13 +10,13 @@ use crate::metrics::{EndReason, FrameStats, Metrics};
 use crate::output::TrajectoryRow;
 use crate::radio::{Due, Radio};
 use std::collections::BTreeMap;
+use swarm_controller::{inbox_capacity, Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 use swarm_model::metrics::{self, Formation, UgvTruth};
 use swarm_model::quadrotor::{self, QuadState};
 use swarm_model::radio::{LinkClass, Payload, Phase};
 use swarm_model::unicycle::{self, UgvCommand, UgvState};
 use swarm_model::{Vector2, Vector3, VehicleId};
 use swarm_scenario::Scenario;
-use swarm_seam::{inbox_capacity, Command, InboxRef, Message, OwnState, VehicleInput, VehicleOutput};
 
 #[derive(Debug, Clone, Copy)]
 struct UgvBody {
@@ -941,7 +941,7 @@ impl<'w> Tick<'w> {
         let frame = &self.w.inputs.frame;
         let mut inbox = Vec::with_capacity(refs.len());
         // (the world's own references always resolve)
-        let _ = swarm_seam::resolve_inbox(
+        let _ = swarm_controller::resolve_inbox(
             refs.iter().copied(),
             |k| frame.get(k as usize).map(|m| Ok::<_, std::convert::Infallible>(*m)),
             &mut inbox,

@@ -211,13 +211,13 @@ fn a_run_that_can_no_longer_progress_ends_stalled_naming_the_stuck_vehicles() {
 /// flew (a stall needs every vehicle that is not done to stand still).
 #[test]
 fn regression_ugvs_waiting_for_a_flying_uav_are_not_a_stall() {
-    use swarm_seam::{BoxedController, BuildContext, Builtin, ControllerFactory, Vehicle};
+    use swarm_controller::{BoxedController, BuildContext, Builtin, ControllerFactory, Vehicle};
     let mut s = swarm_scenario::default_scenario();
     s.uav.agent.flight_time_s = 40.0;
     s.time.stall_timeout_s = 10.0;
     s.time.time_limit_s = 120.0;
     // UGVs that never move, a UAV that flies for 40 s and then hovers on T
-    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
+    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, swarm_controller::BuildError> {
         match ctx.id {
             swarm_model::VehicleId::Uav => Builtin.build(ctx),
             _ => Ok(Box::new(Vehicle::Trivial)),

@@ -4,12 +4,12 @@
 
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
+use swarm_controller::{
+    BoxedController, BuildContext, Builtin, Command, Controller, ControllerFactory, VehicleInput, VehicleOutput,
+};
 use swarm_model::radio::{Delivery, Payload, USER_PAYLOAD_MAX};
 use swarm_model::unicycle::UgvCommand;
 use swarm_model::VehicleId;
-use swarm_seam::{
-    BoxedController, BuildContext, Builtin, Command, Controller, ControllerFactory, VehicleInput, VehicleOutput,
-};
 use swarm_world::stepper::NullObserver;
 
 /// Sends one user message per step (its tick in the first 8 bytes, `extra` at byte 20)
@@ -46,7 +46,7 @@ fn run(size: usize, loss: f64, extra: u8) -> (swarm_world::Metrics, Vec<(u16, De
     s.radio.ugv_to_ugv.loss = loss;
     let log = Arc::new(Mutex::new(Vec::new()));
     let l = Arc::clone(&log);
-    let factory = move |ctx: &BuildContext<'_>| -> Result<BoxedController, String> {
+    let factory = move |ctx: &BuildContext<'_>| -> Result<BoxedController, swarm_controller::BuildError> {
         match ctx.id {
             VehicleId::Uav => Builtin.build(ctx),
             id => Ok(Box::new(Chatter {

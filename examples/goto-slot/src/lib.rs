@@ -8,7 +8,7 @@
 //! its own and the latest it heard from each neighbour. Meanwhile it drives to its slot
 //! (turn towards it, forward speed ∝ distance), turns to face T and reports itself parked
 //! in the thesis's status message, which the world reads for the success figures. Swarm's
-//! own collision governor ([`swarm_supervisor::model::avoidance::govern`]) keeps it off
+//! own collision governor ([`swarm_vehicle::model::avoidance::govern`]) keeps it off
 //! its neighbours.
 //!
 //! Parameters (`[controllers.ugv.params]`): `gain` (1/s, default 0.8), `speed_mps`
@@ -17,12 +17,12 @@
 //! `hang_at_s` (the controller stops answering at that sim time, as a controller caught in
 //! an endless loop would, so that the world's deadline can be seen at work).
 
-use swarm_supervisor::model::avoidance::{self, AvoidanceParams, Body};
-use swarm_supervisor::model::radio::{Payload, Phase, USER_PAYLOAD_MAX};
-use swarm_supervisor::model::unicycle::UgvCommand;
-use swarm_supervisor::model::{wrap_pi, Vector2, VehicleId};
-use swarm_supervisor::seam::{
-    BoxedController, BuildContext, Builtin, Command, Controller, ControllerFactory, OwnState, VehicleInput,
+use swarm_vehicle::model::avoidance::{self, AvoidanceParams, Body};
+use swarm_vehicle::model::radio::{Payload, Phase, USER_PAYLOAD_MAX};
+use swarm_vehicle::model::unicycle::UgvCommand;
+use swarm_vehicle::model::{wrap_pi, Vector2, VehicleId};
+use swarm_vehicle::{
+    BoxedController, BuildContext, BuildError, Builtin, Command, Controller, ControllerFactory, OwnState, VehicleInput,
     VehicleOutput,
 };
 
@@ -30,17 +30,17 @@ use swarm_supervisor::seam::{
 pub const TAG_THETA: u32 = 0x7e7a;
 
 /// Builds the controller of a UGV from the scenario (the factory `main` hands to
-/// [`swarm_supervisor::child::controller_main`]).
-pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
+/// [`swarm_vehicle::controller_main`]).
+pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, BuildError> {
     let VehicleId::Ugv(k) = ctx.id else {
         return Err("goto-slot drives UGVs only".into());
     };
     let s = ctx.scenario;
     if s.radio.user_payload_bytes < 8 {
-        return Err(format!(
+        return Err(BuildError::new(format!(
             "needs radio.user_payload_bytes ≥ 8 for its consensus message, the scenario has {}",
             s.radio.user_payload_bytes
-        ));
+        )));
     }
     let param = |name: &str, default: f64| -> Result<f64, String> {
         match ctx.params().and_then(|p| p.get(name)) {
@@ -54,7 +54,7 @@ pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
     let known = ["gain", "speed_mps", "panic_at_s", "hang_at_s"];
     if let Some(p) = ctx.params() {
         if let Some(k) = p.keys().find(|k| !known.contains(&k.as_str())) {
-            return Err(format!("unknown parameter `{k}` (known: {})", known.join(", ")));
+            return Err(format!("unknown parameter `{k}` (known: {})", known.join(", ")).into());
         }
     }
     let gain = param("gain", 0.8)?;
@@ -89,7 +89,7 @@ pub fn build(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
 
 /// The factory of a whole run in one process (`swarm_world::run_in_process_with`):
 /// goto-slot for the UGVs, the thesis's agent for the UAV.
-pub fn with_thesis_uav(ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
+pub fn with_thesis_uav(ctx: &BuildContext<'_>) -> Result<BoxedController, BuildError> {
     match ctx.id {
         VehicleId::Uav => Builtin.build(ctx),
         VehicleId::Ugv(_) => build(ctx),

@@ -1,5 +1,5 @@
 //! The goto-slot vehicle executable: the whole `main` of a user's vehicle.
 
 fn main() {
-    std::process::exit(swarm_supervisor::child::controller_main(goto_slot::build));
+    std::process::exit(swarm_vehicle::controller_main(goto_slot::build));
 }

@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 #[test]
 fn the_example_scenario_forms_in_process() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/controllers/goto-slot.toml");
-    let s = swarm_supervisor::scenario::load(&file).expect("scenario");
+    let s = swarm_vehicle::scenario::load(&file).expect("scenario");
     let factory = goto_slot::with_thesis_uav;
     let m = swarm_world::run_in_process_with(
         &s,
@@ -37,7 +37,7 @@ fn the_example_scenario_forms_in_process() {
 #[test]
 fn a_recorded_run_of_the_controller_replays_bit_for_bit_with_its_factory() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/controllers/goto-slot.toml");
-    let s = swarm_supervisor::scenario::load(&file).expect("scenario");
+    let s = swarm_vehicle::scenario::load(&file).expect("scenario");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("goto-slot-replay-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -54,7 +54,7 @@ fn a_recorded_run_of_the_controller_replays_bit_for_bit_with_its_factory() {
     let recording = swarm_record::Recording::open(&path).expect("read");
     let mut user_messages = 0;
     for i in 0..=s.ugvs.len() as u16 {
-        let id = swarm_supervisor::model::VehicleId::from_index(i);
+        let id = swarm_vehicle::model::VehicleId::from_index(i);
         let r = swarm_record::replay(&recording, &s, id, &mut goto_slot::with_thesis_uav).expect("replay");
         assert!(r.identical(), "{r}");
         assert_eq!(r.compared as u64, m.ticks, "{r}");
@@ -72,7 +72,7 @@ fn a_recorded_run_of_the_controller_replays_bit_for_bit_with_its_factory() {
     let r = swarm_record::replay(
         &recording,
         &changed,
-        swarm_supervisor::model::VehicleId::Ugv(1),
+        swarm_vehicle::model::VehicleId::Ugv(1),
         &mut goto_slot::with_thesis_uav,
     )
     .expect("replay");

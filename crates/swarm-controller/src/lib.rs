@@ -296,18 +296,77 @@ impl BuildContext<'_> {
     }
 }
 
+/// Why a controller could not be built: a message for the user (shown as the vehicle's
+/// failure) and, where there is one, the error under it.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct BuildError {
+    pub message: String,
+    #[source]
+    pub source: Option<Box<dyn std::error::Error + Send + Sync + 'static>>,
+}
+
+impl BuildError {
+    /// A reason of its own.
+    pub fn new(message: impl Into<String>) -> Self {
+        BuildError {
+            message: message.into(),
+            source: None,
+        }
+    }
+
+    /// A reason with the error that caused it.
+    pub fn with_source(message: impl Into<String>, source: impl std::error::Error + Send + Sync + 'static) -> Self {
+        BuildError {
+            message: message.into(),
+            source: Some(Box::new(source)),
+        }
+    }
+
+    /// The message and every source under it, `: `-separated.
+    pub fn chain(&self) -> String {
+        let mut out = self.message.clone();
+        let mut next = std::error::Error::source(self);
+        while let Some(e) = next {
+            out.push_str(": ");
+            out.push_str(&e.to_string());
+            next = e.source();
+        }
+        out
+    }
+}
+
+impl From<String> for BuildError {
+    fn from(message: String) -> Self {
+        BuildError::new(message)
+    }
+}
+
+impl From<&str> for BuildError {
+    fn from(message: &str) -> Self {
+        BuildError::new(message)
+    }
+}
+
+impl From<PlanError> for BuildError {
+    fn from(e: PlanError) -> Self {
+        BuildError::with_source("cannot plan its path", e)
+    }
+}
+
 /// Builds a vehicle's controller, at the start of the run and again after each restart.
 /// An error is the reason, shown to the user as the vehicle's failure.
 pub trait ControllerFactory {
-    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String>;
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, BuildError>;
 }
 
-impl<F> ControllerFactory for F
+impl<F, E> ControllerFactory for F
 where
-    F: FnMut(&BuildContext<'_>) -> Result<BoxedController, String>,
+    F: FnMut(&BuildContext<'_>) -> Result<BoxedController, E>,
+    E: Into<BuildError>,
 {
-    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
-        self(ctx)
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, BuildError> {
+        self(ctx).map_err(Into::into)
     }
 }
 
@@ -316,9 +375,41 @@ where
 pub struct Builtin;
 
 impl ControllerFactory for Builtin {
-    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, String> {
-        Vehicle::rejoin(ctx.scenario, ctx.id, ctx.t0_s, ctx.own)
-            .map(|v| Box::new(v) as BoxedController)
-            .map_err(|e| format!("cannot plan its path: {e}"))
+    fn build(&mut self, ctx: &BuildContext<'_>) -> Result<BoxedController, BuildError> {
+        Ok(Box::new(Vehicle::rejoin(ctx.scenario, ctx.id, ctx.t0_s, ctx.own)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_build_error_keeps_its_source_and_says_the_whole_chain() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "weights.bin");
+        let e = BuildError::with_source("cannot load the model", io);
+        assert_eq!(e.to_string(), "cannot load the model");
+        assert_eq!(e.chain(), "cannot load the model: weights.bin");
+        let src = std::error::Error::source(&e).expect("a source");
+        assert_eq!(src.to_string(), "weights.bin");
+        let plain: BuildError = "goto-slot drives UGVs only".into();
+        assert!(std::error::Error::source(&plain).is_none());
+        assert_eq!(plain.chain(), "goto-slot drives UGVs only");
+    }
+
+    #[test]
+    fn a_closure_of_any_error_into_build_error_is_a_factory() {
+        let s = swarm_scenario::default_scenario();
+        let ctx = BuildContext {
+            scenario: &s,
+            id: VehicleId::Ugv(0),
+            t0_s: 0.0,
+            own: None,
+        };
+        let mut by_string = |_: &BuildContext<'_>| -> Result<BoxedController, String> { Err("no".into()) };
+        let e = ControllerFactory::build(&mut by_string, &ctx).err().expect("an error");
+        assert_eq!(e.chain(), "no");
+        let mut builtin = Builtin;
+        assert!(builtin.build(&ctx).is_ok());
     }
 }
