@@ -384,6 +384,117 @@ impl ControllerFactory for Builtin {
 mod tests {
     use super::*;
 
+    use swarm_model::radio::{Payload, Phase, USER_PAYLOAD_MAX};
+
+    /// A frame of one message of each kind: a beacon, a status, a user message.
+    fn frame() -> Vec<Message> {
+        let mut bytes = [0u8; USER_PAYLOAD_MAX];
+        bytes[..3].copy_from_slice(&[1, 2, 3]);
+        vec![
+            Message {
+                sender: 0,
+                sent_s: 1.0,
+                payload: Payload::UavBeacon {
+                    vl: Vector2::new(1.0, 2.0),
+                    on_target: false,
+                },
+            },
+            Message {
+                sender: 2,
+                sent_s: 1.1,
+                payload: Payload::UgvStatus {
+                    pos: Vector2::new(-3.0, 4.0),
+                    vel: Vector2::new(0.5, 0.0),
+                    phase: Phase::Waiting,
+                },
+            },
+            Message {
+                sender: 3,
+                sent_s: 1.2,
+                payload: Payload::User { tag: 0x7e7a, bytes },
+            },
+        ]
+    }
+
+    fn r(frame_index: u32, delivered_s: f64) -> InboxRef {
+        InboxRef {
+            frame_index,
+            delivered_s,
+        }
+    }
+
+    /// What `resolve_inbox` says: the unresolved references' count and the first.
+    type Resolved = Result<(), (usize, ResolveError<String>)>;
+
+    /// `resolve_inbox` over `frame` as the world and the vehicle look messages up.
+    fn resolve(frame: &[Message], refs: &[InboxRef]) -> (Vec<Delivery>, Resolved) {
+        let mut out = Vec::new();
+        let r = resolve_inbox(
+            refs.iter().copied(),
+            |k| frame.get(k as usize).map(|m| Ok(*m)),
+            &mut out,
+        );
+        (out, r)
+    }
+
+    #[test]
+    fn every_kind_of_message_resolves_in_inbox_order_with_the_recipients_own_delivery_time() {
+        let f = frame();
+        // out of frame order, one message twice (a duplicated copy)
+        let refs = [r(2, 1.5), r(0, 1.4), r(1, 1.3), r(2, 1.6)];
+        let (out, res) = resolve(&f, &refs);
+        assert_eq!(res, Ok(()));
+        assert_eq!(out.len(), 4);
+        for (d, rf) in out.iter().zip(&refs) {
+            let m = f[rf.frame_index as usize];
+            assert_eq!((d.sender, d.sent_s, d.payload), (m.sender, m.sent_s, m.payload));
+            assert_eq!(d.delivered_s, rf.delivered_s);
+        }
+        // appended: what `out` held stays first
+        let mut out = vec![out[0]];
+        let kept = out[0];
+        assert!(resolve_inbox([r(1, 2.0)], |k| f.get(k as usize).map(|m| Ok::<_, ()>(*m)), &mut out).is_ok());
+        assert_eq!(out[0], kept);
+        assert_eq!(out[1].sender, 2);
+        // an empty inbox delivers nothing
+        let (out, res) = resolve(&f, &[]);
+        assert!(out.is_empty() && res.is_ok());
+    }
+
+    #[test]
+    fn out_of_range_and_stale_references_are_skipped_and_counted_the_rest_delivered() {
+        let f = frame();
+        // a reference past the frame (corrupt), one far past it, and one of an earlier,
+        // longer tick's frame (stale: this tick's frame has only 3 messages)
+        let refs = [r(0, 1.0), r(3, 1.0), r(1, 1.0), r(u32::MAX, 1.0), r(7, 1.0), r(2, 1.0)];
+        let (out, res) = resolve(&f, &refs);
+        assert_eq!(out.iter().map(|d| d.sender).collect::<Vec<_>>(), [0, 2, 3]);
+        assert_eq!(res, Err((3, ResolveError::Missing(3))), "the count and the first");
+        // a lost frame: every reference is unresolved
+        let (out, res) = resolve(&[], &refs);
+        assert!(out.is_empty());
+        assert_eq!(res, Err((6, ResolveError::Missing(0))));
+    }
+
+    #[test]
+    fn a_message_that_does_not_decode_is_skipped_and_reported_as_such() {
+        let f = frame();
+        let mut out = Vec::new();
+        let res = resolve_inbox(
+            [r(0, 1.0), r(1, 1.0), r(5, 1.0), r(2, 1.0)],
+            |k| match k {
+                1 => Some(Err(format!("message {k}: a NaN position"))),
+                k => f.get(k as usize).map(|m| Ok(*m)),
+            },
+            &mut out,
+        );
+        assert_eq!(out.iter().map(|d| d.sender).collect::<Vec<_>>(), [0, 3]);
+        assert_eq!(
+            res,
+            Err((2, ResolveError::Decode("message 1: a NaN position".to_string())))
+        );
+    }
+
     #[test]
     fn a_build_error_keeps_its_source_and_says_the_whole_chain() {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "weights.bin");

@@ -521,3 +521,109 @@ impl Inner {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fresh directory of this test process.
+    pub(crate) fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("swarm-profile-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn probe(dir: &Path, profile: bool, trace: bool) -> Probe {
+        Probe::new(ProbeConfig {
+            name: "ugv-3".into(),
+            role: "vehicle".into(),
+            mode: "lockstep".into(),
+            dir: dir.to_path_buf(),
+            profile,
+            trace,
+            live: false,
+        })
+    }
+
+    #[test]
+    fn a_probe_asked_for_nothing_measures_nothing() {
+        let mut p = probe(Path::new("/nonexistent"), false, false);
+        assert!(!p.on());
+        assert_eq!(p.now(), 0);
+        p.record(H::Compute, 5);
+        p.step_done(1, 2, 0.1);
+        assert_eq!(p.steps(), 0);
+        assert!(p.entry().is_none());
+        assert!(p.finish().is_ok(), "nothing is written, so nothing fails");
+    }
+
+    #[test]
+    fn histograms_give_their_quantiles_within_two_significant_digits() {
+        let mut p = probe(Path::new("."), true, false);
+        // 1 µs … 1000 µs, once each
+        for us in 1..=1000u64 {
+            p.record(H::Compute, us * 1000);
+        }
+        p.record_sim_s(H::RadioDelay, 0.25);
+        p.record_sim_s(H::RadioDelay, -1.0);
+        let e = p.entry().unwrap();
+        let c = e.hist["compute"];
+        assert_eq!(c.count, 1000);
+        let near = |got: f64, want: f64| (got - want).abs() <= want * 0.01 + 1e-9;
+        assert!(near(c.p50_us, 500.0), "{c:?}");
+        assert!(near(c.p90_us, 900.0), "{c:?}");
+        assert!(near(c.p99_us, 990.0), "{c:?}");
+        assert!(near(c.max_us, 1000.0), "{c:?}");
+        assert!(near(c.mean_us, 500.5), "{c:?}");
+        // sim time in sim µs; a negative duration counts as 0
+        let d = e.hist["radio_delay"];
+        assert_eq!(d.count, 2);
+        assert!(near(d.max_us, 250_000.0), "{d:?}");
+        // only the histograms filled are written
+        assert_eq!(e.hist.keys().collect::<Vec<_>>(), ["compute", "radio_delay"]);
+    }
+
+    #[test]
+    fn a_stall_is_corrected_for_the_samples_it_kept_from_being_taken() {
+        let mut p = probe(Path::new("."), true, false);
+        // a 10 ms step on a 1 ms schedule: the 9 steps it delayed count too
+        p.record_lag(10_000_000, 1_000_000);
+        let lag = p.entry().unwrap().hist["lag"];
+        assert_eq!(lag.count, 10, "{lag:?}");
+        assert!((lag.max_us - 10_000.0).abs() < 100.0, "{lag:?}");
+        // uncorrected: one sample; a value past 100 s is clamped, not lost
+        let mut p = probe(Path::new("."), true, false);
+        p.record_correct(H::Wait, 10_000_000, 0);
+        p.record(H::Wait, u64::MAX);
+        let w = p.entry().unwrap().hist["wait"];
+        assert_eq!(w.count, 2);
+        assert!(w.max_us <= 100e6 * 1.01 && w.max_us >= 99e6, "{w:?}");
+    }
+
+    #[test]
+    fn steps_and_their_rate_and_the_written_fragment() {
+        let dir = temp_dir("fragment");
+        let mut p = probe(&dir, true, true);
+        // 11 steps 10 ms apart: 100 Hz
+        for k in 0..11u64 {
+            let t = 1_000_000_000 + k * 10_000_000;
+            p.span("step", t, t + 1000);
+            p.step_done(t, t + 1000, k as f64 * 0.01);
+        }
+        assert_eq!(p.steps(), 11);
+        let e = p.entry().unwrap();
+        assert!((e.loop_rate_hz - 100.0).abs() < 1e-6, "{}", e.loop_rate_hz);
+        assert!((e.sim_t_s - 0.1).abs() < 1e-12);
+        assert_eq!(p.trace_events().iter().filter(|t| t.name == "step").count(), 11);
+        p.finish().unwrap();
+        let pid = std::process::id();
+        let text = std::fs::read_to_string(dir.join(format!("profile-ugv-3-{pid}.json"))).unwrap();
+        let back: report::ProcessEntry = serde_json::from_str(&text).unwrap();
+        assert_eq!((back.name.as_str(), back.steps, back.pid), ("ugv-3", 11, pid));
+        let trace = std::fs::read_to_string(dir.join(format!("trace-ugv-3-{pid}.json"))).unwrap();
+        let frag: report::TraceFragment = serde_json::from_str(&trace).unwrap();
+        assert_eq!(frag.events.len(), 11);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

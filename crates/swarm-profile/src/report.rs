@@ -349,3 +349,122 @@ pub fn table(p: &Profile) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(name: &str, pid: u32, role: &str, hist: &[(&str, f64)]) -> ProcessEntry {
+        ProcessEntry {
+            name: name.into(),
+            pid,
+            role: role.into(),
+            mode: "lockstep".into(),
+            wall_s: 1.0,
+            steps: 100,
+            loop_rate_hz: 250.0,
+            sim_t_s: 2.0,
+            hist: hist
+                .iter()
+                .map(|(k, p50)| {
+                    (
+                        k.to_string(),
+                        HistSummary {
+                            count: 100,
+                            mean_us: *p50,
+                            p50_us: *p50,
+                            p90_us: p50 * 2.0,
+                            p99_us: p50 * 3.0,
+                            p999_us: p50 * 4.0,
+                            max_us: p50 * 5.0,
+                        },
+                    )
+                })
+                .collect(),
+            os: OsStats::default(),
+            missing: None,
+        }
+    }
+
+    #[test]
+    fn processes_sort_world_uav_ugvs_by_number_then_the_supervisor() {
+        let mut names = ["supervisor", "ugv-10", "ugv-2", "world", "uav-0", "ugv-0", "odd"];
+        names.sort_by_key(|n| order_key(n));
+        assert_eq!(
+            names,
+            ["world", "uav-0", "ugv-0", "ugv-2", "ugv-10", "odd", "supervisor"]
+        );
+    }
+
+    #[test]
+    fn fragments_merge_in_the_runs_order_and_a_missing_one_says_why() {
+        let dir = crate::tests::temp_dir("merge");
+        let world = entry(
+            "world",
+            10,
+            "world",
+            &[("physics", 20.0), ("radio", 5.0), ("wait_vehicles", 40.0)],
+        );
+        let ugv = entry("ugv-0", 12, "vehicle", &[("compute", 7.0), ("radio_delay", 100_000.0)]);
+        // a stray fragment of a process the supervisor does not list is kept, after them
+        let stray = entry("ugv-9", 99, "vehicle", &[]);
+        for e in [&ugv, &world, &stray] {
+            write_json(&dir.join(format!("profile-{}-{}.json", e.name, e.pid)), e, true).unwrap();
+        }
+        std::fs::write(dir.join("profile-broken-1.json"), "{").unwrap();
+        let procs = [
+            ProcInfo {
+                name: "world".into(),
+                pid: 10,
+                exit_status: "exited 0".into(),
+            },
+            ProcInfo {
+                name: "uav-0".into(),
+                pid: 11,
+                exit_status: "killed by signal 9".into(),
+            },
+            ProcInfo {
+                name: "ugv-0".into(),
+                pid: 12,
+                exit_status: "exited 0".into(),
+            },
+        ];
+        let sup = entry("supervisor", 1, "supervisor", &[]);
+        let p = merge_profiles(&dir, "kinematic-5", "lockstep", &procs, sup).unwrap();
+        let names: Vec<&str> = p.processes.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names, ["world", "uav-0", "ugv-0", "ugv-9", "supervisor"]);
+        assert_eq!(p.processes[0], world);
+        assert_eq!(
+            p.processes[1].missing.as_deref(),
+            Some("no profile: killed by signal 9")
+        );
+        assert_eq!(p.processes[2], ugv);
+        // the fragments are gone, profile.json holds the same
+        let left: Vec<_> = fragments(&dir, "profile-");
+        assert!(left.is_empty(), "{left:?}");
+        let back: Profile = read_json(&dir.join("profile.json")).unwrap();
+        assert_eq!(back, p);
+        // the table: every process, the missing one's reason, the world's breakdown, the
+        // radio's age at use
+        let t = table(&p);
+        for want in [
+            "world",
+            "uav-0",
+            "no profile: killed by signal 9",
+            "ugv-0",
+            "supervisor",
+            "world per tick (µs): physics p50 20.0 / p99 60.0, radio p50 5.0 / p99 15.0, waiting for vehicles p50 40.0 / p99 120.0",
+            "radio message age at use",
+        ] {
+            assert!(t.contains(want), "no `{want}` in\n{t}");
+        }
+        let ugv_row = t.lines().find(|l| l.starts_with("ugv-0 ")).unwrap();
+        assert!(
+            ugv_row.contains(" 250.0 ") && ugv_row.contains(" 7.0 ") && ugv_row.contains(" 21.0 "),
+            "{ugv_row}"
+        );
+        let age = t.lines().rev().find(|l| l.contains("ugv-0")).unwrap();
+        assert!(age.contains("100.0 / 300.0"), "sim ms: {age}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
