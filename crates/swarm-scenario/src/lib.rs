@@ -277,10 +277,19 @@ pub fn read_text(path: &Path, max: u64) -> Result<String, ReadError> {
         .map_err(|e| ReadError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, e.utf8_error())))
 }
 
-/// Reads `path` if it is a regular file of at most `max` bytes.
+/// Reads `path` if it is a regular file of at most `max` bytes. The file's type is
+/// checked on what was opened, not on its name: opened without blocking (a FIFO or a
+/// device swapped in under the name between a look and the open neither blocks nor is
+/// read), then looked at.
 pub fn read_bytes(path: &Path, max: u64) -> Result<Vec<u8>, ReadError> {
     use std::io::Read;
-    let m = std::fs::metadata(path).map_err(ReadError::Io)?;
+    use std::os::unix::fs::OpenOptionsExt;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY)
+        .open(path)
+        .map_err(ReadError::Io)?;
+    let m = f.metadata().map_err(ReadError::Io)?;
     if !m.file_type().is_file() {
         return Err(ReadError::Not("it is not a regular file".into()));
     }
@@ -290,7 +299,6 @@ pub fn read_bytes(path: &Path, max: u64) -> Result<Vec<u8>, ReadError> {
             m.len()
         )));
     }
-    let f = std::fs::File::open(path).map_err(ReadError::Io)?;
     let mut bytes = Vec::with_capacity(m.len() as usize);
     f.take(max + 1).read_to_end(&mut bytes).map_err(ReadError::Io)?;
     if bytes.len() as u64 > max {
@@ -630,6 +638,61 @@ pub fn random_starts(model: ModelKind, n: usize, seed: u64) -> Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Regression: the reader looked at the file's type by name and then opened it by
+    /// name, so a symlink flipped between a small file and a FIFO in that window blocked
+    /// it in `open` for ever. Flipped as fast as possible during 100 000 reads, every read
+    /// ends (a file's bytes, or "not a regular file"), within a watchdog.
+    #[test]
+    fn a_fifo_swapped_in_under_the_name_never_blocks_the_reader() {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        use std::sync::Arc;
+        let dir = std::env::temp_dir().join(format!("swarm-fifo-swap-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (file, fifo, link) = (dir.join("file"), dir.join("fifo"), dir.join("link"));
+        std::fs::write(&file, "name = \"x\"\n").unwrap();
+        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo reads the NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        std::os::unix::fs::symlink(&file, &link).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let flipper = {
+            let (stop, dir) = (stop.clone(), dir.clone());
+            std::thread::spawn(move || {
+                let tmp = dir.join("link.tmp");
+                let mut k = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    let target = if k % 2 == 0 { &fifo } else { &file };
+                    let _ = std::fs::remove_file(&tmp);
+                    let _ = std::os::unix::fs::symlink(target, &tmp);
+                    let _ = std::fs::rename(&tmp, dir.join("link"));
+                    k += 1;
+                }
+            })
+        };
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        let reader = std::thread::spawn(move || {
+            let (mut read, mut refused) = (0, 0);
+            for _ in 0..100_000 {
+                match read_bytes(&link, 1024) {
+                    Ok(b) => {
+                        assert_eq!(b, b"name = \"x\"\n");
+                        read += 1;
+                    }
+                    Err(_) => refused += 1,
+                }
+            }
+            let _ = done_tx.send((read, refused));
+        });
+        let got = done_rx.recv_timeout(std::time::Duration::from_secs(60));
+        stop.store(true, Ordering::Relaxed);
+        let _ = flipper.join();
+        let (read, refused) = got.expect("a read blocked on the FIFO swapped in under its name");
+        let _ = reader.join();
+        assert_eq!(read + refused, 100_000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn embedded_default_is_valid() {
