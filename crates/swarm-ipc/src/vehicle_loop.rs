@@ -78,7 +78,6 @@ pub fn run(
 /// schedule is the world's issue of each tick (the input's `sent_mono_ns`): lag = step
 /// start − issue, recorded uncorrected (a late vehicle delays the world, nothing is
 /// omitted), so the lag and compute counts equal the control steps.
-#[allow(clippy::too_many_arguments)]
 pub fn run_profiled(
     s: &Scenario,
     prefix: &str,
@@ -90,82 +89,144 @@ pub fn run_profiled(
 ) -> Result<u64, IpcError> {
     // built now, so that a controller that cannot be built fails before the world waits
     // for it; a rejoining one waits for its body's state
-    let mut vehicle: Option<BoxedController> = if opts.rejoin {
+    let vehicle = if opts.rejoin {
         None
     } else {
         Some(build(factory, s, id, 0.0, None)?)
     };
-    let cfg = crate::vehicle_config(prefix)?;
-    let node = crate::node(&cfg, &id.name())?;
-    if opts.rejoin {
-        // the crashed predecessor's ports still hold its places in the services
-        node.try_cleanup_dead_nodes();
-    }
-    let in_name_s = swarm_wire::input_service(id.index());
-    let in_name = service_name(&in_name_s)?;
-    let out_name = service_name(&swarm_wire::output_service(id.index()))?;
-    let out_event_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
-    let frame_name = service_name(swarm_wire::FRAME_SERVICE)?;
-    let start = Instant::now();
-    // Open with retries: the world may still be creating its services.
-    let (in_service, in_event, out_service, out_event, frame_service) = loop {
-        let attempt = (|| {
-            let a = open_slices::<WireRef, InHeader>(&node, &in_name)?;
-            let b = node.service_builder(&in_name).event().open().ok()?;
-            let c = open_slices::<WireRadio, OutHeader>(&node, &out_name)?;
-            let d = node.service_builder(&out_event_name).event().open().ok()?;
-            let e = open_slices::<WireRadio, FrameHeader>(&node, &frame_name)?;
-            Some((a, b, c, d, e))
-        })();
-        if let Some(x) = attempt {
-            break x;
-        }
-        if start.elapsed() >= opts.connect_timeout || shutdown.load(Ordering::Relaxed) {
-            // nothing of a run that never was stays behind (its node's global_mgmt)
-            drop(node);
-            crate::cleanup::remove_if_abandoned(prefix);
-            return Err(IpcError::NoWorld {
-                prefix: prefix.to_string(),
-                service: in_name_s,
-                waited_s: start.elapsed().as_secs_f64(),
-            });
-        }
-        std::thread::sleep(crate::timeouts::RETRY);
+    let mut ports = Ports::connect(s, prefix, id, opts, shutdown)?;
+    ports.hello(id)?;
+    let mut stepper = Stepper {
+        vehicle,
+        factory,
+        s,
+        id,
+        steps: 0,
+        prev_step_ns: 0,
     };
-    let n_vehicles = s.ugvs.len() + 1;
-    let subscriber = in_service
-        .subscriber_builder()
-        .create()
-        .map_err(iox("input subscriber"))?;
-    let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
-    let frames = frame_service
-        .subscriber_builder()
-        .buffer_size(crate::FRAME_BUFFER)
-        .create()
-        .map_err(iox("frame subscriber"))?;
-    // The frame of the latest tick read (inputs refer to the frame of their own tick).
-    let mut frame: Option<FrameSample> = None;
-    // inbox entries lost and inputs that did not decode (reported the first time)
-    let mut inbox_lost = 0u64;
-    let mut bad_inputs = 0u64;
-    let publisher = out_service
-        .publisher_builder()
-        .initial_max_slice_len(radio_capacity(n_vehicles))
-        .create()
-        .map_err(iox("output publisher"))?;
-    let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
-    let barrier = join_barrier(prefix, id, opts.mode);
-    // (read once: the world's figure when the file was made)
-    let group = barrier.as_ref().map_or(0, |b| b.group_of(id.index()));
-    // Hello: registers this process's output port as this vehicle's (the world takes the
-    // sender of every later sample from the port, never from its header).
-    {
-        let mut sample = publisher.loan_slice_uninit(0).map_err(iox("loan hello"))?;
+    let mut turn = Turn {
+        ports: &mut ports,
+        opts,
+        shutdown,
+    };
+    match opts.mode {
+        Mode::Lockstep => Lockstep.run(&mut turn, &mut stepper, probe),
+        Mode::Realtime => Realtime::new(s, probe).run(&mut turn, &mut stepper, probe),
+    }
+}
+
+type InputSubscriber = iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRef], InHeader>;
+type FrameSubscriber = iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRadio], FrameHeader>;
+type OutputPublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>;
+
+/// A vehicle's ports on the world's services.
+struct Ports {
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    inputs: Inputs,
+    publisher: OutputPublisher,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    barrier: Option<Barrier>,
+    /// This vehicle's release group on the barrier (read once: the world's figure when
+    /// the file was made).
+    group: usize,
+    _node: Node<ipc::Service>,
+}
+
+impl Ports {
+    /// Opens the vehicle's input (and its event), the radio frame and its output shard
+    /// with the reply event, retrying while the world may still be creating them, and
+    /// joins the barrier where it applies.
+    fn connect(
+        s: &Scenario,
+        prefix: &str,
+        id: VehicleId,
+        opts: &VehicleOptions,
+        shutdown: &AtomicBool,
+    ) -> Result<Ports, IpcError> {
+        let cfg = crate::vehicle_config(prefix)?;
+        let node = crate::node(&cfg, &id.name())?;
+        if opts.rejoin {
+            // the crashed predecessor's ports still hold its places in the services
+            node.try_cleanup_dead_nodes();
+        }
+        let in_name_s = swarm_wire::input_service(id.index());
+        let in_name = service_name(&in_name_s)?;
+        let out_name = service_name(&swarm_wire::output_service(id.index()))?;
+        let out_event_name = service_name(swarm_wire::OUTPUT_SERVICE)?;
+        let frame_name = service_name(swarm_wire::FRAME_SERVICE)?;
+        let start = Instant::now();
+        let (in_service, in_event, out_service, out_event, frame_service) = loop {
+            let attempt = (|| {
+                let a = open_slices::<WireRef, InHeader>(&node, &in_name)?;
+                let b = node.service_builder(&in_name).event().open().ok()?;
+                let c = open_slices::<WireRadio, OutHeader>(&node, &out_name)?;
+                let d = node.service_builder(&out_event_name).event().open().ok()?;
+                let e = open_slices::<WireRadio, FrameHeader>(&node, &frame_name)?;
+                Some((a, b, c, d, e))
+            })();
+            if let Some(x) = attempt {
+                break x;
+            }
+            if start.elapsed() >= opts.connect_timeout || shutdown.load(Ordering::Relaxed) {
+                // nothing of a run that never was stays behind (its node's global_mgmt)
+                drop(node);
+                crate::cleanup::remove_if_abandoned(prefix);
+                return Err(IpcError::NoWorld {
+                    prefix: prefix.to_string(),
+                    service: in_name_s,
+                    waited_s: start.elapsed().as_secs_f64(),
+                });
+            }
+            std::thread::sleep(crate::timeouts::RETRY);
+        };
+        let subscriber = in_service
+            .subscriber_builder()
+            .create()
+            .map_err(iox("input subscriber"))?;
+        let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
+        let frames = frame_service
+            .subscriber_builder()
+            .buffer_size(crate::FRAME_BUFFER)
+            .create()
+            .map_err(iox("frame subscriber"))?;
+        let publisher = out_service
+            .publisher_builder()
+            .initial_max_slice_len(radio_capacity(s.ugvs.len() + 1))
+            .create()
+            .map_err(iox("output publisher"))?;
+        let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
+        let barrier = join_barrier(prefix, id, opts.mode);
+        let group = barrier.as_ref().map_or(0, |b| b.group_of(id.index()));
+        Ok(Ports {
+            listener,
+            inputs: Inputs {
+                frame: None,
+                id,
+                subscriber,
+                frames,
+                inbox_lost: 0,
+                bad_inputs: 0,
+                spare: Vec::new(),
+                received: false,
+            },
+            publisher,
+            notifier,
+            barrier,
+            group,
+            _node: node,
+        })
+    }
+
+    /// Hello: registers this process's output port as this vehicle's (the world takes the
+    /// sender of every later sample from the port, never from its header), and says
+    /// whether it waits on the barrier.
+    fn hello(&self, id: VehicleId) -> Result<(), IpcError> {
+        let mut sample = self.publisher.loan_slice_uninit(0).map_err(iox("loan hello"))?;
         *sample.user_header_mut() = OutHeader {
             tick: swarm_wire::TICK_HELLO,
             vehicle: id.index() as u32,
             sent_mono_ns: clock::mono_ns(),
-            flags: if barrier.is_some() {
+            flags: if self.barrier.is_some() {
                 swarm_wire::HELLO_BARRIER
             } else {
                 0
@@ -173,123 +234,266 @@ pub fn run_profiled(
             ..OutHeader::default()
         };
         sample.write_from_slice(&[]).send().map_err(iox("send hello"))?;
-        notifier.notify().map_err(iox("notify hello"))?;
+        self.notifier.notify().map_err(iox("notify hello"))?;
+        Ok(())
     }
-    let dt_s = s.time.dt_s();
-    let mut steps = 0u64;
-    let mut pending: Option<VehicleInput> = None;
-    // the inbox of the input answered last, decoded into again (lockstep)
-    let mut spare: Vec<swarm_model::radio::Delivery> = Vec::new();
-    let period = Duration::from_secs_f64(dt_s);
-    let mut next_step = Instant::now();
-    let period_ns = period.as_nanos() as u64;
-    let mut prev_step_ns = 0u64;
-    // realtime: the monotonic time at which `next_step` falls due
-    let mut next_step_ns = probe.now();
-    loop {
-        if shutdown.load(Ordering::Relaxed) {
-            return Ok(steps);
-        }
-        let mut stop = false;
-        // The listener's timeout counts in kernel ticks (4 ms here); the last few ms before
-        // a realtime step are slept instead, with a high-resolution sleep.
-        let margin = crate::timeouts::SLEEP_MARGIN;
-        let (wait, sleep) = if opts.mode == Mode::Realtime {
-            let until = next_step.saturating_duration_since(Instant::now());
-            if until.is_zero() && pending.is_none() {
-                // due, but this period's state has not arrived: block until it does
-                (crate::timeouts::SHUTDOWN_POLL, Duration::ZERO)
-            } else if until <= margin {
-                (Duration::ZERO, until)
-            } else {
-                ((until - margin).min(crate::timeouts::SHUTDOWN_POLL), Duration::ZERO)
-            }
-        } else {
-            // Lockstep: with a core of its own, poll for the next input a little first;
-            // when it came, only take the event's notification without blocking.
-            let sub = &subscriber;
-            if !opts.spin.is_zero() && crate::spin_until(opts.spin, || sub.has_samples().unwrap_or(true)) {
-                (Duration::ZERO, Duration::ZERO)
-            } else {
-                (crate::timeouts::VEHICLE_WAIT, Duration::ZERO)
-            }
-        };
-        let w0 = probe.now();
-        // whether this iteration waited in vain (then the world's pid is looked at)
-        let mut idle = false;
-        if let (Mode::Lockstep, Some(b)) = (opts.mode, &barrier) {
-            // read before looking for the input: a release after this ends the wait
-            let g = b.generation(group);
-            if b.stopping() {
-                // (a hint anyone may set: only the stop event stops)
-                crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
-            }
-            // (a zero wait: the spin above saw the input)
-            let ready = wait.is_zero() || subscriber.has_samples().unwrap_or(true);
-            if !ready && !stop {
-                if b.wait_generation(group, g, wait) == Wake::TimedOut {
-                    idle = true;
-                    crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
-                } else if b.stopping() {
-                    crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
-                }
-            }
-        } else if sleep.is_zero() {
-            idle = crate::wait_at_most(&listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP)? == 0;
-        } else {
-            std::thread::sleep(sleep);
-            crate::wait_at_most(&listener, Duration::ZERO, |a| stop |= a.id.as_value() == EVENT_STOP)?;
-        }
-        if probe.on() {
-            let w1 = probe.now();
-            probe.record(H::Wait, w1 - w0);
-            probe.span("wait", w0, w1);
-        }
-        // Drain every sample: lockstep answers each; realtime merges them (latest state,
-        // every inbox message).
-        let mut received = false;
-        while let Some(sample) = subscriber.receive().map_err(iox("receive input"))? {
-            received = true;
+
+    /// Waits up to `d` for the input event; whether the stop event came is or-ed into
+    /// `stop`. True when nothing came (an idle wait).
+    fn listen(&self, d: Duration, stop: &mut bool) -> Result<bool, IpcError> {
+        Ok(crate::wait_at_most(&self.listener, d, |a| *stop |= a.id.as_value() == EVENT_STOP)? == 0)
+    }
+}
+
+/// The vehicle's inputs: the samples of its input service, decoded against the radio
+/// frame of their tick.
+struct Inputs {
+    /// The frame of the latest tick read (inputs refer to the frame of their own tick).
+    frame: Option<FrameSample>,
+    id: VehicleId,
+    subscriber: InputSubscriber,
+    frames: FrameSubscriber,
+    /// Inbox entries lost and inputs that did not decode (each said the first time).
+    inbox_lost: u64,
+    bad_inputs: u64,
+    /// The inbox of the input answered last, decoded into again (lockstep).
+    spare: Vec<swarm_model::radio::Delivery>,
+    /// Whether a sample was taken since this was last cleared.
+    received: bool,
+}
+
+impl Inputs {
+    /// The next input that decodes, with the world's monotonic time of its issue. An
+    /// input this vehicle cannot read is no step (the world records the missed answer).
+    fn next(&mut self, probe: &mut Probe) -> Result<Option<(VehicleInput, u64)>, IpcError> {
+        while let Some(sample) = self.subscriber.receive().map_err(iox("receive input"))? {
+            self.received = true;
             let h = sample.user_header();
             let refs = sample.payload();
             let messages: Option<&[WireRadio]> = if h.n_inbox == 0 {
                 Some(&[])
-            } else if frame_for(&frames, &mut frame, h.tick)? {
-                frame.as_ref().map(|f| f.payload())
+            } else if frame_for(&self.frames, &mut self.frame, h.tick)? {
+                self.frame.as_ref().map(|f| f.payload())
             } else {
                 None
             };
-            let decoded = match swarm_wire::decode_input_into(h, refs, messages, std::mem::take(&mut spare)) {
+            let decoded = match swarm_wire::decode_input_into(h, refs, messages, std::mem::take(&mut self.spare)) {
                 Ok(d) => d,
                 Err(e) => {
-                    // (an input this vehicle cannot read is no step: the world records
-                    // the missed answer)
-                    bad_inputs += 1;
-                    if bad_inputs == 1 {
-                        eprintln!("{}: the input of tick {} does not decode: {e}", id.name(), h.tick);
+                    self.bad_inputs += 1;
+                    if self.bad_inputs == 1 {
+                        eprintln!("{}: the input of tick {} does not decode: {e}", self.id.name(), h.tick);
                     }
                     continue;
                 }
             };
             if decoded.lost > 0 {
-                inbox_lost += decoded.lost as u64;
-                if inbox_lost == decoded.lost as u64 {
+                self.inbox_lost += decoded.lost as u64;
+                if self.inbox_lost == decoded.lost as u64 {
                     eprintln!(
                         "{}: {} messages of the inbox of tick {} are lost ({})",
-                        id.name(),
+                        self.id.name(),
                         decoded.lost,
                         h.tick,
                         decoded.first_error.map(|e| e.to_string()).unwrap_or_default()
                     );
                 }
             }
-            let input = decoded.input;
             let issued_ns = h.sent_mono_ns;
             if probe.on() {
-                on_receive(probe, issued_ns, &input);
+                on_receive(probe, issued_ns, &decoded.input);
             }
-            if opts.mode == Mode::Realtime {
-                pending = Some(match pending.take() {
+            return Ok(Some((decoded.input, issued_ns)));
+        }
+        Ok(None)
+    }
+}
+
+/// The controller and what it has done: builds it where needed, steps it, sends its
+/// answer.
+struct Stepper<'a> {
+    vehicle: Option<BoxedController>,
+    factory: &'a mut dyn ControllerFactory,
+    s: &'a Scenario,
+    id: VehicleId,
+    steps: u64,
+    /// When the previous step began (probe clock; 0: none yet).
+    prev_step_ns: u64,
+}
+
+impl Stepper<'_> {
+    /// One control step on `input`, answered through `publisher` and `wake`; when the
+    /// step began (probe clock) and what was sent.
+    fn step(
+        &mut self,
+        input: &VehicleInput,
+        publisher: &OutputPublisher,
+        wake: Reply<'_>,
+        probe: &Probe,
+    ) -> Result<(u64, swarm_controller::VehicleOutput), IpcError> {
+        let r = answer(
+            &mut self.vehicle,
+            self.factory,
+            self.s,
+            self.id,
+            input,
+            publisher,
+            wake,
+            probe,
+        )?;
+        self.steps += 1;
+        Ok(r)
+    }
+}
+
+/// What every turn of a mode's loop shares: the ports, the options, the shutdown flag.
+struct Turn<'a> {
+    ports: &'a mut Ports,
+    opts: &'a VehicleOptions,
+    shutdown: &'a AtomicBool,
+}
+
+impl Turn<'_> {
+    fn shutting_down(&self) -> bool {
+        self.shutdown.load(Ordering::Relaxed)
+    }
+
+    /// After a turn that waited in vain or brought nothing: the world's process must
+    /// still be there (a process of the user bumping the barrier's words cannot keep a
+    /// vehicle of a dead world alive).
+    fn world_still_there(&self, idle: bool) -> Result<(), IpcError> {
+        if let Some(pid) = self.opts.world_pid.filter(|_| idle || !self.ports.inputs.received) {
+            if !alive(pid) {
+                return Err(IpcError::WorldGone { pid });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Lockstep: each input is answered as it arrives; the vehicle waits on the barrier (one
+/// broadcast per tick) or on its input event.
+struct Lockstep;
+
+impl Lockstep {
+    fn run(&mut self, t: &mut Turn<'_>, st: &mut Stepper<'_>, probe: &mut Probe) -> Result<u64, IpcError> {
+        loop {
+            if t.shutting_down() {
+                return Ok(st.steps);
+            }
+            let mut stop = false;
+            let w0 = probe.now();
+            let idle = Self::wait(t.ports, t.opts, &mut stop)?;
+            if probe.on() {
+                let w1 = probe.now();
+                probe.record(H::Wait, w1 - w0);
+                probe.span("wait", w0, w1);
+            }
+            t.ports.inputs.received = false;
+            let ports = &mut *t.ports;
+            while let Some((input, issued_ns)) = ports.inputs.next(probe)? {
+                let wake = match &ports.barrier {
+                    Some(b) => Reply::Barrier(b),
+                    None => Reply::Event(&ports.notifier),
+                };
+                let (s0, out) = st.step(&input, &ports.publisher, wake, probe)?;
+                if probe.on() {
+                    probe.record_lag(s0.saturating_sub(issued_ns), 0);
+                    if st.prev_step_ns != 0 {
+                        probe.record(H::Period, s0 - st.prev_step_ns);
+                    }
+                    st.prev_step_ns = s0;
+                    on_step(probe, s0, &input, &out);
+                }
+                ports.inputs.spare = input.inbox;
+                if ports.barrier.is_some() {
+                    // On the barrier, one input per turn: the next turn reads the generation
+                    // and then looks for a queued input before it waits, so none is missed,
+                    // and the common case saves a receive that finds nothing.
+                    break;
+                }
+            }
+            if stop {
+                return Ok(st.steps);
+            }
+            t.world_still_there(idle)?;
+        }
+    }
+
+    /// Waits for the next input: with a core of its own, polls for it a little first;
+    /// then on the barrier's next generation, or on the input event. True when the wait
+    /// was in vain.
+    fn wait(ports: &Ports, opts: &VehicleOptions, stop: &mut bool) -> Result<bool, IpcError> {
+        let sub = &ports.inputs.subscriber;
+        let wait = if !opts.spin.is_zero() && crate::spin_until(opts.spin, || sub.has_samples().unwrap_or(true)) {
+            Duration::ZERO
+        } else {
+            crate::timeouts::VEHICLE_WAIT
+        };
+        let Some(b) = &ports.barrier else {
+            return ports.listen(wait, stop);
+        };
+        // read before looking for the input: a release after this ends the wait
+        let g = b.generation(ports.group);
+        if b.stopping() {
+            // (a hint anyone may set: only the stop event stops)
+            ports.listen(Duration::ZERO, stop)?;
+        }
+        // (a zero wait: the spin above saw the input)
+        let ready = wait.is_zero() || sub.has_samples().unwrap_or(true);
+        let mut idle = false;
+        if !ready && !*stop {
+            if b.wait_generation(ports.group, g, wait) == Wake::TimedOut {
+                idle = true;
+                ports.listen(Duration::ZERO, stop)?;
+            } else if b.stopping() {
+                ports.listen(Duration::ZERO, stop)?;
+            }
+        }
+        Ok(idle)
+    }
+}
+
+/// Realtime: the vehicle steps on its own control-rate timer with the latest state it
+/// has (every input since the last step merged: the latest state, every inbox message).
+struct Realtime {
+    period: Duration,
+    period_ns: u64,
+    /// When the next step is due, and the monotonic time at which it falls due.
+    next_step: Instant,
+    next_step_ns: u64,
+    /// The inputs since the last step, merged.
+    pending: Option<VehicleInput>,
+}
+
+impl Realtime {
+    fn new(s: &Scenario, probe: &Probe) -> Self {
+        let period = Duration::from_secs_f64(s.time.dt_s());
+        Realtime {
+            period,
+            period_ns: period.as_nanos() as u64,
+            next_step: Instant::now(),
+            next_step_ns: probe.now(),
+            pending: None,
+        }
+    }
+
+    fn run(&mut self, t: &mut Turn<'_>, st: &mut Stepper<'_>, probe: &mut Probe) -> Result<u64, IpcError> {
+        loop {
+            if t.shutting_down() {
+                return Ok(st.steps);
+            }
+            let mut stop = false;
+            let w0 = probe.now();
+            let idle = self.wait(t.ports, &mut stop)?;
+            if probe.on() {
+                let w1 = probe.now();
+                probe.record(H::Wait, w1 - w0);
+                probe.span("wait", w0, w1);
+            }
+            t.ports.inputs.received = false;
+            while let Some((input, _)) = t.ports.inputs.next(probe)? {
+                self.pending = Some(match self.pending.take() {
                     Some(mut p) => {
                         p.inbox.extend(input.inbox);
                         VehicleInput {
@@ -299,72 +503,61 @@ pub fn run_profiled(
                     }
                     None => input,
                 });
-            } else {
-                let wake = match &barrier {
-                    Some(b) => Reply::Barrier(b),
-                    None => Reply::Event(&notifier),
-                };
-                let (s0, out) = answer(&mut vehicle, factory, s, id, &input, &publisher, wake, probe)?;
-                steps += 1;
-                if probe.on() {
-                    probe.record_lag(s0.saturating_sub(issued_ns), 0);
-                    if prev_step_ns != 0 {
-                        probe.record(H::Period, s0 - prev_step_ns);
-                    }
-                    prev_step_ns = s0;
-                    on_step(probe, s0, &input, &out);
-                }
-                spare = input.inbox;
-                if barrier.is_some() {
-                    // On the barrier, one input per turn: the next turn reads the generation
-                    // and then looks for a queued input before it waits, so none is missed,
-                    // and the common case saves a receive that finds nothing.
-                    break;
-                }
             }
-        }
-        if opts.mode == Mode::Realtime && Instant::now() >= next_step {
-            if let Some(input) = pending.take() {
-                let (s0, out) = answer(
-                    &mut vehicle,
-                    factory,
-                    s,
-                    id,
-                    &input,
-                    &publisher,
-                    Reply::Event(&notifier),
-                    probe,
-                )?;
-                steps += 1;
-                if probe.on() {
-                    probe.record_lag(s0.saturating_sub(next_step_ns), period_ns);
-                    if prev_step_ns != 0 {
-                        probe.record_correct(H::Period, s0 - prev_step_ns, period_ns);
-                    }
-                    prev_step_ns = s0;
-                    on_step(probe, s0, &input, &out);
-                }
-                next_step += period;
-                next_step_ns += period_ns;
-                if next_step < Instant::now() {
-                    next_step = Instant::now() + period;
-                    next_step_ns = probe.now() + period_ns;
-                }
+            if Instant::now() >= self.next_step {
+                self.step_if_fresh(t.ports, st, probe)?;
             }
-            // Without a fresh state the step stays due: the vehicle steps as soon as the
-            // world's next sample arrives (its timer locks onto the world's phase) rather
-            // than skipping a period.
-        }
-        if stop {
-            return Ok(steps);
-        }
-        // (also after a wake-up that brought nothing: a process of the user bumping the
-        // barrier's words cannot keep a vehicle of a dead world alive)
-        if let Some(pid) = opts.world_pid.filter(|_| idle || !received) {
-            if !alive(pid) {
-                return Err(IpcError::WorldGone { pid });
+            if stop {
+                return Ok(st.steps);
             }
+            t.world_still_there(idle)?;
         }
+    }
+
+    /// Waits until the next step is due or an input comes. The listener's timeout counts
+    /// in kernel ticks (4 ms here); the last few ms before a step are slept instead, with
+    /// a high-resolution sleep. True when the wait was in vain.
+    fn wait(&self, ports: &Ports, stop: &mut bool) -> Result<bool, IpcError> {
+        let margin = crate::timeouts::SLEEP_MARGIN;
+        let until = self.next_step.saturating_duration_since(Instant::now());
+        if until.is_zero() && self.pending.is_none() {
+            // due, but this period's state has not arrived: block until it does
+            ports.listen(crate::timeouts::SHUTDOWN_POLL, stop)
+        } else if until <= margin {
+            if !until.is_zero() {
+                std::thread::sleep(until);
+                ports.listen(Duration::ZERO, stop)?;
+                return Ok(false);
+            }
+            ports.listen(Duration::ZERO, stop)
+        } else {
+            ports.listen((until - margin).min(crate::timeouts::SHUTDOWN_POLL), stop)
+        }
+    }
+
+    /// The step that is due, on the merged inputs. Without a fresh state the step stays
+    /// due: the vehicle steps as soon as the world's next sample arrives (its timer locks
+    /// onto the world's phase) rather than skipping a period.
+    fn step_if_fresh(&mut self, ports: &Ports, st: &mut Stepper<'_>, probe: &mut Probe) -> Result<(), IpcError> {
+        let Some(input) = self.pending.take() else {
+            return Ok(());
+        };
+        let (s0, out) = st.step(&input, &ports.publisher, Reply::Event(&ports.notifier), probe)?;
+        if probe.on() {
+            probe.record_lag(s0.saturating_sub(self.next_step_ns), self.period_ns);
+            if st.prev_step_ns != 0 {
+                probe.record_correct(H::Period, s0 - st.prev_step_ns, self.period_ns);
+            }
+            st.prev_step_ns = s0;
+            on_step(probe, s0, &input, &out);
+        }
+        self.next_step += self.period;
+        self.next_step_ns += self.period_ns;
+        if self.next_step < Instant::now() {
+            self.next_step = Instant::now() + self.period;
+            self.next_step_ns = probe.now() + self.period_ns;
+        }
+        Ok(())
     }
 }
 
@@ -389,11 +582,7 @@ where
 
 /// Makes `current` the radio frame of `tick`, reading frames up to it (older ones are
 /// dropped, a newer one is kept for a later input). False when there is none for `tick`.
-fn frame_for(
-    frames: &iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRadio], FrameHeader>,
-    current: &mut Option<FrameSample>,
-    tick: u64,
-) -> Result<bool, IpcError> {
+fn frame_for(frames: &FrameSubscriber, current: &mut Option<FrameSample>, tick: u64) -> Result<bool, IpcError> {
     loop {
         if let Some(f) = current {
             let t = f.user_header().tick;
