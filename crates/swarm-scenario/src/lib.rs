@@ -338,249 +338,416 @@ impl Scenario {
         toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialise: {e}\n"))
     }
 
-    /// Checks the physics of the scenario; the error names the field.
+    /// Checks the physics of the scenario; the error names the field. The checks run in
+    /// the order of the file (the first one that fails is the error): each group of
+    /// figures is a table of (field, figure, check) rows ([`Figure`]), followed by the
+    /// checks that relate figures to each other.
     pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
-        let bad = |field: &str, message: String| ScenarioError::Invalid {
-            path: origin.to_string(),
-            at: None,
-            field: field.to_string(),
-            message,
-        };
-        let pos = |field: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(bad(field, format!("must be a positive number, got {v}")))
-            }
-        };
+        let checks: [fn(&Scenario) -> Checked; 9] = [
+            Scenario::check_name,
+            Scenario::check_time,
+            Scenario::check_ugv_group,
+            Scenario::check_avoidance,
+            Scenario::check_uav,
+            Scenario::check_radio_and_arena,
+            Scenario::check_obstacles,
+            Scenario::check_starts,
+            Scenario::check_faults_and_controllers,
+        ];
+        for check in checks {
+            check(self).map_err(|(field, message)| ScenarioError::Invalid {
+                path: origin.to_string(),
+                at: None,
+                field,
+                message,
+            })?;
+        }
+        Ok(())
+    }
+
+    fn check_name(&self) -> Checked {
         if self.name.trim().is_empty() {
-            return Err(bad("name", "must not be empty".into()));
+            return bad("name", "must not be empty".into());
         }
         if self.name.len() > MAX_NAME_BYTES {
-            return Err(bad(
+            return bad(
                 "name",
                 format!(
                     "{} bytes is longer than the {MAX_NAME_BYTES} bytes allowed (a run directory is named after it)",
                     self.name.len()
                 ),
-            ));
+            );
         }
+        Ok(())
+    }
+
+    fn check_time(&self) -> Checked {
         let t = &self.time;
-        pos("time.control_rate_hz", t.control_rate_hz)?;
-        if t.control_rate_hz > 2000.0 {
-            return Err(bad(
-                "time.control_rate_hz",
-                format!("{} Hz is above the 2000 Hz limit", t.control_rate_hz),
-            ));
-        }
+        check_figures(
+            self,
+            &[
+                ("time.control_rate_hz", |s| s.time.control_rate_hz, Check::Positive),
+                (
+                    "time.control_rate_hz",
+                    |s| s.time.control_rate_hz,
+                    Check::AtMostHz(2000.0),
+                ),
+            ],
+        )?;
         if t.physics_substeps == 0 || t.physics_substeps > 1000 {
-            return Err(bad(
+            return bad(
                 "time.physics_substeps",
                 format!("must be 1..=1000, got {}", t.physics_substeps),
-            ));
+            );
         }
         let physics_dt = t.dt_s() / t.physics_substeps as f64;
         if physics_dt > 0.005 {
-            return Err(bad(
+            return bad(
                 "time.physics_substeps",
                 format!("physics step {physics_dt:.4} s is too coarse for the quadrotor (at most 0.005 s)"),
-            ));
+            );
         }
-        pos("time.time_limit_s", t.time_limit_s)?;
-        if t.hold_s < 0.0 || !t.hold_s.is_finite() {
-            return Err(bad("time.hold_s", format!("must be ≥ 0, got {}", t.hold_s)));
-        }
-        pos("time.trajectory_rate_hz", t.trajectory_rate_hz)?;
-        pos("time.stall_timeout_s", t.stall_timeout_s)?;
-        pos("target.d_t_m", self.target.d_t_m)?;
+        check_figures(
+            self,
+            &[
+                ("time.time_limit_s", |s| s.time.time_limit_s, Check::Positive),
+                ("time.hold_s", |s| s.time.hold_s, Check::NonNegative),
+                (
+                    "time.trajectory_rate_hz",
+                    |s| s.time.trajectory_rate_hz,
+                    Check::Positive,
+                ),
+                ("time.stall_timeout_s", |s| s.time.stall_timeout_s, Check::Positive),
+                ("target.d_t_m", |s| s.target.d_t_m, Check::Positive),
+            ],
+        )
+    }
+
+    fn check_ugv_group(&self) -> Checked {
         if self.ugvs.is_empty() {
-            return Err(bad("ugvs", "a scenario needs at least one UGV".into()));
+            return bad("ugvs", "a scenario needs at least one UGV".into());
         }
         if self.ugvs.len() > 1024 {
-            return Err(bad(
-                "ugvs",
-                format!("{} UGVs is above the limit of 1024", self.ugvs.len()),
-            ));
+            return bad("ugvs", format!("{} UGVs is above the limit of 1024", self.ugvs.len()));
         }
+        check_figures(
+            self,
+            &[
+                ("ugv.body.max_speed_mps", |s| s.ugv.body.max_speed_mps, Check::Positive),
+                (
+                    "ugv.body.max_turn_radps",
+                    |s| s.ugv.body.max_turn_radps,
+                    Check::Positive,
+                ),
+                ("ugv.body.half_axle_m", |s| s.ugv.body.half_axle_m, Check::Positive),
+                ("ugv.body.radius_m", |s| s.ugv.body.radius_m, Check::Positive),
+                (
+                    "ugv.body.command_timeout_s",
+                    |s| s.ugv.body.command_timeout_s,
+                    Check::Positive,
+                ),
+            ],
+        )?;
         let b = &self.ugv.body;
-        pos("ugv.body.max_speed_mps", b.max_speed_mps)?;
-        pos("ugv.body.max_turn_radps", b.max_turn_radps)?;
-        pos("ugv.body.half_axle_m", b.half_axle_m)?;
-        pos("ugv.body.radius_m", b.radius_m)?;
-        pos("ugv.body.command_timeout_s", b.command_timeout_s)?;
         let n = self.ugvs.len();
         let dn = d_near(self.target.d_t_m, n);
-        if n >= 2 && dn < 2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m {
-            return Err(bad(
+        let need = 2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m;
+        if n >= 2 && dn < need {
+            return bad(
                 "target.d_t_m",
                 format!(
-                    "circle too small: {n} UGVs of radius {} m on d_T = {} m are only {dn:.2} m apart (need ≥ {:.2} m)",
-                    b.radius_m,
-                    self.target.d_t_m,
-                    2.0 * b.radius_m + 2.0 * self.ugv.agent.avoidance.stop_gap_m
+                    "circle too small: {n} UGVs of radius {} m on d_T = {} m are only {dn:.2} m apart (need ≥ {need:.2} m)",
+                    b.radius_m, self.target.d_t_m,
                 ),
-            ));
+            );
         }
-        let a = &self.ugv.agent;
-        let av = &a.avoidance;
-        pos("ugv.agent.avoidance.stop_gap_m", av.stop_gap_m)?;
-        pos("ugv.agent.avoidance.yield_after_s", av.yield_after_s)?;
-        pos("ugv.agent.avoidance.back_off_s", av.back_off_s)?;
-        if !(av.sector_half_angle_rad > 0.0 && av.sector_half_angle_rad < std::f64::consts::FRAC_PI_2) {
-            return Err(bad(
-                "ugv.agent.avoidance.sector_half_angle_rad",
-                format!("must be in (0, π/2), got {}", av.sector_half_angle_rad),
-            ));
-        }
+        Ok(())
+    }
+
+    fn check_avoidance(&self) -> Checked {
+        let av = &self.ugv.agent.avoidance;
+        check_figures(
+            self,
+            &[
+                (
+                    "ugv.agent.avoidance.stop_gap_m",
+                    |s| s.ugv.agent.avoidance.stop_gap_m,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.avoidance.yield_after_s",
+                    |s| s.ugv.agent.avoidance.yield_after_s,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.avoidance.back_off_s",
+                    |s| s.ugv.agent.avoidance.back_off_s,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.avoidance.sector_half_angle_rad",
+                    |s| s.ugv.agent.avoidance.sector_half_angle_rad,
+                    Check::BelowRightAngle,
+                ),
+            ],
+        )?;
         for (field, v) in [
             ("ugv.agent.avoidance.slow_gap_m", av.slow_gap_m),
             ("ugv.agent.avoidance.steer_range_m", av.steer_range_m),
         ] {
             if v <= av.stop_gap_m {
-                return Err(bad(
-                    field,
-                    format!("must be above stop_gap_m ({}), got {v}", av.stop_gap_m),
-                ));
+                return bad(field, format!("must be above stop_gap_m ({}), got {v}", av.stop_gap_m));
             }
         }
         if av.stubborn_after_s < av.yield_after_s {
-            return Err(bad(
+            return bad(
                 "ugv.agent.avoidance.stubborn_after_s",
                 format!(
                     "must be at least yield_after_s ({}), got {}",
                     av.yield_after_s, av.stubborn_after_s
                 ),
-            ));
+            );
         }
-        pos("ugv.agent.status_rate_hz", a.status_rate_hz)?;
-        pos("ugv.agent.neighbour_timeout_s", a.neighbour_timeout_s)?;
-        pos("ugv.agent.uav_timeout_s", a.uav_timeout_s)?;
-        if !(a.reference_speed_frac > 0.0 && a.reference_speed_frac <= 1.0) {
-            return Err(bad(
-                "ugv.agent.reference_speed_frac",
-                format!("must be in (0, 1], got {}", a.reference_speed_frac),
-            ));
-        }
+        check_figures(
+            self,
+            &[
+                (
+                    "ugv.agent.status_rate_hz",
+                    |s| s.ugv.agent.status_rate_hz,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.neighbour_timeout_s",
+                    |s| s.ugv.agent.neighbour_timeout_s,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.uav_timeout_s",
+                    |s| s.ugv.agent.uav_timeout_s,
+                    Check::Positive,
+                ),
+                (
+                    "ugv.agent.reference_speed_frac",
+                    |s| s.ugv.agent.reference_speed_frac,
+                    Check::Fraction,
+                ),
+            ],
+        )
+    }
+
+    fn check_uav(&self) -> Checked {
         let u = &self.uav;
-        pos("uav.body.mass_kg", u.body.mass_kg)?;
-        pos("uav.body.thrust_factor", u.body.thrust_factor)?;
-        pos("uav.body.max_rotor_speed_radps", u.body.max_rotor_speed_radps)?;
+        check_figures(
+            self,
+            &[
+                ("uav.body.mass_kg", |s| s.uav.body.mass_kg, Check::Positive),
+                ("uav.body.thrust_factor", |s| s.uav.body.thrust_factor, Check::Positive),
+                (
+                    "uav.body.max_rotor_speed_radps",
+                    |s| s.uav.body.max_rotor_speed_radps,
+                    Check::Positive,
+                ),
+            ],
+        )?;
         if u.body.max_thrust_n() <= u.body.mass_kg * u.body.gravity_mps2 * 1.2 {
-            return Err(bad(
+            return bad(
                 "uav.body.max_rotor_speed_radps",
                 format!(
                     "the rotors give at most {:.2} N against a weight of {:.2} N: the UAV cannot fly",
                     u.body.max_thrust_n(),
                     u.body.mass_kg * u.body.gravity_mps2
                 ),
-            ));
+            );
         }
-        pos("uav.agent.altitude_m", u.agent.altitude_m)?;
-        pos("uav.agent.flight_time_s", u.agent.flight_time_s)?;
-        pos("uav.agent.beacon_rate_hz", u.agent.beacon_rate_hz)?;
+        check_figures(
+            self,
+            &[
+                ("uav.agent.altitude_m", |s| s.uav.agent.altitude_m, Check::Positive),
+                (
+                    "uav.agent.flight_time_s",
+                    |s| s.uav.agent.flight_time_s,
+                    Check::Positive,
+                ),
+                (
+                    "uav.agent.beacon_rate_hz",
+                    |s| s.uav.agent.beacon_rate_hz,
+                    Check::Positive,
+                ),
+            ],
+        )?;
         if u.agent.via_points {
-            pos("uav.agent.via_speed_mps", u.agent.via_speed_mps)?;
+            check_figures(
+                self,
+                &[(
+                    "uav.agent.via_speed_mps",
+                    |s| s.uav.agent.via_speed_mps,
+                    Check::Positive,
+                )],
+            )?;
             if !(1..=MAX_PRM_SAMPLES).contains(&u.agent.prm_samples) {
-                return Err(bad(
+                return bad(
                     "uav.agent.prm_samples",
                     format!(
                         "must be 1 to {MAX_PRM_SAMPLES} (more takes longer to plan than a vehicle gets to start), got {}",
                         u.agent.prm_samples
                     ),
-                ));
+                );
             }
         }
         if !u.start_m.iter().all(|v| v.is_finite()) || u.start_m[2] < 0.0 {
-            return Err(bad(
-                "uav.start_m",
-                format!("must be finite with z ≥ 0, got {:?}", u.start_m),
-            ));
+            return bad("uav.start_m", format!("must be finite with z ≥ 0, got {:?}", u.start_m));
         }
-        self.radio
-            .validate(self.ugvs.len())
-            .map_err(|e| bad(&e.field, e.message))?;
+        Ok(())
+    }
+
+    fn check_radio_and_arena(&self) -> Checked {
+        self.radio.validate(self.ugvs.len()).map_err(|e| (e.field, e.message))?;
         let ar = &self.arena;
         if !(ar.min_m[0] < ar.max_m[0] && ar.min_m[1] < ar.max_m[1]) {
-            return Err(bad(
+            return bad(
                 "arena",
                 format!("min_m {:?} must be below max_m {:?}", ar.min_m, ar.max_m),
-            ));
+            );
         }
         let inside =
             |x: f64, y: f64| (ar.min_m[0]..=ar.max_m[0]).contains(&x) && (ar.min_m[1]..=ar.max_m[1]).contains(&y);
         if !inside(self.target.x_m, self.target.y_m) {
-            return Err(bad(
+            return bad(
                 "target",
                 format!(
                     "({}, {}) lies outside the arena [{}, {}] × [{}, {}] m, where the UAV plans its path",
                     self.target.x_m, self.target.y_m, ar.min_m[0], ar.max_m[0], ar.min_m[1], ar.max_m[1]
                 ),
-            ));
+            );
         }
+        Ok(())
+    }
+
+    fn check_obstacles(&self) -> Checked {
         for (i, o) in self.obstacles.iter().enumerate() {
             if !(o.radius_m > 0.0 && o.radius_m.is_finite() && o.x_m.is_finite() && o.y_m.is_finite()) {
-                return Err(bad(
+                return bad(
                     &format!("obstacles[{i}]"),
                     format!("needs a finite centre and a positive radius, got {o:?}"),
-                ));
+                );
             }
         }
         // Every slot must be reachable: the slots rotate off the obstacles (see
         // swarm_model::slots); a layout where no rotation leaves a UGV's radius plus the
-        // avoidance stop gap between every slot and every obstacle is refused (regression:
-        // an obstacle 0.05 m clear of the circle was accepted and the UGV beside it never
-        // parked).
-        if !self.obstacles.is_empty() && !self.ugvs.is_empty() {
-            let gap = self.ugv.agent.avoidance.stop_gap_m;
-            let need = b.radius_m + gap;
-            let t = swarm_model::Vector2::new(self.target.x_m, self.target.y_m);
-            let n = self.ugvs.len();
-            let best = swarm_model::slots::best_clearance(t, self.target.d_t_m, n, &self.obstacles);
-            if best.clearance_m < need {
-                let i = best.obstacle.unwrap_or(0);
-                return Err(bad(
-                    &format!("obstacles[{i}]"),
-                    format!(
-                        "leaves no room for {n} evenly spaced slots on the circle of d_T {} m around the target: every slot needs at least {need:.3} m of clearance from every obstacle (a UGV's radius {} + the avoidance stop gap {gap}), and the best rotation of the slots leaves only {:.3} m from this one",
-                        self.target.d_t_m,
-                        b.radius_m,
-                        best.clearance_m
-                    ),
-                ));
-            }
+        // avoidance stop gap between every slot and every obstacle is refused (an
+        // obstacle 0.05 m clear of the circle would leave the UGV beside it unparked).
+        if self.obstacles.is_empty() || self.ugvs.is_empty() {
+            return Ok(());
         }
+        let gap = self.ugv.agent.avoidance.stop_gap_m;
+        let radius = self.ugv.body.radius_m;
+        let need = radius + gap;
+        let t = swarm_model::Vector2::new(self.target.x_m, self.target.y_m);
+        let n = self.ugvs.len();
+        let best = swarm_model::slots::best_clearance(t, self.target.d_t_m, n, &self.obstacles);
+        if best.clearance_m < need {
+            let i = best.obstacle.unwrap_or(0);
+            return bad(
+                &format!("obstacles[{i}]"),
+                format!(
+                    "leaves no room for {n} evenly spaced slots on the circle of d_T {} m around the target: every slot needs at least {need:.3} m of clearance from every obstacle (a UGV's radius {radius} + the avoidance stop gap {gap}), and the best rotation of the slots leaves only {:.3} m from this one",
+                    self.target.d_t_m,
+                    best.clearance_m
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    fn check_starts(&self) -> Checked {
+        let r = self.ugv.body.radius_m;
         for (i, s) in self.ugvs.iter().enumerate() {
             if !(s.x_m.is_finite() && s.y_m.is_finite() && s.heading_deg.is_finite()) {
-                return Err(bad(&format!("ugvs[{i}]"), "start pose must be finite".into()));
+                return bad(&format!("ugvs[{i}]"), "start pose must be finite".into());
             }
             for (j, o) in self.ugvs.iter().enumerate().take(i) {
                 let d = ((s.x_m - o.x_m).powi(2) + (s.y_m - o.y_m).powi(2)).sqrt();
-                if d < 2.0 * b.radius_m {
-                    return Err(bad(
+                if d < 2.0 * r {
+                    return bad(
                         &format!("ugvs[{i}]"),
                         format!("starts overlapping ugvs[{j}] ({d:.2} m apart)"),
-                    ));
+                    );
                 }
             }
             for (j, o) in self.obstacles.iter().enumerate() {
                 let d = ((s.x_m - o.x_m).powi(2) + (s.y_m - o.y_m).powi(2)).sqrt();
-                if d < o.radius_m + b.radius_m {
-                    return Err(bad(&format!("ugvs[{i}]"), format!("starts inside obstacles[{j}]")));
+                if d < o.radius_m + r {
+                    return bad(&format!("ugvs[{i}]"), format!("starts inside obstacles[{j}]"));
                 }
             }
         }
-        if let Err(e) = faults::validate(&self.faults, &self.restart, self.ugvs.len(), t.time_limit_s) {
-            return Err(bad(&e.field, e.message));
-        }
-        if t.hold_s >= t.time_limit_s {
-            return Err(bad("time.hold_s", "must be shorter than time.time_limit_s".into()));
-        }
-        if let Err((field, message)) = controllers::validate(&self.controllers, self.ugvs.len()) {
-            return Err(bad(&field, message));
-        }
-        let _ = ModelKind::Kinematic;
         Ok(())
     }
+
+    fn check_faults_and_controllers(&self) -> Checked {
+        let t = &self.time;
+        faults::validate(&self.faults, &self.restart, self.ugvs.len(), t.time_limit_s)
+            .map_err(|e| (e.field, e.message))?;
+        if t.hold_s >= t.time_limit_s {
+            return bad("time.hold_s", "must be shorter than time.time_limit_s".into());
+        }
+        controllers::validate(&self.controllers, self.ugvs.len())
+    }
+}
+
+/// What a check of [`Scenario::validate`] says: nothing, or the field and what is wrong.
+type Checked = Result<(), (String, String)>;
+
+fn bad(field: &str, message: String) -> Checked {
+    Err((field.to_string(), message))
+}
+
+/// How a figure is checked.
+#[derive(Debug, Clone, Copy)]
+enum Check {
+    /// A finite number > 0.
+    Positive,
+    /// A finite number ≥ 0.
+    NonNegative,
+    /// A rate of at most this many Hz.
+    AtMostHz(f64),
+    /// In (0, 1].
+    Fraction,
+    /// In (0, π/2).
+    BelowRightAngle,
+}
+
+impl Check {
+    /// What is wrong with `v`, if anything.
+    fn fails(self, v: f64) -> Option<String> {
+        let ok = match self {
+            Check::Positive => v.is_finite() && v > 0.0,
+            Check::NonNegative => v.is_finite() && v >= 0.0,
+            Check::AtMostHz(max) => v <= max,
+            Check::Fraction => v > 0.0 && v <= 1.0,
+            Check::BelowRightAngle => v > 0.0 && v < std::f64::consts::FRAC_PI_2,
+        };
+        (!ok).then(|| match self {
+            Check::Positive => format!("must be a positive number, got {v}"),
+            Check::NonNegative => format!("must be ≥ 0, got {v}"),
+            Check::AtMostHz(max) => format!("{v} Hz is above the {max} Hz limit"),
+            Check::Fraction => format!("must be in (0, 1], got {v}"),
+            Check::BelowRightAngle => format!("must be in (0, π/2), got {v}"),
+        })
+    }
+}
+
+/// One row of a table of figures: its field, how it is read, its check.
+type Figure = (&'static str, fn(&Scenario) -> f64, Check);
+
+/// Checks the rows of `table` in order: the first that fails is the error.
+fn check_figures(s: &Scenario, table: &[Figure]) -> Checked {
+    for (field, read, check) in table {
+        if let Some(message) = check.fails(read(s)) {
+            return bad(field, message);
+        }
+    }
+    Ok(())
 }
 
 /// A scenario with `n` UGVs at seeded random, non-overlapping starts 8–14 m from T
