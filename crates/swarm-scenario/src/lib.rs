@@ -830,7 +830,7 @@ mod tests {
                 let tmp = dir.join("link.tmp");
                 let mut k = 0u64;
                 while !stop.load(Ordering::Relaxed) {
-                    let target = if k % 2 == 0 { &fifo } else { &file };
+                    let target = if k.is_multiple_of(2) { &fifo } else { &file };
                     let _ = std::fs::remove_file(&tmp);
                     let _ = std::os::unix::fs::symlink(target, &tmp);
                     let _ = std::fs::rename(&tmp, dir.join("link"));
