@@ -12,7 +12,8 @@
 //!   process and compares every answer with the recorded one bit for bit.
 
 pub mod live;
-#[cfg(feature = "live-view")]
+// (plain std: built and tested with or without the feature, used with it)
+#[cfg_attr(not(feature = "live-view"), allow(dead_code))]
 mod live_front;
 pub mod read;
 pub mod replay;
