@@ -453,20 +453,23 @@ pub fn run_processes_with(
     write_compact_scenario(s, dir)?;
     let exe = swarm_exe()?;
     let mut procs: Vec<Proc> = Vec::new();
-    let result = supervise(
-        s,
-        dir,
-        mode,
-        shutdown,
-        news,
-        &prefix,
-        &exe,
-        &mut procs,
-        instr,
-        spin_us,
-        &mut probe,
-        hosts.as_deref_mut(),
-    );
+    let result = Supervision {
+        launch: Launch {
+            s,
+            dir,
+            mode,
+            shutdown,
+            prefix: &prefix,
+            exe: &exe,
+            instr,
+            spin_us,
+            world_pid: 0,
+        },
+        procs: &mut procs,
+        hosts: hosts.as_deref_mut(),
+        watched: Watched::default(),
+    }
+    .run(news, &mut probe);
     // Whatever happened: nothing of the run survives. (Remote vehicles got the world's
     // stop; each agent kills what is left when the run ends there.)
     for p in &procs {
@@ -579,229 +582,313 @@ fn finish_instruments(
     profile
 }
 
-#[allow(clippy::too_many_arguments)]
-fn supervise(
-    s: &Scenario,
-    dir: &Path,
+/// What a run's processes are started with.
+struct Launch<'a> {
+    s: &'a Scenario,
+    dir: &'a Path,
     mode: Mode,
-    shutdown: &AtomicBool,
-    news: &mut dyn FnMut(RunNews),
-    prefix: &str,
-    exe: &Path,
-    procs: &mut Vec<Proc>,
-    instr: &Instrument,
+    shutdown: &'a AtomicBool,
+    prefix: &'a str,
+    exe: &'a Path,
+    instr: &'a Instrument,
     spin_us: u64,
-    probe: &mut Probe,
-    mut hosts: Option<&mut (dyn Hosts + 'static)>,
-) -> Result<bool, SwarmError> {
-    let rt = |e: anyhow::Error| {
-        if shutdown.load(Ordering::Relaxed) {
-            SwarmError::Interrupted(dir.to_path_buf())
+    /// The world's pid, once it is started (the vehicles watch it).
+    world_pid: i32,
+}
+
+impl Launch<'_> {
+    /// A failure of supervision: an interruption if the user asked for one meanwhile.
+    fn failed(&self, e: anyhow::Error) -> SwarmError {
+        if self.shutdown.load(Ordering::Relaxed) {
+            SwarmError::Interrupted(self.dir.to_path_buf())
         } else {
             SwarmError::Runtime(e)
         }
-    };
-    let live = instr.live || instr.profile;
-    let world_args = WorldArgs {
-        prefix: prefix.to_string(),
-        run_dir: dir.to_path_buf(),
-        mode,
-        startup_timeout_s: timeouts::VEHICLES_CONNECT.as_secs_f64(),
-        spin_us,
-        profile: instr.profile,
-        trace: instr.trace,
-        live,
-        record: instr.record,
-        live_view: instr.live_view,
     }
-    .to_args();
-    let mut world = spawn(exe, &world_args, "world", libc::SIGTERM, true).map_err(rt)?;
-    let stdout = match &mut world.handle {
-        Handle::Local(c) => c.stdout.take(),
-        Handle::Remote { .. } => None,
-    };
-    procs.push(world);
-    let (tx, rx) = mpsc::channel::<WorldLine>();
-    if let Some(out) = stdout {
-        std::thread::spawn(move || {
-            for line in BufReader::new(out).lines().map_while(Result::ok) {
-                match line.parse::<WorldLine>() {
-                    Ok(l) => {
-                        if tx.send(l).is_err() {
-                            break;
-                        }
-                    }
-                    // (the world writes nothing else to stdout: say so, never guess)
-                    Err(e) => eprintln!("swarm: {e}"),
-                }
-            }
-        });
+
+    fn live(&self) -> bool {
+        self.instr.live || self.instr.profile
     }
-    // Handshake 1: the world has created the services the vehicles share (it goes on with
-    // their inputs, which local vehicles look for until they exist); other hosts' gateways
-    // open every input at once: they start when all exist.
-    let deadline = Instant::now() + timeouts::WORLD_READY;
-    wait_line(&rx, WorldLine::Shared, deadline, procs, shutdown).map_err(rt)?;
-    if hosts.is_some() {
-        wait_line(&rx, WorldLine::Ready, deadline, procs, shutdown).map_err(rt)?;
-    }
-    let world_pid = procs[0].pid() as i32;
-    let vehicle_args = |id: VehicleId, rejoin: bool| {
-        VehicleArgs {
-            name: id,
-            prefix: prefix.to_string(),
-            scenario: Some(vehicle_scenario(s, id, dir)),
-            mode,
-            world_pid: Some(world_pid),
-            connect_timeout_s: timeouts::WORLD_CONNECT_SUPERVISED.as_secs_f64(),
-            rejoin,
-            run_dir: instr.any().then(|| dir.to_path_buf()),
-            spin_us,
-            profile: instr.profile,
-            trace: instr.trace,
-            live,
+
+    fn world_args(&self) -> Vec<String> {
+        WorldArgs {
+            prefix: self.prefix.to_string(),
+            run_dir: self.dir.to_path_buf(),
+            mode: self.mode,
+            startup_timeout_s: timeouts::VEHICLES_CONNECT.as_secs_f64(),
+            spin_us: self.spin_us,
+            profile: self.instr.profile,
+            trace: self.instr.trace,
+            live: self.live(),
+            record: self.instr.record,
+            live_view: self.instr.live_view,
         }
         .to_args()
-    };
-    if let Some(h) = hosts.as_deref_mut() {
-        h.start(s, mode, prefix).map_err(rt)?;
     }
-    for i in 0..=s.ugvs.len() as u16 {
-        let id = VehicleId::from_index(i);
-        if let Some(host) = hosts.as_deref().and_then(|h| h.host_of(id)) {
-            procs.push(spawn_remote(host, id, false).map_err(rt)?);
-        } else {
-            let vexe = vehicle_exe(s, id, exe);
-            let vargs = with_controller_args(s, id, vehicle_args(id, false));
-            procs.push(spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false).map_err(rt)?);
+
+    /// The command line of vehicle `id` (after its executable), a restart's with `rejoin`.
+    fn vehicle_args(&self, id: VehicleId, rejoin: bool) -> Vec<String> {
+        VehicleArgs {
+            name: id,
+            prefix: self.prefix.to_string(),
+            scenario: Some(vehicle_scenario(self.s, id, self.dir)),
+            mode: self.mode,
+            world_pid: Some(self.world_pid),
+            connect_timeout_s: timeouts::WORLD_CONNECT_SUPERVISED.as_secs_f64(),
+            rejoin,
+            run_dir: self.instr.any().then(|| self.dir.to_path_buf()),
+            spin_us: self.spin_us,
+            profile: self.instr.profile,
+            trace: self.instr.trace,
+            live: self.live(),
         }
-        let last = &procs[procs.len() - 1];
-        let text = format!(
-            "started {} as pid {} on host {}",
-            last.executable,
-            last.pid(),
-            last.host()
-        );
-        note(procs, id, &text);
+        .to_args()
     }
-    // Handshake 2: every vehicle is connected; the world starts t = 0.
-    wait_line(
-        &rx,
-        WorldLine::Running,
-        Instant::now() + timeouts::ALL_RUNNING,
-        procs,
-        shutdown,
-    )
-    .map_err(rt)?;
-    // Watch.
-    let mut interrupted = false;
-    let mut stop_sent: Option<Instant> = None;
-    let mut world_done = false;
-    let mut clean_exit_seen: Option<Instant> = None;
-    let mut sim_t_s = 0.0;
-    probe.set_phase("watching");
-    loop {
-        // supervisor "steps": rounds of this watch loop (every 10 ms), for the live view
-        let now = probe.now();
-        probe.step_done(now, now, sim_t_s);
-        if let Some(h) = hosts.as_deref_mut() {
-            for (host, why) in h.newly_lost() {
-                cut_off(procs, &host, &why);
-            }
+}
+
+/// What the watch loop has seen of the run so far.
+#[derive(Default)]
+struct Watched {
+    interrupted: bool,
+    stop_sent: Option<Instant>,
+    world_done: bool,
+    /// When a vehicle was first seen to exit 0 (the world's `done` may be on its way).
+    clean_exit_seen: Option<Instant>,
+    sim_t_s: f64,
+}
+
+/// One run's processes under supervision: started, then watched until the world ends,
+/// a fault's process action carried out, a death handled by the restart policy or
+/// ending the run.
+struct Supervision<'a, 'p> {
+    launch: Launch<'a>,
+    procs: &'p mut Vec<Proc>,
+    hosts: Option<&'p mut (dyn Hosts + 'static)>,
+    watched: Watched,
+}
+
+impl Supervision<'_, '_> {
+    /// Starts the world and follows its standard output (typed lines, on a thread).
+    fn start_world(&mut self) -> Result<mpsc::Receiver<WorldLine>, SwarmError> {
+        let l = &self.launch;
+        let mut world = spawn(l.exe, &l.world_args(), "world", libc::SIGTERM, true).map_err(|e| l.failed(e))?;
+        let stdout = match &mut world.handle {
+            Handle::Local(c) => c.stdout.take(),
+            Handle::Remote { .. } => None,
+        };
+        self.procs.push(world);
+        self.launch.world_pid = self.procs[0].pid() as i32;
+        let (tx, rx) = mpsc::channel::<WorldLine>();
+        if let Some(out) = stdout {
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines().map_while(Result::ok) {
+                    match line.parse::<WorldLine>() {
+                        Ok(l) => {
+                            if tx.send(l).is_err() {
+                                break;
+                            }
+                        }
+                        // (the world writes nothing else to stdout: say so, never guess)
+                        Err(e) => eprintln!("swarm: {e}"),
+                    }
+                }
+            });
         }
+        Ok(rx)
+    }
+
+    /// Waits for `line` from the world until `deadline`.
+    fn expect(&mut self, rx: &mpsc::Receiver<WorldLine>, line: WorldLine, deadline: Instant) -> Result<(), SwarmError> {
+        wait_line(rx, line, deadline, self.procs, self.launch.shutdown).map_err(|e| self.launch.failed(e))
+    }
+
+    /// Starts every vehicle, here or on its host, and notes each in the recording.
+    fn start_vehicles(&mut self) -> Result<(), SwarmError> {
+        let l = &self.launch;
+        if let Some(h) = self.hosts.as_deref_mut() {
+            h.start(l.s, l.mode, l.prefix).map_err(|e| l.failed(e))?;
+        }
+        for i in 0..=l.s.ugvs.len() as u16 {
+            let id = VehicleId::from_index(i);
+            let p = match self.hosts.as_deref().and_then(|h| h.host_of(id)) {
+                Some(host) => spawn_remote(host, id, false),
+                None => {
+                    let vexe = vehicle_exe(l.s, id, l.exe);
+                    let vargs = with_controller_args(l.s, id, l.vehicle_args(id, false));
+                    spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false)
+                }
+            };
+            self.procs.push(p.map_err(|e| l.failed(e))?);
+            let last = &self.procs[self.procs.len() - 1];
+            let text = format!(
+                "started {} as pid {} on host {}",
+                last.executable,
+                last.pid(),
+                last.host()
+            );
+            note(self.procs, id, &text);
+        }
+        Ok(())
+    }
+
+    /// The world's lines since the last look: progress, its results written, faults
+    /// whose process action the supervisor carries out.
+    fn read_world(&mut self, rx: &mpsc::Receiver<WorldLine>, news: &mut dyn FnMut(RunNews)) -> Result<(), SwarmError> {
         while let Ok(line) = rx.try_recv() {
             match line {
                 WorldLine::Progress(t) => {
                     news(RunNews::Progress(t));
-                    sim_t_s = t;
+                    self.watched.sim_t_s = t;
                 }
                 WorldLine::Done => {
-                    if !world_done {
+                    if !self.watched.world_done {
                         news(RunNews::ResultsWritten);
                     }
-                    world_done = true;
+                    self.watched.world_done = true;
                 }
-                WorldLine::Fault(a, id) => inject(s, procs, a, id, |id| vehicle_args(id, true), exe).map_err(rt)?,
+                WorldLine::Fault(a, id) => {
+                    let l = &self.launch;
+                    inject(l.s, self.procs, a, id, |id| l.vehicle_args(id, true), l.exe).map_err(|e| l.failed(e))?
+                }
                 WorldLine::Shared | WorldLine::Ready | WorldLine::Running => {}
             }
         }
-        if shutdown.load(Ordering::Relaxed) && stop_sent.is_none() {
-            interrupted = true;
-            procs[0].signal(libc::SIGTERM);
-            stop_sent = Some(Instant::now());
+        Ok(())
+    }
+
+    /// The world ended with `st`: the vehicles got their stop event and get a moment;
+    /// then whether the run was interrupted, or why it failed.
+    fn world_ended(&mut self, st: ExitStatus) -> Result<bool, SwarmError> {
+        let until = Instant::now() + timeouts::STOP_GRACE;
+        while Instant::now() < until
+            && self
+                .procs
+                .iter_mut()
+                .skip(1)
+                .any(|p| p.poll().is_none() && p.lost.is_none())
+        {
+            std::thread::sleep(timeouts::RETRY_FAST);
         }
-        if let Some(st) = procs[0].poll() {
-            // The world is done: vehicles got their stop event; give them a moment.
-            let until = Instant::now() + timeouts::STOP_GRACE;
-            while Instant::now() < until && procs.iter_mut().skip(1).any(|p| p.poll().is_none() && p.lost.is_none()) {
-                std::thread::sleep(timeouts::RETRY_FAST);
-            }
-            if !st.success() && !interrupted {
-                return Err(SwarmError::Runtime(anyhow!(
-                    "{}",
-                    world_failed(st, sim_t_s, world_done)
-                )));
-            }
-            return Ok(interrupted);
+        let w = &self.watched;
+        if !st.success() && !w.interrupted {
+            return Err(SwarmError::Runtime(anyhow!(
+                "{}",
+                world_failed(st, w.sim_t_s, w.world_done)
+            )));
         }
-        // (one system call when no child ended since the last look, instead of one per
-        // vehicle process: 257 of them every 10 ms were 1.4 % of a core)
-        let scan = clean_exit_seen.is_some()
-            || a_child_ended()
-            || procs.iter().any(|p| matches!(p.handle, Handle::Remote { .. }));
-        for i in (1..procs.len()).filter(|_| scan) {
-            if let Some(st) = procs[i].poll() {
-                if interrupted || world_done || procs[i].expected_exit || procs[i].lost.is_some() {
-                    continue;
+        Ok(w.interrupted)
+    }
+
+    /// Vehicle process `i` ended with `st` while the run went on: nothing to do (the
+    /// world stopped it, a fault killed it, its host is lost, a clean exit whose `done`
+    /// may be on its way), a restart under the restart policy, or the end of the run.
+    fn vehicle_ended(&mut self, i: usize, st: ExitStatus) -> Result<(), SwarmError> {
+        let w = &mut self.watched;
+        let p = &self.procs[i];
+        if w.interrupted || w.world_done || p.expected_exit || p.lost.is_some() {
+            return Ok(());
+        }
+        // A vehicle exits 0 only when the world stopped it: the world's `done` may still
+        // be on its way through the pipe. Give it a moment.
+        if st.success() && w.clean_exit_seen.get_or_insert_with(Instant::now).elapsed() < timeouts::CLEAN_EXIT_GRACE {
+            return Ok(());
+        }
+        // Under a restart policy a controller that dies is restarted as after a crash:
+        // the world decides (its limit, its backoff) and says `restart`.
+        if self.launch.s.restart.policy == swarm_scenario::faults::RestartPolicy::OnFailure && !st.success() {
+            if let Some(id) = VehicleId::parse(&self.procs[i].name) {
+                self.procs[i].expected_exit = true;
+                let line = crate::child::death_line(id, &describe(st));
+                eprintln!(
+                    "swarm: {} (pid {}) died ({}): the restart policy applies",
+                    self.procs[i].name,
+                    self.procs[i].pid(),
+                    describe(st)
+                );
+                let told = self.procs[0]
+                    .stdin()
+                    .map(|w| std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w)));
+                if matches!(told, Some(Ok(()))) {
+                    return Ok(());
                 }
-                // A vehicle exits 0 only when the world stopped it: the world's `done`
-                // may still be on its way through the pipe. Give it a moment.
-                if st.success()
-                    && clean_exit_seen.get_or_insert_with(Instant::now).elapsed() < timeouts::CLEAN_EXIT_GRACE
-                {
-                    continue;
-                }
-                // Under a restart policy a controller that dies is restarted as after a
-                // crash: the world decides (its limit, its backoff) and says `restart`.
-                if s.restart.policy == swarm_scenario::faults::RestartPolicy::OnFailure && !st.success() {
-                    if let Some(id) = VehicleId::parse(&procs[i].name) {
-                        procs[i].expected_exit = true;
-                        let line = crate::child::death_line(id, &describe(st));
-                        eprintln!(
-                            "swarm: {} (pid {}) died ({}): the restart policy applies",
-                            procs[i].name,
-                            procs[i].pid(),
-                            describe(st)
-                        );
-                        let told = procs[0].stdin().map(|w| {
-                            std::io::Write::write_all(w, line.as_bytes()).and_then(|()| std::io::Write::flush(w))
-                        });
-                        if matches!(told, Some(Ok(()))) {
-                            continue;
-                        }
-                    }
-                }
-                procs[0].signal(libc::SIGTERM);
-                let name = procs[i].name.clone();
-                let pid = procs[i].pid();
-                // let the world flush its partial results
-                let until = Instant::now() + timeouts::STOP_GRACE;
-                while Instant::now() < until && procs[0].poll().is_none() {
-                    std::thread::sleep(timeouts::RETRY_FAST);
-                }
-                return Err(SwarmError::Runtime(anyhow!(
-                    "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
-                    describe(st),
-                    dir.display()
-                )));
             }
         }
-        if let Some(t0) = stop_sent {
-            if t0.elapsed() > timeouts::STOP_GRACE {
-                return Ok(true); // the caller kills what is left
-            }
+        self.procs[0].signal(libc::SIGTERM);
+        let name = self.procs[i].name.clone();
+        let pid = self.procs[i].pid();
+        // let the world flush its partial results
+        let until = Instant::now() + timeouts::STOP_GRACE;
+        while Instant::now() < until && self.procs[0].poll().is_none() {
+            std::thread::sleep(timeouts::RETRY_FAST);
         }
-        std::thread::sleep(timeouts::WATCH_PERIOD);
+        Err(SwarmError::Runtime(anyhow!(
+            "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
+            describe(st),
+            self.launch.dir.display()
+        )))
+    }
+
+    /// Watches the run until the world ends: true when it was interrupted.
+    fn watch(
+        &mut self,
+        rx: &mpsc::Receiver<WorldLine>,
+        news: &mut dyn FnMut(RunNews),
+        probe: &mut Probe,
+    ) -> Result<bool, SwarmError> {
+        probe.set_phase("watching");
+        loop {
+            // supervisor "steps": rounds of this watch loop (every 10 ms), for the live view
+            let now = probe.now();
+            probe.step_done(now, now, self.watched.sim_t_s);
+            if let Some(h) = self.hosts.as_deref_mut() {
+                for (host, why) in h.newly_lost() {
+                    cut_off(self.procs, &host, &why);
+                }
+            }
+            self.read_world(rx, news)?;
+            if self.launch.shutdown.load(Ordering::Relaxed) && self.watched.stop_sent.is_none() {
+                self.watched.interrupted = true;
+                self.procs[0].signal(libc::SIGTERM);
+                self.watched.stop_sent = Some(Instant::now());
+            }
+            if let Some(st) = self.procs[0].poll() {
+                return self.world_ended(st);
+            }
+            // (one system call when no child ended since the last look, instead of one per
+            // vehicle process: 257 of them every 10 ms were 1.4 % of a core)
+            let scan = self.watched.clean_exit_seen.is_some()
+                || a_child_ended()
+                || self.procs.iter().any(|p| matches!(p.handle, Handle::Remote { .. }));
+            for i in (1..self.procs.len()).filter(|_| scan) {
+                if let Some(st) = self.procs[i].poll() {
+                    self.vehicle_ended(i, st)?;
+                }
+            }
+            if let Some(t0) = self.watched.stop_sent {
+                if t0.elapsed() > timeouts::STOP_GRACE {
+                    return Ok(true); // the caller kills what is left
+                }
+            }
+            std::thread::sleep(timeouts::WATCH_PERIOD);
+        }
+    }
+
+    /// Starts the world, then (once it has created the shared services) the vehicles,
+    /// waits until every vehicle is connected, and watches: true when interrupted.
+    fn run(&mut self, news: &mut dyn FnMut(RunNews), probe: &mut Probe) -> Result<bool, SwarmError> {
+        let rx = self.start_world()?;
+        // Handshake 1: the world has created the services the vehicles share (it goes on
+        // with their inputs, which local vehicles look for until they exist); other
+        // hosts' gateways open every input at once: they start when all exist.
+        let deadline = Instant::now() + timeouts::WORLD_READY;
+        self.expect(&rx, WorldLine::Shared, deadline)?;
+        if self.hosts.is_some() {
+            self.expect(&rx, WorldLine::Ready, deadline)?;
+        }
+        self.start_vehicles()?;
+        // Handshake 2: every vehicle is connected; the world starts t = 0.
+        self.expect(&rx, WorldLine::Running, Instant::now() + timeouts::ALL_RUNNING)?;
+        self.watch(&rx, news, probe)
     }
 }
 
