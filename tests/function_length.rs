@@ -23,7 +23,6 @@ const STILL_LONG: &[(&str, &str)] = &[
     ("crates/swarm-record/src/writer.rs", "sample"),
     ("crates/swarm-record/src/writer.rs", "start"),
     ("crates/swarm-scenario/src/layouts.rs", "generated"),
-    ("crates/swarm-supervisor/src/cli.rs", "main"),
     ("crates/swarm-supervisor/src/sweep/file.rs", "plan"),
     ("crates/swarm-supervisor/src/sweep/mod.rs", "run"),
     ("crates/swarm-world/src/radio.rs", "send_copy"),

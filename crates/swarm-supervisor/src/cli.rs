@@ -20,61 +20,65 @@ struct Cli {
     command: Command,
 }
 
+/// `swarm run`.
+#[derive(clap::Args)]
+struct RunCli {
+    /// Scenario file (TOML); see configs/.
+    scenario: Option<PathBuf>,
+    /// Timing mode.
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    mode: Mode,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory (default: runs/<scenario>-<time>/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run every vehicle inside this process instead of one process each.
+    #[arg(long)]
+    in_process: bool,
+    /// No progress bar or summary.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Every process measures itself (loop timing, compute, waits, IPC latency, radio
+    /// message age, CPU, context switches, memory): writes profile.json and prints a
+    /// table at the end. Implies --live.
+    #[arg(long)]
+    profile: bool,
+    /// Write trace.json, a timeline of every process (Perfetto, chrome://tracing).
+    #[arg(long)]
+    trace: bool,
+    /// Every process writes its live status for `swarm top` every 0.5 s.
+    #[arg(long)]
+    live: bool,
+    /// Record everything in run.mcap: every input and answer of every vehicle each
+    /// tick (what `swarm replay` needs) and every radio copy sent, dropped and
+    /// delivered (by default run.mcap holds the scene, states, formation figures, radio
+    /// counters and log at trajectory.csv's rate).
+    #[arg(long, conflicts_with = "no_record")]
+    record: bool,
+    /// Write no run.mcap (the recording for Foxglove, `swarm plot` and `swarm replay`).
+    #[arg(long)]
+    no_record: bool,
+    /// Serve the recording's channels to Foxglove over its WebSocket protocol while
+    /// the run goes (default address 127.0.0.1:8765; port 0: any free one). Needs a
+    /// swarm built with `--features live-view`; best with --mode realtime.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with_all = ["no_record", "in_process"])]
+    live_view: Option<std::net::SocketAddr>,
+    /// Write no plots at the end (`swarm plot RUN_DIR` writes them later).
+    #[arg(long)]
+    no_plot: bool,
+    /// Place vehicles on other hosts (TOML: each host's name, its agent's endpoint and
+    /// its vehicles; see docs/HOSTS.md). Needs a swarm built with `--features hosts`
+    /// and `swarm agent` running on each host.
+    #[arg(long, value_name = "FILE", conflicts_with = "in_process")]
+    hosts: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario (the embedded kinematic-5 when none is given).
-    Run {
-        /// Scenario file (TOML); see configs/.
-        scenario: Option<PathBuf>,
-        /// Timing mode.
-        #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
-        mode: Mode,
-        /// Override the scenario's seed.
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Run directory (default: runs/<scenario>-<time>/).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Run every vehicle inside this process instead of one process each.
-        #[arg(long)]
-        in_process: bool,
-        /// No progress bar or summary.
-        #[arg(long, short)]
-        quiet: bool,
-        /// Every process measures itself (loop timing, compute, waits, IPC latency, radio
-        /// message age, CPU, context switches, memory): writes profile.json and prints a
-        /// table at the end. Implies --live.
-        #[arg(long)]
-        profile: bool,
-        /// Write trace.json, a timeline of every process (Perfetto, chrome://tracing).
-        #[arg(long)]
-        trace: bool,
-        /// Every process writes its live status for `swarm top` every 0.5 s.
-        #[arg(long)]
-        live: bool,
-        /// Record everything in run.mcap: every input and answer of every vehicle each
-        /// tick (what `swarm replay` needs) and every radio copy sent, dropped and
-        /// delivered (by default run.mcap holds the scene, states, formation figures, radio
-        /// counters and log at trajectory.csv's rate).
-        #[arg(long, conflicts_with = "no_record")]
-        record: bool,
-        /// Write no run.mcap (the recording for Foxglove, `swarm plot` and `swarm replay`).
-        #[arg(long)]
-        no_record: bool,
-        /// Serve the recording's channels to Foxglove over its WebSocket protocol while
-        /// the run goes (default address 127.0.0.1:8765; port 0: any free one). Needs a
-        /// swarm built with `--features live-view`; best with --mode realtime.
-        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with_all = ["no_record", "in_process"])]
-        live_view: Option<std::net::SocketAddr>,
-        /// Write no plots at the end (`swarm plot RUN_DIR` writes them later).
-        #[arg(long)]
-        no_plot: bool,
-        /// Place vehicles on other hosts (TOML: each host's name, its agent's endpoint and
-        /// its vehicles; see docs/HOSTS.md). Needs a swarm built with `--features hosts`
-        /// and `swarm agent` running on each host.
-        #[arg(long, value_name = "FILE", conflicts_with = "in_process")]
-        hosts: Option<PathBuf>,
-    },
+    Run(RunCli),
     /// Serve a host's vehicles to supervisors on other hosts (`swarm run --hosts`), over
     /// Zenoh; runs until SIGINT/SIGTERM. Needs a swarm built with `--features hosts`.
     Agent(AgentCli),
@@ -183,65 +187,7 @@ fn redraw_interval(v: &str) -> Result<f64, String> {
 pub fn main() -> i32 {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run {
-            scenario,
-            mode,
-            seed,
-            out,
-            in_process,
-            quiet,
-            profile,
-            trace,
-            live,
-            record,
-            no_record,
-            live_view,
-            no_plot,
-            hosts,
-        } => {
-            let shutdown = shutdown_flag();
-            let req = RunRequest {
-                scenario,
-                mode,
-                seed,
-                out,
-                in_process,
-                quiet,
-                parallel_runs: 1,
-                hosts,
-            };
-            let instr = crate::Instrument {
-                profile,
-                trace,
-                live,
-                record: match (no_record, record) {
-                    (true, _) => None,
-                    (false, true) => Some(swarm_record::Detail::Full),
-                    (false, false) => Some(swarm_record::Detail::View),
-                },
-                live_view,
-            };
-            // the pictures are drawn from the recording (a failed run's only when its
-            // world wrote its results; `swarm plot` draws what a recording holds)
-            let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !no_plot);
-            match plots {
-                Some(Ok(p)) if !quiet => println!("  plots: {}", p.files.join(", ")),
-                Some(Ok(_)) | None => {}
-                Some(Err(e)) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
-            }
-            match result {
-                Ok((m, dir, prof)) => {
-                    if !quiet {
-                        print!("{}", crate::summary(&m, &dir));
-                        if let Some(p) = prof {
-                            print!("{}", swarm_profile::report::table(&p));
-                        }
-                    }
-                    crate::EXIT_OK
-                }
-                Err(e) => report(&e),
-            }
-        }
+        Command::Run(r) => run_command(r),
         Command::Top {
             run_dir,
             once,
@@ -253,49 +199,7 @@ pub fn main() -> i32 {
                 Err(e) => report(&e),
             }
         }
-        Command::Sweep(a) => {
-            let report = |r: Result<crate::sweep::SweepOutcome, crate::sweep::SweepError>, quiet: bool| match r {
-                Ok(o) => {
-                    if !quiet {
-                        print!("{}", o.summary_md);
-                    }
-                    print!("{}", o.report());
-                    if o.failed > 0 {
-                        eprintln!(
-                            "swarm: run failed: {} of {} runs failed (see error.txt in their run directories)",
-                            o.failed, o.total
-                        );
-                        crate::EXIT_RUNTIME
-                    } else {
-                        crate::EXIT_OK
-                    }
-                }
-                Err(e) => {
-                    eprintln!("swarm: {}: {e}", e.kind());
-                    e.exit_code()
-                }
-            };
-            match (a.merge, a.sweep) {
-                (Some(SweepCommand::Merge { dirs, out, quiet }), _) => {
-                    report(crate::sweep::merge(&crate::sweep::MergeRequest { dirs, out }), quiet)
-                }
-                (None, Some(sweep)) => {
-                    let shutdown = shutdown_flag();
-                    let req = crate::sweep::SweepRequest {
-                        sweep,
-                        out: a.out,
-                        jobs: a.jobs.map(|j| j as usize),
-                        quiet: a.quiet,
-                        shard: a.shard,
-                    };
-                    report(crate::sweep::run(&req, &shutdown), a.quiet)
-                }
-                (None, None) => {
-                    eprintln!("swarm: invalid input: swarm sweep needs a sweep file (or `merge DIR…`)");
-                    crate::EXIT_INVALID
-                }
-            }
-        }
+        Command::Sweep(a) => sweep_command(a),
         Command::Plot { run_dir } => match swarm_plot::plot_run(&run_dir) {
             Ok(p) => {
                 if let Some(why) = &p.truncated {
@@ -327,6 +231,113 @@ pub fn main() -> i32 {
         Command::Agent(args) => agent(args),
         Command::World(args) => crate::child::world_main(&args),
         Command::Vehicle(args) => crate::child::vehicle_main(&args),
+    }
+}
+
+/// `swarm run`: one run, its pictures, its summary.
+fn run_command(r: RunCli) -> i32 {
+    let RunCli {
+        scenario,
+        mode,
+        seed,
+        out,
+        in_process,
+        quiet,
+        profile,
+        trace,
+        live,
+        record,
+        no_record,
+        live_view,
+        no_plot,
+        hosts,
+    } = r;
+    let shutdown = shutdown_flag();
+    let req = RunRequest {
+        scenario,
+        mode,
+        seed,
+        out,
+        in_process,
+        quiet,
+        parallel_runs: 1,
+        hosts,
+    };
+    let instr = crate::Instrument {
+        profile,
+        trace,
+        live,
+        record: match (no_record, record) {
+            (true, _) => None,
+            (false, true) => Some(swarm_record::Detail::Full),
+            (false, false) => Some(swarm_record::Detail::View),
+        },
+        live_view,
+    };
+    // the pictures are drawn from the recording (a failed run's only when its
+    // world wrote its results; `swarm plot` draws what a recording holds)
+    let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !no_plot);
+    match plots {
+        Some(Ok(p)) if !quiet => println!("  plots: {}", p.files.join(", ")),
+        Some(Ok(_)) | None => {}
+        Some(Err(e)) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
+    }
+    match result {
+        Ok((m, dir, prof)) => {
+            if !quiet {
+                print!("{}", crate::summary(&m, &dir));
+                if let Some(p) = prof {
+                    print!("{}", swarm_profile::report::table(&p));
+                }
+            }
+            crate::EXIT_OK
+        }
+        Err(e) => report(&e),
+    }
+}
+
+/// `swarm sweep`: a sweep, or the merge of its shards.
+fn sweep_command(a: SweepArgs) -> i32 {
+    let report = |r: Result<crate::sweep::SweepOutcome, crate::sweep::SweepError>, quiet: bool| match r {
+        Ok(o) => {
+            if !quiet {
+                print!("{}", o.summary_md);
+            }
+            print!("{}", o.report());
+            if o.failed > 0 {
+                eprintln!(
+                    "swarm: run failed: {} of {} runs failed (see error.txt in their run directories)",
+                    o.failed, o.total
+                );
+                crate::EXIT_RUNTIME
+            } else {
+                crate::EXIT_OK
+            }
+        }
+        Err(e) => {
+            eprintln!("swarm: {}: {e}", e.kind());
+            e.exit_code()
+        }
+    };
+    match (a.merge, a.sweep) {
+        (Some(SweepCommand::Merge { dirs, out, quiet }), _) => {
+            report(crate::sweep::merge(&crate::sweep::MergeRequest { dirs, out }), quiet)
+        }
+        (None, Some(sweep)) => {
+            let shutdown = shutdown_flag();
+            let req = crate::sweep::SweepRequest {
+                sweep,
+                out: a.out,
+                jobs: a.jobs.map(|j| j as usize),
+                quiet: a.quiet,
+                shard: a.shard,
+            };
+            report(crate::sweep::run(&req, &shutdown), a.quiet)
+        }
+        (None, None) => {
+            eprintln!("swarm: invalid input: swarm sweep needs a sweep file (or `merge DIR…`)");
+            crate::EXIT_INVALID
+        }
     }
 }
 
