@@ -248,46 +248,7 @@ impl Recorder {
                 })?;
             }
         }
-        let file = File::create(&part).map_err(|e| RecordError::Io {
-            path: part.clone(),
-            source: e,
-        })?;
-        let opts = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(1)
-            .compression_threads(0)
-            .chunk_size(Some(1 << 20))
-            .library(format!("swarm {}", env!("CARGO_PKG_VERSION")));
-        let mut w = opts.create(BufWriter::new(file)).map_err(mcap_err(&part))?;
-        let toml_text = s.to_toml();
-        let meta = BTreeMap::from([
-            ("scenario".to_string(), s.name.clone()),
-            ("seed".to_string(), s.seed.to_string()),
-            ("mode".to_string(), mode.to_string()),
-            ("model".to_string(), s.model.name().to_string()),
-            ("n_ugvs".to_string(), s.ugvs.len().to_string()),
-            ("dt_s".to_string(), format!("{}", s.time.dt_s())),
-            ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-            ("detail".to_string(), detail.name().to_string()),
-            (
-                "time".to_string(),
-                "sim time: log_time = t_s × 1e9 ns from t = 0".to_string(),
-            ),
-        ]);
-        w.write_metadata(&mcap::records::Metadata {
-            name: "swarm".into(),
-            metadata: meta,
-        })
-        .map_err(mcap_err(&part))?;
-        w.attach(&mcap::Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: "scenario.toml".into(),
-            media_type: "application/toml".into(),
-            data: std::borrow::Cow::Owned(toml_text.into_bytes()),
-        })
-        .map_err(mcap_err(&part))?;
-        let (ch, infos) = add_channels(&mut w, s, detail).map_err(mcap_err(&part))?;
+        let (w, ch, infos) = open_mcap(&part, s, mode, detail)?;
         let live = match live_view {
             Some(addr) => Some(LiveView::start(addr, &infos)?),
             None => None,
@@ -314,55 +275,10 @@ impl Recorder {
             .spawn(move || -> Result<(), RecordError> {
                 // a recording that could not be written (a full disk) is no recording:
                 // the error names the file, and no part of it is left behind
-                let part = thread_part.clone();
-                let written = (move || -> Result<(), RecordError> {
-                    idle_priority();
-                    let err = mcap_err(&thread_part);
-                    let spent_tx: Sender<Vec<Job>> = spent_tx;
-                    // a chunk is closed (and on disk) every CHUNK_EVERY_NS of sim time: a world
-                    // that dies loses at most that much of its recording
-                    let mut chunk_end_ns = CHUNK_EVERY_NS;
-                    for mut jobs in rx {
-                        for job in jobs.drain(..) {
-                            enc.encode(job);
-                        }
-                        // (the recorder may be gone: then the vector is simply freed here)
-                        let _ = spent_tx.send(jobs);
-                        let batch = &mut enc.batch;
-                        for r in &batch.recs {
-                            let h = MessageHeader {
-                                channel_id: r.channel,
-                                sequence: r.sequence,
-                                log_time: r.log_time,
-                                publish_time: r.log_time,
-                            };
-                            let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
-                            w.write_to_known_channel(&h, data).map_err(&err)?;
-                            if let Some(l) = &live {
-                                l.log(r.channel, r.log_time, data);
-                            }
-                        }
-                        if let (Some(l), Some(last)) = (&live, batch.recs.last()) {
-                            l.time(last.log_time);
-                        }
-                        if let Some(last) = batch.recs.last() {
-                            if last.log_time >= chunk_end_ns {
-                                w.flush().map_err(&err)?;
-                                chunk_end_ns = (last.log_time / CHUNK_EVERY_NS + 1) * CHUNK_EVERY_NS;
-                            }
-                        }
-                        batch.bytes.clear();
-                        batch.recs.clear();
-                    }
-                    w.finish().map_err(&err)?;
-                    drop(w);
-                    std::fs::rename(&thread_part, &thread_path).map_err(|e| RecordError::Io {
-                        path: thread_path.clone(),
-                        source: e,
-                    })
-                })();
+                idle_priority();
+                let written = write_batches(w, &mut enc, rx, spent_tx, live.as_ref(), &thread_part, &thread_path);
                 if written.is_err() {
-                    let _ = std::fs::remove_file(&part);
+                    let _ = std::fs::remove_file(&thread_part);
                 }
                 written
             })
@@ -852,6 +768,111 @@ fn idle_priority() {
         // a parameter struct that lives across the call; it changes no memory of ours.
         let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
     }
+}
+
+/// Creates `part` as an MCAP file (zstd chunks, indexed) for scenario `s` run in
+/// `mode`: its metadata record, `scenario.toml` attached, every channel of `detail`.
+fn open_mcap(
+    part: &Path,
+    s: &Scenario,
+    mode: &str,
+    detail: Detail,
+) -> Result<(Mcap, Channels, Vec<ChannelInfo>), RecordError> {
+    let file = File::create(part).map_err(|e| RecordError::Io {
+        path: part.to_path_buf(),
+        source: e,
+    })?;
+    let opts = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(1)
+        .compression_threads(0)
+        .chunk_size(Some(1 << 20))
+        .library(format!("swarm {}", env!("CARGO_PKG_VERSION")));
+    let mut w = opts.create(BufWriter::new(file)).map_err(mcap_err(part))?;
+    let meta = BTreeMap::from([
+        ("scenario".to_string(), s.name.clone()),
+        ("seed".to_string(), s.seed.to_string()),
+        ("mode".to_string(), mode.to_string()),
+        ("model".to_string(), s.model.name().to_string()),
+        ("n_ugvs".to_string(), s.ugvs.len().to_string()),
+        ("dt_s".to_string(), format!("{}", s.time.dt_s())),
+        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("detail".to_string(), detail.name().to_string()),
+        (
+            "time".to_string(),
+            "sim time: log_time = t_s × 1e9 ns from t = 0".to_string(),
+        ),
+    ]);
+    w.write_metadata(&mcap::records::Metadata {
+        name: "swarm".into(),
+        metadata: meta,
+    })
+    .map_err(mcap_err(part))?;
+    w.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: "scenario.toml".into(),
+        media_type: "application/toml".into(),
+        data: std::borrow::Cow::Owned(s.to_toml().into_bytes()),
+    })
+    .map_err(mcap_err(part))?;
+    let (ch, infos) = add_channels(&mut w, s, detail).map_err(mcap_err(part))?;
+    Ok((w, ch, infos))
+}
+
+/// The writer thread: encodes each batch of jobs, writes its messages (and hands them
+/// to the live view), closes a chunk every [`CHUNK_EVERY_NS`] of sim time (a world that
+/// dies loses at most that much of its recording), and at the end writes the summary
+/// and renames `part` to `path`.
+fn write_batches(
+    mut w: Mcap,
+    enc: &mut Encoder,
+    rx: Receiver<Vec<Job>>,
+    spent_tx: Sender<Vec<Job>>,
+    live: Option<&LiveView>,
+    part: &Path,
+    path: &Path,
+) -> Result<(), RecordError> {
+    let err = mcap_err(part);
+    let mut chunk_end_ns = CHUNK_EVERY_NS;
+    for mut jobs in rx {
+        for job in jobs.drain(..) {
+            enc.encode(job);
+        }
+        // (the recorder may be gone: then the vector is simply freed here)
+        let _ = spent_tx.send(jobs);
+        let batch = &mut enc.batch;
+        for r in &batch.recs {
+            let h = MessageHeader {
+                channel_id: r.channel,
+                sequence: r.sequence,
+                log_time: r.log_time,
+                publish_time: r.log_time,
+            };
+            let data = batch.bytes.get(r.start..r.end).unwrap_or(&[]);
+            w.write_to_known_channel(&h, data).map_err(&err)?;
+            if let Some(l) = live {
+                l.log(r.channel, r.log_time, data);
+            }
+        }
+        if let (Some(l), Some(last)) = (live, batch.recs.last()) {
+            l.time(last.log_time);
+        }
+        if let Some(last) = batch.recs.last() {
+            if last.log_time >= chunk_end_ns {
+                w.flush().map_err(&err)?;
+                chunk_end_ns = (last.log_time / CHUNK_EVERY_NS + 1) * CHUNK_EVERY_NS;
+            }
+        }
+        batch.bytes.clear();
+        batch.recs.clear();
+    }
+    w.finish().map_err(&err)?;
+    drop(w);
+    std::fs::rename(part, path).map_err(|e| RecordError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })
 }
 
 /// Appends one message to `batch`.
