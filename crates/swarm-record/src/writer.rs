@@ -550,58 +550,7 @@ impl Encoder {
             })
             .collect();
         for (&(i, p, q, yaw), r) in poses.iter().zip(rows.iter()) {
-            let mut e = Entity::new(t_ns, &self.names[i]);
-            let color = if i == 0 {
-                rgba(0.85, 0.2, 0.15, 1.0)
-            } else if r.alive {
-                rgba(0.15, 0.45, 0.85, 1.0)
-            } else {
-                rgba(0.4, 0.4, 0.4, 1.0)
-            };
-            if i == 0 {
-                e.spheres.push(Solid {
-                    pose: Pose::at(p, q),
-                    size: V3 {
-                        x: uav_d,
-                        y: uav_d,
-                        z: uav_d * 0.3,
-                    },
-                    color,
-                });
-            } else {
-                e.cylinders.push(Cylinder {
-                    pose: Pose::at([p[0], p[1], 0.1], q),
-                    size: V3 {
-                        x: ugv_d,
-                        y: ugv_d,
-                        z: 0.2,
-                    },
-                    bottom_scale: 1.0,
-                    top_scale: 1.0,
-                    color,
-                });
-            }
-            e.arrows.push(Arrow {
-                pose: Pose::at([p[0], p[1], p[2] + 0.25], Quat::from_euler(0.0, 0.0, yaw)),
-                shaft_length: 0.4,
-                shaft_diameter: 0.05,
-                head_length: 0.15,
-                head_diameter: 0.12,
-                color: rgba(1.0, 0.8, 0.1, 1.0),
-            });
-            e.texts.push(Label {
-                pose: Pose::at([p[0], p[1], p[2] + 0.6], Quat::IDENTITY),
-                billboard: true,
-                font_size: 14.0,
-                scale_invariant: true,
-                color: rgba(1.0, 1.0, 1.0, 1.0),
-                text: &self.names[i],
-            });
-            e.metadata.push(KeyValue {
-                key: "phase",
-                value: r.phase.map(|ph| ph.name()).unwrap_or("-"),
-            });
-            entities.push(e);
+            entities.push(vehicle_entity(&self.names[i], i, t_ns, (p, q, yaw), r, (ugv_d, uav_d)));
         }
         for ((i, _, pts), id) in segments.iter().zip(&segment_ids) {
             let mut e = Entity::new(t_ns, id);
@@ -616,47 +565,8 @@ impl Encoder {
         let circle: Vec<V3>;
         if self.last_static_ns.is_none_or(|last| t_ns >= last + STATIC_EVERY_NS) {
             self.last_static_ns = Some(t_ns);
-            let tg = &self.s.target;
-            circle = (0..=96)
-                .map(|k| {
-                    let a = std::f64::consts::TAU * k as f64 / 96.0;
-                    V3 {
-                        x: tg.x_m + tg.d_t_m * a.cos(),
-                        y: tg.y_m + tg.d_t_m * a.sin(),
-                        z: 0.01,
-                    }
-                })
-                .collect();
-            let mut e = Entity::new(t_ns, "arena");
-            let green = rgba(0.1, 0.7, 0.2, 0.9);
-            e.spheres.push(Solid {
-                pose: Pose::at([tg.x_m, tg.y_m, 0.0], Quat::IDENTITY),
-                size: V3 { x: 0.3, y: 0.3, z: 0.3 },
-                color: green,
-            });
-            e.texts.push(Label {
-                pose: Pose::at([tg.x_m, tg.y_m, 0.5], Quat::IDENTITY),
-                billboard: true,
-                font_size: 14.0,
-                scale_invariant: true,
-                color: green,
-                text: "T",
-            });
-            e.lines.push(trail_line(&circle, green, 0.04));
-            for o in &self.s.obstacles {
-                e.cylinders.push(Cylinder {
-                    pose: Pose::at([o.x_m, o.y_m, 0.25], Quat::IDENTITY),
-                    size: V3 {
-                        x: 2.0 * o.radius_m,
-                        y: 2.0 * o.radius_m,
-                        z: 0.5,
-                    },
-                    bottom_scale: 1.0,
-                    top_scale: 1.0,
-                    color: rgba(0.45, 0.3, 0.2, 0.9),
-                });
-            }
-            entities.push(e);
+            circle = target_circle(&self.s.target);
+            entities.push(arena_entity(&self.s, t_ns, &circle));
         }
         push(
             &mut self.batch,
@@ -768,6 +678,122 @@ fn idle_priority() {
         // a parameter struct that lives across the call; it changes no memory of ours.
         let _ = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
     }
+}
+
+/// The scene entity of vehicle `i` at `pose` (position, attitude, yaw): the UAV a red
+/// disc, a UGV a blue cylinder (grey when dead), with its heading, name and phase.
+/// `sizes`: a UGV's and the UAV's diameters.
+fn vehicle_entity<'a>(
+    name: &'a str,
+    i: usize,
+    t_ns: u64,
+    pose: ([f64; 3], Quat, f64),
+    r: &TrajectoryRow,
+    sizes: (f64, f64),
+) -> Entity<'a> {
+    let (p, q, yaw) = pose;
+    let (ugv_d, uav_d) = sizes;
+    let mut e = Entity::new(t_ns, name);
+    let color = if i == 0 {
+        rgba(0.85, 0.2, 0.15, 1.0)
+    } else if r.alive {
+        rgba(0.15, 0.45, 0.85, 1.0)
+    } else {
+        rgba(0.4, 0.4, 0.4, 1.0)
+    };
+    if i == 0 {
+        e.spheres.push(Solid {
+            pose: Pose::at(p, q),
+            size: V3 {
+                x: uav_d,
+                y: uav_d,
+                z: uav_d * 0.3,
+            },
+            color,
+        });
+    } else {
+        e.cylinders.push(Cylinder {
+            pose: Pose::at([p[0], p[1], 0.1], q),
+            size: V3 {
+                x: ugv_d,
+                y: ugv_d,
+                z: 0.2,
+            },
+            bottom_scale: 1.0,
+            top_scale: 1.0,
+            color,
+        });
+    }
+    e.arrows.push(Arrow {
+        pose: Pose::at([p[0], p[1], p[2] + 0.25], Quat::from_euler(0.0, 0.0, yaw)),
+        shaft_length: 0.4,
+        shaft_diameter: 0.05,
+        head_length: 0.15,
+        head_diameter: 0.12,
+        color: rgba(1.0, 0.8, 0.1, 1.0),
+    });
+    e.texts.push(Label {
+        pose: Pose::at([p[0], p[1], p[2] + 0.6], Quat::IDENTITY),
+        billboard: true,
+        font_size: 14.0,
+        scale_invariant: true,
+        color: rgba(1.0, 1.0, 1.0, 1.0),
+        text: name,
+    });
+    e.metadata.push(KeyValue {
+        key: "phase",
+        value: r.phase.map(|ph| ph.name()).unwrap_or("-"),
+    });
+    e
+}
+
+/// The target circle (radius d_T around T), as 97 points.
+fn target_circle(tg: &swarm_scenario::TargetConfig) -> Vec<V3> {
+    (0..=96)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 96.0;
+            V3 {
+                x: tg.x_m + tg.d_t_m * a.cos(),
+                y: tg.y_m + tg.d_t_m * a.sin(),
+                z: 0.01,
+            }
+        })
+        .collect()
+}
+
+/// The arena's entity: the target and its circle, the obstacles.
+fn arena_entity<'a>(s: &Scenario, t_ns: u64, circle: &'a [V3]) -> Entity<'a> {
+    let tg = &s.target;
+    let mut e = Entity::new(t_ns, "arena");
+    let green = rgba(0.1, 0.7, 0.2, 0.9);
+    e.spheres.push(Solid {
+        pose: Pose::at([tg.x_m, tg.y_m, 0.0], Quat::IDENTITY),
+        size: V3 { x: 0.3, y: 0.3, z: 0.3 },
+        color: green,
+    });
+    e.texts.push(Label {
+        pose: Pose::at([tg.x_m, tg.y_m, 0.5], Quat::IDENTITY),
+        billboard: true,
+        font_size: 14.0,
+        scale_invariant: true,
+        color: green,
+        text: "T",
+    });
+    e.lines.push(trail_line(circle, green, 0.04));
+    for o in &s.obstacles {
+        e.cylinders.push(Cylinder {
+            pose: Pose::at([o.x_m, o.y_m, 0.25], Quat::IDENTITY),
+            size: V3 {
+                x: 2.0 * o.radius_m,
+                y: 2.0 * o.radius_m,
+                z: 0.5,
+            },
+            bottom_scale: 1.0,
+            top_scale: 1.0,
+            color: rgba(0.45, 0.3, 0.2, 0.9),
+        });
+    }
+    e
 }
 
 /// Creates `part` as an MCAP file (zstd chunks, indexed) for scenario `s` run in
