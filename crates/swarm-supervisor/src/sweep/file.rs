@@ -294,24 +294,17 @@ pub const MAX_RUNS: usize = 100_000;
 /// Reads and checks a sweep file and resolves every run (nothing runs yet).
 pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
     let at = sweep_path.display().to_string();
-    let text = swarm_scenario::read_text(sweep_path, swarm_scenario::MAX_FILE_BYTES).map_err(|e| {
-        let message = match e {
-            swarm_scenario::ReadError::Io(e) => format!("cannot read: {e}"),
-            swarm_scenario::ReadError::Not(why) => format!("cannot read: {why}"),
-        };
-        SweepError::Invalid {
-            at: at.clone(),
-            message,
-        }
-    })?;
-    let file: SweepFile = toml::from_str(&text).map_err(|e| SweepError::Invalid {
-        at: at.clone(),
-        message: e.to_string().trim_end().to_string(),
-    })?;
     let invalid = |message: String| SweepError::Invalid {
         at: at.clone(),
         message,
     };
+    let text = swarm_scenario::read_text(sweep_path, swarm_scenario::MAX_FILE_BYTES).map_err(|e| {
+        invalid(match e {
+            swarm_scenario::ReadError::Io(e) => format!("cannot read: {e}"),
+            swarm_scenario::ReadError::Not(why) => format!("cannot read: {why}"),
+        })
+    })?;
+    let file: SweepFile = toml::from_str(&text).map_err(|e| invalid(e.to_string().trim_end().to_string()))?;
     if file.name.trim().is_empty() {
         return Err(invalid("field `name`: must not be empty".to_string()));
     }
@@ -326,71 +319,99 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
         .parent()
         .unwrap_or_else(|| Path::new("."))
         .join(&file.scenario);
-    // The scenario file itself first (located errors).
-    swarm_scenario::load(&scenario_path).map_err(|e| invalid(format!("field `scenario`: {e}")))?;
-    let origin = scenario_path.display().to_string();
-    let scenario_text =
-        std::fs::read_to_string(&scenario_path).map_err(|e| invalid(format!("field `scenario`: {origin}: {e}")))?;
-    let base: toml::Table = toml::from_str(&scenario_text).map_err(|e| {
-        invalid(format!(
-            "{at}: field `scenario`: {origin}: {}",
-            e.to_string().trim_end()
-        ))
-    })?;
+    let (base, origin) = base_scenario(&scenario_path, &at).map_err(invalid)?;
     let params = &file.parameters;
     // Each parameter on its own: the path, the values, then the scenario with that value.
-    for (i, p) in params.iter().enumerate() {
-        let field = format!("parameters[{i}] (path `{}`)", p.path);
-        if p.path.trim().is_empty() || p.path.split('.').any(|s| s.trim().is_empty()) {
-            return Err(invalid(format!("{field}: the path must be dotted keys, none empty")));
-        }
-        if p.path == "seed" {
-            return Err(invalid(format!("{field}: sweep seeds with the `seeds` field")));
-        }
-        if let Some(j) = params[..i].iter().position(|q| q.path == p.path) {
-            return Err(invalid(format!("{field}: the same path as parameters[{j}]")));
-        }
-        let generating = [N_UGVS, STARTS, OBSTACLES].contains(&p.path.as_str());
-        if generating && params.iter().any(|q| q.path == "ugvs" || q.path.starts_with("ugvs.")) {
-            return Err(invalid(format!(
-                "{field}: cannot be combined with a parameter under `ugvs` ({} regenerates them)",
-                p.path
-            )));
-        }
-        if p.path == OBSTACLES && params.iter().any(|q| q.path.starts_with("obstacles.")) {
-            return Err(invalid(format!(
-                "{field}: cannot be combined with a parameter under `obstacles.` (it generates them)"
-            )));
-        }
-        if p.values.is_empty() {
-            return Err(invalid(format!("{field}: `values` needs at least one value")));
-        }
-        for (k, v) in p.values.iter().enumerate() {
-            if let Some(j) = p.values[..k].iter().position(|w| w == v) {
-                return Err(invalid(format!("{field}: values[{k}] repeats values[{j}] ({v})")));
-            }
-            if p.path == "model" && !matches!(v.as_str(), Some("kinematic" | "dynamic")) {
-                return Err(invalid(format!(
-                    "{field}: values[{k}] = {v}: must be \"kinematic\" or \"dynamic\""
-                )));
-            }
-            resolve(&base, params, &[(i, v)], seeds[0], &origin)
-                .map_err(|m| invalid(format!("{field}: value {v}: {m}")))?;
-        }
+    for i in 0..params.len() {
+        check_parameter(&base, params, i, seeds[0], &origin).map_err(invalid)?;
     }
-    // The grid: the first parameter varies slowest.
-    let n_cells =
-        params
-            .iter()
-            .try_fold(1usize, |n, p| n.checked_mul(p.values.len()))
-            .filter(|n| n.checked_mul(seeds.len()).is_some_and(|r| r <= MAX_RUNS))
-            .ok_or_else(|| {
-                invalid(format!(
-                "{at}: the grid of {} parameter values × {} seeds is more than the {MAX_RUNS} runs a sweep may have",
+    let cells = grid(params, seeds.len(), &at).map_err(invalid)?;
+    let runs = resolve_runs(&base, params, &cells, &seeds, &origin, file.in_process).map_err(invalid)?;
+    let mode = file.mode;
+    Ok(Plan {
+        file,
+        sweep_path: sweep_path.to_path_buf(),
+        sweep_text: text,
+        mode,
+        seeds,
+        cells,
+        runs,
+    })
+}
+
+/// The sweep's scenario file, checked as a scenario (located errors) and as the TOML
+/// tree the parameters are set in; and its name for messages.
+fn base_scenario(scenario_path: &Path, at: &str) -> Result<(toml::Table, String), String> {
+    swarm_scenario::load(scenario_path).map_err(|e| format!("field `scenario`: {e}"))?;
+    let origin = scenario_path.display().to_string();
+    let scenario_text = swarm_scenario::read_text(scenario_path, swarm_scenario::MAX_FILE_BYTES).map_err(|e| {
+        let why = match e {
+            swarm_scenario::ReadError::Io(e) => e.to_string(),
+            swarm_scenario::ReadError::Not(why) => why,
+        };
+        format!("field `scenario`: {origin}: {why}")
+    })?;
+    let base: toml::Table = toml::from_str(&scenario_text)
+        .map_err(|e| format!("{at}: field `scenario`: {origin}: {}", e.to_string().trim_end()))?;
+    Ok((base, origin))
+}
+
+/// Checks parameter `i` on its own: its path, its values, and the scenario with each of
+/// its values.
+fn check_parameter(base: &toml::Table, params: &[Parameter], i: usize, seed: u64, origin: &str) -> Result<(), String> {
+    let p = &params[i];
+    let field = format!("parameters[{i}] (path `{}`)", p.path);
+    if p.path.trim().is_empty() || p.path.split('.').any(|s| s.trim().is_empty()) {
+        return Err(format!("{field}: the path must be dotted keys, none empty"));
+    }
+    if p.path == "seed" {
+        return Err(format!("{field}: sweep seeds with the `seeds` field"));
+    }
+    if let Some(j) = params[..i].iter().position(|q| q.path == p.path) {
+        return Err(format!("{field}: the same path as parameters[{j}]"));
+    }
+    let generating = [N_UGVS, STARTS, OBSTACLES].contains(&p.path.as_str());
+    if generating && params.iter().any(|q| q.path == "ugvs" || q.path.starts_with("ugvs.")) {
+        return Err(format!(
+            "{field}: cannot be combined with a parameter under `ugvs` ({} regenerates them)",
+            p.path
+        ));
+    }
+    if p.path == OBSTACLES && params.iter().any(|q| q.path.starts_with("obstacles.")) {
+        return Err(format!(
+            "{field}: cannot be combined with a parameter under `obstacles.` (it generates them)"
+        ));
+    }
+    if p.values.is_empty() {
+        return Err(format!("{field}: `values` needs at least one value"));
+    }
+    for (k, v) in p.values.iter().enumerate() {
+        if let Some(j) = p.values[..k].iter().position(|w| w == v) {
+            return Err(format!("{field}: values[{k}] repeats values[{j}] ({v})"));
+        }
+        if p.path == "model" && !matches!(v.as_str(), Some("kinematic" | "dynamic")) {
+            return Err(format!(
+                "{field}: values[{k}] = {v}: must be \"kinematic\" or \"dynamic\""
+            ));
+        }
+        resolve(base, params, &[(i, v)], seed, origin).map_err(|m| format!("{field}: value {v}: {m}"))?;
+    }
+    Ok(())
+}
+
+/// The grid's cells: every combination of the parameters' values, the first parameter
+/// varying slowest, each named after its index and values.
+fn grid(params: &[Parameter], n_seeds: usize, at: &str) -> Result<Vec<Cell>, String> {
+    let n_cells = params
+        .iter()
+        .try_fold(1usize, |n, p| n.checked_mul(p.values.len()))
+        .filter(|n| n.checked_mul(n_seeds).is_some_and(|r| r <= MAX_RUNS))
+        .ok_or_else(|| {
+            format!(
+                "{at}: the grid of {} parameter values × {n_seeds} seeds is more than the {MAX_RUNS} runs a sweep may have",
                 params.iter().map(|p| p.values.len().to_string()).collect::<Vec<_>>().join(" × "),
-                seeds.len()
-            ))
-            })?;
+            )
+        })?;
     let width = n_cells.saturating_sub(1).to_string().len().max(2);
     let mut cells = Vec::with_capacity(n_cells);
     for c in 0..n_cells {
@@ -411,7 +432,19 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
         }
         cells.push(Cell { values, name });
     }
-    let mut runs = Vec::with_capacity(n_cells * seeds.len());
+    Ok(cells)
+}
+
+/// Every run of the grid: each cell with each seed, its scenario resolved and checked.
+fn resolve_runs(
+    base: &toml::Table,
+    params: &[Parameter],
+    cells: &[Cell],
+    seeds: &[u64],
+    origin: &str,
+    in_process: bool,
+) -> Result<Vec<RunSpec>, String> {
+    let mut runs = Vec::with_capacity(cells.len() * seeds.len());
     for (ci, cell) in cells.iter().enumerate() {
         let assignment: Vec<(usize, &Value)> = cell
             .values
@@ -419,20 +452,20 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
             .enumerate()
             .map(|(i, &k)| (i, &params[i].values[k]))
             .collect();
-        for &seed in &seeds {
+        for &seed in seeds {
             let dir_name = format!("{}-s{seed}", cell.name);
-            let s = resolve(&base, params, &assignment, seed, &origin).map_err(|m| {
+            let s = resolve(base, params, &assignment, seed, origin).map_err(|m| {
                 let what: Vec<String> = assignment
                     .iter()
                     .map(|(i, v)| format!("{} = {}", params[*i].path, show(v)))
                     .collect();
-                invalid(format!("run {dir_name} ({}): {m}", what.join(", ")))
+                format!("run {dir_name} ({}): {m}", what.join(", "))
             })?;
-            if file.in_process {
+            if in_process {
                 if let Some(key) = s.controllers.keys().next() {
-                    return Err(invalid(format!(
+                    return Err(format!(
                         "field `in_process`: run {dir_name} names a user controller (controllers.{key}), which runs only as a process of its own"
-                    )));
+                    ));
                 }
             }
             let toml = s.to_toml();
@@ -445,14 +478,5 @@ pub fn plan(sweep_path: &Path) -> Result<Plan, SweepError> {
             });
         }
     }
-    let mode = file.mode;
-    Ok(Plan {
-        file,
-        sweep_path: sweep_path.to_path_buf(),
-        sweep_text: text,
-        mode,
-        seeds,
-        cells,
-        runs,
-    })
+    Ok(runs)
 }
