@@ -411,21 +411,7 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
     let pending: Vec<usize> = (0..plan.runs.len())
         .filter(|&i| mine(i) && results[i].is_none())
         .collect();
-    let bar = if req.quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::with_draw_target(Some(pending.len() as u64), ProgressDrawTarget::stderr_with_hz(4));
-        b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} sweep {prefix} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.set_prefix(plan.file.name.clone());
-        b.enable_steady_tick(Duration::from_millis(250));
-        b
-    };
+    let bar = progress_bar(req.quiet, pending.len(), &plan.file.name);
     if !req.quiet {
         bar.suspend(|| {
             eprintln!(
@@ -437,6 +423,73 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
             )
         });
     }
+    let (ran, first_error) = run_pending(&plan, &pending, &runs_dir, jobs, shutdown, &bar, &mut results);
+    bar.finish_and_clear();
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let done: Vec<RunResult> = results.iter().flatten().cloned().collect();
+    if done.len() < total || shutdown.load(Ordering::Relaxed) {
+        return Err(SweepError::Interrupted {
+            done: done.len(),
+            total,
+            out,
+        });
+    }
+    let failed = done.iter().filter(|r| r.is_err()).count();
+    let (summary_md, manifest) = match req.shard {
+        Some(sh) => {
+            let m = shard::manifest(&plan, sh)?;
+            let p = out.join(sh.manifest_name());
+            let text = serde_json::to_string_pretty(&m).unwrap_or_default();
+            swarm_world::output::write_atomic(&p, text.as_bytes()).map_err(io_err(&p))?;
+            (String::new(), Some(p))
+        }
+        None => (write_results(&plan, &done, &out)?, None),
+    };
+    Ok(SweepOutcome {
+        name: plan.file.name.clone(),
+        out,
+        total,
+        resumed,
+        ran,
+        failed,
+        wall_s: t0.elapsed().as_secs_f64(),
+        summary_md,
+        manifest,
+    })
+}
+
+/// The progress bar of a sweep's `pending` runs (hidden when `quiet`).
+fn progress_bar(quiet: bool, pending: usize, name: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::with_draw_target(Some(pending as u64), ProgressDrawTarget::stderr_with_hz(4));
+    b.set_style(
+        ProgressStyle::with_template(
+            "{spinner} sweep {prefix} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    b.set_prefix(name.to_string());
+    b.enable_steady_tick(Duration::from_millis(250));
+    b
+}
+
+/// Runs the `pending` runs of `plan` on up to `jobs` workers, each result into
+/// `results`: how many ran, and the first file error (which stops the sweep: the runs
+/// under way finish, no new one starts).
+fn run_pending(
+    plan: &Plan,
+    pending: &[usize],
+    runs_dir: &Path,
+    jobs: usize,
+    shutdown: &AtomicBool,
+    bar: &ProgressBar,
+    results: &mut [Option<RunResult>],
+) -> (usize, Option<SweepError>) {
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let (tx, rx) = mpsc::channel::<Report>();
@@ -473,40 +526,7 @@ pub fn run(req: &SweepRequest, shutdown: &AtomicBool) -> Result<SweepOutcome, Sw
             }
         }
     });
-    bar.finish_and_clear();
-    if let Some(e) = first_error {
-        return Err(e);
-    }
-    let done: Vec<RunResult> = results.iter().flatten().cloned().collect();
-    if done.len() < total || shutdown.load(Ordering::Relaxed) {
-        return Err(SweepError::Interrupted {
-            done: done.len(),
-            total,
-            out,
-        });
-    }
-    let failed = done.iter().filter(|r| r.is_err()).count();
-    let (summary_md, manifest) = match req.shard {
-        Some(sh) => {
-            let m = shard::manifest(&plan, sh)?;
-            let p = out.join(sh.manifest_name());
-            let text = serde_json::to_string_pretty(&m).unwrap_or_default();
-            swarm_world::output::write_atomic(&p, text.as_bytes()).map_err(io_err(&p))?;
-            (String::new(), Some(p))
-        }
-        None => (write_results(&plan, &done, &out)?, None),
-    };
-    Ok(SweepOutcome {
-        name: plan.file.name.clone(),
-        out,
-        total,
-        resumed,
-        ran,
-        failed,
-        wall_s: t0.elapsed().as_secs_f64(),
-        summary_md,
-        manifest,
-    })
+    (ran, first_error)
 }
 
 /// Writes `results.csv`, `summary.md`, `plot.svg` and `plot.png` of a whole grid's results (grid
