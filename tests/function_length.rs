@@ -21,7 +21,6 @@ const STILL_LONG: &[(&str, &str)] = &[
     ("crates/swarm-bench/src/swarm_lat.rs", "run"),
     ("crates/swarm-record/src/schema.rs", "json_schema"),
     ("crates/swarm-scenario/src/layouts.rs", "generated"),
-    ("crates/swarm-world/src/radio.rs", "send_copy"),
 ];
 
 fn is_test(attrs: &[syn::Attribute]) -> bool {

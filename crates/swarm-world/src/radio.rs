@@ -175,6 +175,49 @@ struct PairState {
     latest: (u64, u64),
 }
 
+impl PairState {
+    /// The pair's gates for one message sent at `sent_s`: its token bucket (refilled at
+    /// the rate cap, one token a message) and its Gilbert–Elliott chain (a loss drawn in
+    /// the state it is in, then a step of the chain). Whether the rate cap stops it and
+    /// whether the burst loses it.
+    fn gate(&mut self, cfg: &LinkConfig, sent_s: f64, d: &Draws) -> (bool, bool) {
+        let mut rate_limited = false;
+        if cfg.rate_msgs_per_s.is_finite() {
+            self.tokens = (self.tokens + (sent_s - self.refilled_s) * cfg.rate_msgs_per_s).min(cfg.rate_burst_msgs);
+            self.refilled_s = sent_s;
+            if self.tokens >= 1.0 - 1e-9 {
+                self.tokens -= 1.0;
+            } else {
+                rate_limited = true;
+            }
+        }
+        let p_loss = if self.bad {
+            cfg.burst_loss_bad
+        } else {
+            cfg.burst_loss_good
+        };
+        let burst_lost = d.burst_loss < p_loss;
+        self.bad = if self.bad {
+            d.burst_step >= cfg.burst_r
+        } else {
+            d.burst_step < cfg.burst_p
+        };
+        (rate_limited, burst_lost)
+    }
+}
+
+/// The delay of copy `k` of a message: none when it is reordered, else the fixed delay
+/// plus the jitter's draw (clipped at 0).
+fn copy_delay_s(cfg: &LinkConfig, d: &Draws, k: usize) -> f64 {
+    if d.reorder[k] < cfg.reorder {
+        0.0
+    } else if cfg.jitter_s > 0.0 {
+        (cfg.delay_s + cfg.jitter_s * standard(cfg.distribution, d.delay[k])).max(0.0)
+    } else {
+        cfg.delay_s
+    }
+}
+
 /// A partition window with each vehicle's group (dense index → group).
 struct Window {
     start_s: f64,
@@ -588,34 +631,15 @@ impl Radio {
         } else {
             None
         };
-        let mut rate_limited = false;
-        let mut burst_lost = false;
-        if let Some(st) = state.as_deref_mut() {
-            if cfg.rate_msgs_per_s.is_finite() {
-                st.tokens = (st.tokens + (sent_s - st.refilled_s) * cfg.rate_msgs_per_s).min(cfg.rate_burst_msgs);
-                st.refilled_s = sent_s;
-                if st.tokens >= 1.0 - 1e-9 {
-                    st.tokens -= 1.0;
-                } else {
-                    rate_limited = true;
-                }
-            }
-            let p_loss = if st.bad {
-                cfg.burst_loss_bad
-            } else {
-                cfg.burst_loss_good
-            };
-            burst_lost = d.burst_loss < p_loss;
-            st.bad = if st.bad {
-                d.burst_step >= cfg.burst_r
-            } else {
-                d.burst_step < cfg.burst_p
-            };
-        }
+        let (rate_limited, burst_lost) = match state.as_deref_mut() {
+            Some(st) => st.gate(&cfg, sent_s, &d),
+            None => (false, false),
+        };
         let stats = &mut self.stats[ci];
+        let partitioned = || self.windows.iter().any(|w| w.separates(sent_s, sender, recipient));
         let counter = if rate_limited {
             Some((&mut stats.rate_limited, "rate_limited"))
-        } else if self.windows.iter().any(|w| w.separates(sent_s, sender, recipient)) {
+        } else if partitioned() {
             Some((&mut stats.dropped_partition, "dropped_partition"))
         } else if d.range < range_loss(&cfg, distance_m) || distance_m > cfg.range_m {
             Some((&mut stats.dropped_range, "dropped_range"))
@@ -658,14 +682,7 @@ impl Radio {
             if k > 0 {
                 self.seq += 1;
             }
-            let delay_s = if d.reorder[k] < cfg.reorder {
-                0.0
-            } else if cfg.jitter_s > 0.0 {
-                (cfg.delay_s + cfg.jitter_s * standard(cfg.distribution, d.delay[k])).max(0.0)
-            } else {
-                cfg.delay_s
-            };
-            let delivered_s = sent_s + delay_s;
+            let delivered_s = sent_s + copy_delay_s(&cfg, &d, k);
             if let Some(r) = record.as_mut() {
                 if k == 0 {
                     r.delivered_s = delivered_s;
