@@ -731,27 +731,40 @@ fn payload_schema() -> Value {
 
 /// The JSON Schema (draft 2020-12) of each schema a recording names.
 pub fn json_schema(name: &str) -> Option<Value> {
-    let entity_parts = json!({
-        "timestamp": time_schema(), "frame_id": { "type": "string" }, "id": { "type": "string" },
-        "lifetime": time_schema(), "frame_locked": { "type": "boolean" },
-        "metadata": { "type": "array", "items": obj(json!({ "key": { "type": "string" }, "value": { "type": "string" } }), &["key", "value"]) },
-        "arrows": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "shaft_length": num(), "shaft_diameter": num(), "head_length": num(), "head_diameter": num(), "color": color_schema() }), &["pose"]) },
-        "cubes": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "color": color_schema() }), &["pose", "size"]) },
-        "spheres": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "color": color_schema() }), &["pose", "size"]) },
-        "cylinders": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "bottom_scale": num(), "top_scale": num(), "color": color_schema() }), &["pose", "size"]) },
-        "lines": { "type": "array", "items": obj(json!({ "type": { "type": "integer", "enum": [0, 1, 2] }, "pose": pose_schema(), "thickness": num(), "scale_invariant": { "type": "boolean" }, "points": { "type": "array", "items": vec3_schema() }, "color": color_schema(), "colors": { "type": "array", "items": color_schema() }, "indices": { "type": "array", "items": { "type": "integer" } } }), &["type", "pose", "points"]) },
-        "triangles": { "type": "array" },
-        "texts": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "billboard": { "type": "boolean" }, "font_size": num(), "scale_invariant": { "type": "boolean" }, "color": color_schema(), "text": { "type": "string" } }), &["pose", "text"]) },
-        "models": { "type": "array" },
-    });
-    let v = match name {
-        "foxglove.SceneUpdate" => obj(
-            json!({
-                "deletions": { "type": "array", "items": obj(json!({ "timestamp": time_schema(), "type": { "type": "integer", "enum": [0, 1] }, "id": { "type": "string" } }), &["timestamp", "type", "id"]) },
-                "entities": { "type": "array", "items": obj(entity_parts, &["timestamp", "frame_id", "id"]) },
-            }),
-            &["deletions", "entities"],
-        ),
+    let mut v = foxglove_schema(name).or_else(|| swarm_schema(name))?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("$schema".into(), json!("https://json-schema.org/draft/2020-12/schema"));
+        o.insert("title".into(), json!(name));
+    }
+    Some(v)
+}
+
+/// The schemas of Foxglove's own messages that a recording uses (as Foxglove defines
+/// them: tests/js/check-mcap.mjs validates the messages against Foxglove's).
+fn foxglove_schema(name: &str) -> Option<Value> {
+    Some(match name {
+        "foxglove.SceneUpdate" => {
+            let entity_parts = json!({
+                "timestamp": time_schema(), "frame_id": { "type": "string" }, "id": { "type": "string" },
+                "lifetime": time_schema(), "frame_locked": { "type": "boolean" },
+                "metadata": { "type": "array", "items": obj(json!({ "key": { "type": "string" }, "value": { "type": "string" } }), &["key", "value"]) },
+                "arrows": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "shaft_length": num(), "shaft_diameter": num(), "head_length": num(), "head_diameter": num(), "color": color_schema() }), &["pose"]) },
+                "cubes": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "color": color_schema() }), &["pose", "size"]) },
+                "spheres": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "color": color_schema() }), &["pose", "size"]) },
+                "cylinders": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "size": vec3_schema(), "bottom_scale": num(), "top_scale": num(), "color": color_schema() }), &["pose", "size"]) },
+                "lines": { "type": "array", "items": obj(json!({ "type": { "type": "integer", "enum": [0, 1, 2] }, "pose": pose_schema(), "thickness": num(), "scale_invariant": { "type": "boolean" }, "points": { "type": "array", "items": vec3_schema() }, "color": color_schema(), "colors": { "type": "array", "items": color_schema() }, "indices": { "type": "array", "items": { "type": "integer" } } }), &["type", "pose", "points"]) },
+                "triangles": { "type": "array" },
+                "texts": { "type": "array", "items": obj(json!({ "pose": pose_schema(), "billboard": { "type": "boolean" }, "font_size": num(), "scale_invariant": { "type": "boolean" }, "color": color_schema(), "text": { "type": "string" } }), &["pose", "text"]) },
+                "models": { "type": "array" },
+            });
+            obj(
+                json!({
+                    "deletions": { "type": "array", "items": obj(json!({ "timestamp": time_schema(), "type": { "type": "integer", "enum": [0, 1] }, "id": { "type": "string" } }), &["timestamp", "type", "id"]) },
+                    "entities": { "type": "array", "items": obj(entity_parts, &["timestamp", "frame_id", "id"]) },
+                }),
+                &["deletions", "entities"],
+            )
+        }
         "foxglove.FrameTransforms" => obj(
             json!({ "transforms": { "type": "array", "items": obj(json!({
                 "timestamp": time_schema(), "parent_frame_id": { "type": "string" }, "child_frame_id": { "type": "string" },
@@ -763,6 +776,13 @@ pub fn json_schema(name: &str) -> Option<Value> {
             json!({ "timestamp": time_schema(), "level": { "type": "integer", "enum": [0, 1, 2, 3, 4, 5] }, "message": { "type": "string" }, "name": { "type": "string" }, "file": { "type": "string" }, "line": { "type": "integer", "minimum": 0 } }),
             &["timestamp", "level", "message", "name", "file", "line"],
         ),
+        _ => return None,
+    })
+}
+
+/// The schemas of swarm's own messages.
+fn swarm_schema(name: &str) -> Option<Value> {
+    Some(match name {
         "swarm.VehicleInput" => obj(
             json!({
                 "tick": { "type": "integer", "minimum": 0 }, "t_s": num(), "rebuilt": { "type": "boolean" },
@@ -851,13 +871,7 @@ pub fn json_schema(name: &str) -> Option<Value> {
             &["t_s", "sender", "recipient", "kind", "sent_s", "delivered_s"],
         ),
         _ => return None,
-    };
-    let mut v = v;
-    if let Some(o) = v.as_object_mut() {
-        o.insert("$schema".into(), json!("https://json-schema.org/draft/2020-12/schema"));
-        o.insert("title".into(), json!(name));
-    }
-    Some(v)
+    })
 }
 
 #[cfg(test)]
