@@ -19,7 +19,6 @@ const STILL_LONG: &[(&str, &str)] = &[
     ("crates/swarm-bench/src/bare.rs", "lockstep"),
     ("crates/swarm-bench/src/main.rs", "run"),
     ("crates/swarm-bench/src/swarm_lat.rs", "run"),
-    ("crates/swarm-scenario/src/layouts.rs", "generated"),
 ];
 
 fn is_test(attrs: &[syn::Attribute]) -> bool {

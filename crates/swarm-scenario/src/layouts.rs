@@ -91,30 +91,7 @@ pub fn generated(
                 })
                 .collect();
         }
-        StartLayout::Random => {
-            let mut starts: Vec<UgvStart> = Vec::with_capacity(n);
-            let mut tries = 0;
-            while starts.len() < n {
-                tries += 1;
-                if tries > 200_000 {
-                    return Err(format!("could place only {} of {n} random starts", starts.len()));
-                }
-                let r = d_t + rng.gen_range(2.0..10.0);
-                let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
-                let (x, y) = (r * a.cos(), r * a.sin());
-                if starts
-                    .iter()
-                    .all(|o| ((o.x_m - x).powi(2) + (o.y_m - y).powi(2)).sqrt() >= 1.0)
-                {
-                    starts.push(UgvStart {
-                        x_m: x,
-                        y_m: y,
-                        heading_deg: rng.gen_range(-180.0..180.0),
-                    });
-                }
-            }
-            s.ugvs = starts;
-        }
+        StartLayout::Random => s.ugvs = random_layout(n, d_t, &mut rng)?,
         StartLayout::Ring => {
             let r = 0.5 * d_t;
             let step = std::f64::consts::TAU / n.max(1) as f64;
@@ -143,7 +120,47 @@ pub fn generated(
             [cx * 0.85, cy * 0.85, 3.0]
         };
     }
+    place_obstacles(&mut s, n_obstacles, bearing, &mut rng)?;
+    Ok(s)
+}
+
+/// `n` starts at random 2–10 m outside the circle of `d_t`, at least 1 m apart.
+fn random_layout(n: usize, d_t: f64, rng: &mut rand_chacha::ChaCha8Rng) -> Result<Vec<UgvStart>, String> {
+    let mut starts: Vec<UgvStart> = Vec::with_capacity(n);
+    let mut tries = 0;
+    while starts.len() < n {
+        tries += 1;
+        if tries > 200_000 {
+            return Err(format!("could place only {} of {n} random starts", starts.len()));
+        }
+        let r = d_t + rng.gen_range(2.0..10.0);
+        let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+        let (x, y) = (r * a.cos(), r * a.sin());
+        if starts
+            .iter()
+            .all(|o| ((o.x_m - x).powi(2) + (o.y_m - y).powi(2)).sqrt() >= 1.0)
+        {
+            starts.push(UgvStart {
+                x_m: x,
+                y_m: y,
+                heading_deg: rng.gen_range(-180.0..180.0),
+            });
+        }
+    }
+    Ok(starts)
+}
+
+/// Places `n_obstacles` obstacles of `s` (its old ones removed): each either on the way
+/// in (3–7 m beyond the circle, near `bearing`) or beside the circle, clear of every UGV
+/// and obstacle, and kept only where the scenario still validates.
+fn place_obstacles(
+    s: &mut Scenario,
+    n_obstacles: usize,
+    bearing: f64,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<(), String> {
     s.obstacles.clear();
+    let (n, d_t) = (s.ugvs.len(), s.target.d_t_m);
     let body = s.ugv.body.radius_m;
     let mut tries = 0;
     while s.obstacles.len() < n_obstacles {
@@ -180,7 +197,7 @@ pub fn generated(
             s.obstacles.pop();
         }
     }
-    Ok(s)
+    Ok(())
 }
 
 #[cfg(test)]
