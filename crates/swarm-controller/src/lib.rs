@@ -1,10 +1,12 @@
-//! The seam between a vehicle and the world, the one vocabulary every process of a run
-//! shares: what a vehicle receives each control step ([`VehicleInput`]: its own sensed
-//! state, the radio messages delivered to it, sim time), what it answers
-//! ([`VehicleOutput`]: its actuator command, the messages it sends), the radio message as
-//! the world stores it once for all recipients ([`Message`]) and a recipient's reference to
-//! it ([`InboxRef`]), and the controller interface ([`Controller`]) with the thesis's two
-//! onboard controllers ([`Vehicle`]).
+//! The controller interface of swarm, which is also the boundary between a vehicle and
+//! the world: the one vocabulary every process of a run shares. What a vehicle receives
+//! each control step ([`VehicleInput`]: its own sensed state, the radio messages
+//! delivered to it, sim time), what it answers ([`VehicleOutput`]: its actuator command,
+//! the messages it sends), the radio message as the world stores it once for all
+//! recipients ([`Message`]) and a recipient's reference to it ([`InboxRef`]), and the
+//! controller interface ([`Controller`], [`ControllerFactory`], [`BuildError`]) with the
+//! thesis's two onboard controllers ([`Vehicle`]). A controller's author depends on the
+//! SDK `swarm-vehicle`, which re-exports all of it.
 //!
 //! It sits low in the crate graph (above the pure models and the scenario, below the wire
 //! types and the world), so that a vehicle process links none of the world's physics,

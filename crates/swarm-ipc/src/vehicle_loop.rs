@@ -371,6 +371,18 @@ impl Turn<'_> {
     }
 }
 
+/// Runs a turn's `wait`, recording how long it took (the profile's wait, a span).
+fn timed_wait(probe: &mut Probe, wait: impl FnOnce() -> Result<bool, IpcError>) -> Result<bool, IpcError> {
+    let w0 = probe.now();
+    let idle = wait()?;
+    if probe.on() {
+        let w1 = probe.now();
+        probe.record(H::Wait, w1 - w0);
+        probe.span("wait", w0, w1);
+    }
+    Ok(idle)
+}
+
 /// Lockstep: each input is answered as it arrives; the vehicle waits on the barrier (one
 /// broadcast per tick) or on its input event.
 struct Lockstep;
@@ -382,13 +394,7 @@ impl Lockstep {
                 return Ok(st.steps);
             }
             let mut stop = false;
-            let w0 = probe.now();
-            let idle = Self::wait(t.ports, t.opts, &mut stop)?;
-            if probe.on() {
-                let w1 = probe.now();
-                probe.record(H::Wait, w1 - w0);
-                probe.span("wait", w0, w1);
-            }
+            let idle = timed_wait(probe, || Self::wait(t.ports, t.opts, &mut stop))?;
             t.ports.inputs.received = false;
             let ports = &mut *t.ports;
             while let Some((input, issued_ns)) = ports.inputs.next(probe)? {
@@ -484,13 +490,7 @@ impl Realtime {
                 return Ok(st.steps);
             }
             let mut stop = false;
-            let w0 = probe.now();
-            let idle = self.wait(t.ports, &mut stop)?;
-            if probe.on() {
-                let w1 = probe.now();
-                probe.record(H::Wait, w1 - w0);
-                probe.span("wait", w0, w1);
-            }
+            let idle = timed_wait(probe, || self.wait(t.ports, &mut stop))?;
             t.ports.inputs.received = false;
             while let Some((input, _)) = t.ports.inputs.next(probe)? {
                 self.pending = Some(match self.pending.take() {

@@ -236,55 +236,39 @@ pub fn main() -> i32 {
 
 /// `swarm run`: one run, its pictures, its summary.
 fn run_command(r: RunCli) -> i32 {
-    let RunCli {
-        scenario,
-        mode,
-        seed,
-        out,
-        in_process,
-        quiet,
-        profile,
-        trace,
-        live,
-        record,
-        no_record,
-        live_view,
-        no_plot,
-        hosts,
-    } = r;
     let shutdown = shutdown_flag();
     let req = RunRequest {
-        scenario,
-        mode,
-        seed,
-        out,
-        in_process,
-        quiet,
+        scenario: r.scenario,
+        mode: r.mode,
+        seed: r.seed,
+        out: r.out,
+        in_process: r.in_process,
+        quiet: r.quiet,
         parallel_runs: 1,
-        hosts,
+        hosts: r.hosts,
     };
     let instr = crate::Instrument {
-        profile,
-        trace,
-        live,
-        record: match (no_record, record) {
+        profile: r.profile,
+        trace: r.trace,
+        live: r.live,
+        record: match (r.no_record, r.record) {
             (true, _) => None,
             (false, true) => Some(swarm_record::Detail::Full),
             (false, false) => Some(swarm_record::Detail::View),
         },
-        live_view,
+        live_view: r.live_view,
     };
     // the pictures are drawn from the recording (a failed run's only when its
     // world wrote its results; `swarm plot` draws what a recording holds)
-    let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !no_plot);
+    let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !r.no_plot);
     match plots {
-        Some(Ok(p)) if !quiet => println!("  plots: {}", p.files.join(", ")),
+        Some(Ok(p)) if !r.quiet => println!("  plots: {}", p.files.join(", ")),
         Some(Ok(_)) | None => {}
         Some(Err(e)) => eprintln!("swarm: warning: the run's plots could not be drawn: {e:#}"),
     }
     match result {
         Ok((m, dir, prof)) => {
-            if !quiet {
+            if !r.quiet {
                 print!("{}", crate::summary(&m, &dir));
                 if let Some(p) = prof {
                     print!("{}", swarm_profile::report::table(&p));

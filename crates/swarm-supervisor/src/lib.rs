@@ -1,5 +1,23 @@
 //! The supervisor of swarm: resolves a scenario, prepares the run directory, runs the
 //! swarm (as processes, or in this process) and writes the results and a summary.
+//!
+//! Its modules:
+//!
+//! - this file: [`run`] and [`run_and_plot`] (one run, from a [`RunRequest`]: the checks
+//!   that refuse a start before anything is written, the open-files limit, the run
+//!   directory, the in-process runner), the exit statuses and [`SwarmError`];
+//! - [`cli`]: the `swarm` command line (`run`, `sweep`, `plot`, `replay`, `top`, `agent`
+//!   and the hidden `world` and `vehicle`), parsing and dispatch only;
+//! - [`procs`]: the processes of a run: spawning, the world's handshakes, the watch
+//!   loop (`Supervision`), process faults, restarts, deaths, clean-up, processes.json;
+//! - [`child`]: the world's process (`world_main`, its arguments, its typed stdout
+//!   protocol `WorldLine`, the supervisor's notes on its stdin); the vehicle's process
+//!   comes from the SDK `swarm-vehicle`;
+//! - [`rundir`]: choosing and checking a run directory;
+//! - [`progress`] and [`top`]: the progress bar and `swarm top`;
+//! - [`sweep`]: `swarm sweep` (plan, workers, resume, shards and merge, results);
+//! - `agent` and `remote` (feature `hosts`): `swarm agent`, and the supervisor's side of
+//!   vehicles on other hosts.
 
 #[cfg(feature = "hosts")]
 pub mod agent;
