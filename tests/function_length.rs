@@ -2,8 +2,7 @@
 //! (crates/, bin/, examples/) is longer than [`MAX_LINES`] lines, outside the bench's
 //! report writer. Functions are found by parsing (syn), not by pattern: every free
 //! function, method and trait method with a body, except those under `#[cfg(test)]` or
-//! `#[test]`. The ones still over the limit are listed in [`STILL_LONG`]: a new one
-//! fails here, and so does a listed one that got shorter (take it off the list).
+//! `#[test]`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -13,13 +12,6 @@ const MAX_LINES: usize = 120;
 
 /// The bench's report writer: a table of figures, written as one.
 const ALLOWED: &[(&str, &str)] = &[("crates/swarm-bench/src/report.rs", "markdown")];
-
-/// Functions over the limit that are yet to be split (file, function).
-const STILL_LONG: &[(&str, &str)] = &[
-    ("crates/swarm-bench/src/bare.rs", "lockstep"),
-    ("crates/swarm-bench/src/main.rs", "run"),
-    ("crates/swarm-bench/src/swarm_lat.rs", "run"),
-];
 
 fn is_test(attrs: &[syn::Attribute]) -> bool {
     attrs.iter().any(|a| {
@@ -114,7 +106,7 @@ fn long_functions() -> BTreeMap<(String, String), usize> {
 }
 
 #[test]
-fn no_function_is_over_120_lines_but_the_bench_report_and_the_listed_ones() {
+fn no_function_is_over_120_lines_but_the_bench_report() {
     let long = long_functions();
     for (file, name) in ALLOWED {
         assert!(
@@ -125,17 +117,11 @@ fn no_function_is_over_120_lines_but_the_bench_report_and_the_listed_ones() {
     let mut new = Vec::new();
     for ((file, name), lines) in &long {
         let key = (file.as_str(), name.as_str());
-        if !ALLOWED.contains(&key) && !STILL_LONG.contains(&key) {
+        if !ALLOWED.contains(&key) {
             new.push(format!("{file}: {name} has {lines} lines"));
         }
     }
     assert!(new.is_empty(), "functions over {MAX_LINES} lines: {new:#?}");
-    for (file, name) in STILL_LONG {
-        assert!(
-            long.contains_key(&(file.to_string(), name.to_string())),
-            "{file}: {name} is now at most {MAX_LINES} lines: take it off STILL_LONG"
-        );
-    }
     println!("over {MAX_LINES} lines: {long:#?}");
 }
 

@@ -50,6 +50,8 @@ fn a_vehicle_links_nothing_of_the_world() {
             "swarm-world",
             "swarm-ipc-world",
             "swarm-supervisor",
+            "swarm-sweep",
+            "swarm-cli",
             "swarm-record",
             "swarm-plot",
             "swarm-hosts",
@@ -90,6 +92,33 @@ fn the_world_is_below_its_transports_and_the_supervisor() {
     }
 }
 
+/// The supervisor does one job (one run: its processes, faults, results): sweeps, the
+/// command line and the multi-host agent are crates above or beside it.
+#[test]
+fn the_supervisor_knows_neither_sweeps_nor_the_command_line_nor_the_agent() {
+    let g = graph();
+    let sup = closure(&g, "swarm-supervisor");
+    for above in ["swarm-sweep", "swarm-cli", "swarm-bench"] {
+        assert!(!sup.contains(above), "swarm-supervisor depends on {above}: {sup:?}");
+    }
+    for crate_ in ["swarm-hosts", "swarm-plot"] {
+        let deps = closure(&g, crate_);
+        for above in ["swarm-supervisor", "swarm-sweep", "swarm-cli"] {
+            assert!(!deps.contains(above), "{crate_} depends on {above}: {deps:?}");
+        }
+    }
+    assert!(closure(&g, "swarm-sweep").contains("swarm-supervisor"));
+    let cli = closure(&g, "swarm-cli");
+    for below in ["swarm-supervisor", "swarm-sweep", "swarm-hosts"] {
+        assert!(cli.contains(below), "swarm-cli does not call {below}");
+    }
+    // the agent and the supervisor's remote side are the hosts crate's
+    let src = common::repo().join("crates/swarm-supervisor/src");
+    for gone in ["agent.rs", "remote.rs", "cli.rs", "sweep"] {
+        assert!(!src.join(gone).exists(), "crates/swarm-supervisor/src/{gone} is back");
+    }
+}
+
 #[test]
 fn a_users_controller_crate_links_nothing_of_the_world_or_the_supervisor() {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -123,6 +152,8 @@ fn a_users_controller_crate_links_nothing_of_the_world_or_the_supervisor() {
             "swarm-plot",
             "swarm-hosts",
             "swarm-supervisor",
+            "swarm-sweep",
+            "swarm-cli",
             "swarm",
             "plotters",
             "chrono",

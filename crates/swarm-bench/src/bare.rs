@@ -156,18 +156,33 @@ pub fn merge(runs: Vec<BareResult>) -> BareResult {
     m
 }
 
-/// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children (all
-/// pinned to `child_cpu` when given), woken by `wake`.
-pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wake: BareWake) -> Result<BareResult> {
-    let mut procs = Procs::new();
-    let cfg = swarm_ipc::config(&procs.prefix)?;
-    let node = swarm_ipc::node(&cfg, "bare-world")?;
-    // (before the services: a child that finds its input finds the barrier)
-    let bar = match wake {
-        BareWake::Barrier => Some(Barrier::create(&procs.prefix, barrier::groups_for(n))?),
-        BareWake::Events => None,
-    };
-    let groups = bar.as_ref().map_or(1, |b| b.groups());
+type PingFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Ping, ()>;
+type PongFactory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Pong, ()>;
+
+/// A child's input: its service, the world's publisher and notifier.
+type In = (
+    PingFactory,
+    iceoryx2::port::publisher::Publisher<ipc::Service, Ping, ()>,
+    iceoryx2::port::notifier::Notifier<ipc::Service>,
+);
+/// A reply shard: its service, the world's subscriber, the children on it.
+type Out = (
+    PongFactory,
+    iceoryx2::port::subscriber::Subscriber<ipc::Service, Pong, ()>,
+    usize,
+);
+
+/// The bare world's services: per child its input (service, publisher, notifier), the
+/// reply shards (service, subscriber, children on it), the reply event and its listener.
+struct Services {
+    ins: Vec<In>,
+    outs: Vec<Out>,
+    _out_ev: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+/// Creates the bare world's services for `n` children woken by `wake`.
+fn services(node: &Node<ipc::Service>, n: usize, wake: BareWake) -> Result<Services> {
     let mut ins = Vec::with_capacity(n);
     for i in 0..n {
         let name = sn(&in_name(i))?;
@@ -233,7 +248,24 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         .create()
         .map_err(ix("create out event"))?;
     let listener = out_ev.listener_builder().create().map_err(ix("out listener"))?;
+    Ok(Services {
+        ins,
+        outs,
+        _out_ev: out_ev,
+        listener,
+    })
+}
 
+/// Starts the `n` children (pinned to `child_cpu` when given) and waits until each has
+/// connected to its input and reply services; the seconds that took.
+fn start_children(
+    procs: &mut Procs,
+    n: usize,
+    wake: BareWake,
+    child_cpu: Option<usize>,
+    ins: &[In],
+    outs: &[Out],
+) -> Result<f64> {
     let exe = std::env::current_exe()?;
     let t0 = Instant::now();
     for i in 0..n {
@@ -262,7 +294,39 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let startup_s = t0.elapsed().as_secs_f64();
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+/// Tells every child to stop (its stop event, and the barrier's stop where there is one).
+fn stop_children(ins: &[In], bar: Option<&Barrier>) {
+    for (_, _, notifier) in ins {
+        let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
+    }
+    if let Some(b) = bar {
+        b.stop();
+    }
+}
+
+/// Runs `ticks` lockstep ticks (after `warmup` unrecorded ones) with `n` children (all
+/// pinned to `child_cpu` when given), woken by `wake`.
+pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wake: BareWake) -> Result<BareResult> {
+    let mut procs = Procs::new();
+    let cfg = swarm_ipc::config(&procs.prefix)?;
+    let node = swarm_ipc::node(&cfg, "bare-world")?;
+    // (before the services: a child that finds its input finds the barrier)
+    let bar = match wake {
+        BareWake::Barrier => Some(Barrier::create(&procs.prefix, barrier::groups_for(n))?),
+        BareWake::Events => None,
+    };
+    let groups = bar.as_ref().map_or(1, |b| b.groups());
+    let Services {
+        ins,
+        outs,
+        _out_ev,
+        listener,
+    } = services(&node, n, wake)?;
+
+    let startup_s = start_children(&mut procs, n, wake, child_cpu, &ins, &outs)?;
 
     let mut tick_h = Hist::new()?;
     let mut to_child = Hist::new()?;
@@ -346,12 +410,7 @@ pub fn lockstep(n: usize, ticks: u64, warmup: u64, child_cpu: Option<usize>, wak
         }
     }
     let wall = start.elapsed().as_secs_f64();
-    for (_, _, notifier) in &ins {
-        let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
-    }
-    if let Some(b) = &bar {
-        b.stop();
-    }
+    stop_children(&ins, bar.as_ref());
     procs.finish(Duration::from_secs(5));
     Ok(BareResult {
         n,

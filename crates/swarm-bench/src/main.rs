@@ -116,196 +116,39 @@ fn run(cli: &Cli) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from(format!("runs/bench-{stamp}")));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let tmp = out.join("work");
-    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
     let want = |s: &str| cli.only.iter().any(|o| o == s);
     let mut res = report::Results::new(cli.quick, stamp);
 
     if want("latency") {
-        // The vehicle's scenario: kinematic-5 (50 Hz: in realtime the period is the
-        // vehicle's own control timer, so the realtime test takes 20 s).
-        let mut s = swarm_scenario::default_scenario();
-        s.name = "bench-latency".into();
-        let file = scaling::write_scenario(&s, &tmp)?;
-        // Where the two processes run decides the figures (a wake-up on the other core
-        // costs tens of µs more than on the same one), so every ping-pong pins the world
-        // (this thread) to CPU 0 and its child to CPU 1 (or both to CPU 0 with
-        // `--same-core`), and runs in rounds alternating the three kinds.
-        let (me, child) = match (common::n_cpus() >= 2, cli.same_core) {
-            (true, false) => (Some(0), Some(1)),
-            _ => (Some(0), Some(0)),
-        };
-        common::pin_self(me);
-        let rounds = 4;
-        let mut lock = Vec::new();
-        let mut spin = Vec::new();
-        let mut bare_pp = Vec::new();
-        let mut uds_pp = Vec::new();
-        for k in 0..rounds {
-            step(&format!(
-                "latency round {}/{rounds}: swarm lockstep (blocking, polling first), bare iceoryx2, Unix socket",
-                k + 1
-            ));
-            lock.push(swarm_lat::run(&file, false, 0, q(20_000) / rounds, 200, child)?);
-            // two processes, each with a core: what the supervisor picks on 2 cores for 1 vehicle
-            spin.push(swarm_lat::run(
-                &file,
-                false,
-                swarm_ipc::SPIN_US,
-                q(20_000) / rounds,
-                200,
-                child,
-            )?);
-            bare_pp.push(bare::lockstep(
-                1,
-                q(20_000) / rounds,
-                200,
-                child,
-                bare::BareWake::Events,
-            )?);
-            uds_pp.push(uds::pingpong(q(20_000) / rounds, 200, child)?);
-        }
-        step("latency: swarm realtime (50 Hz)");
-        let rt = swarm_lat::run(&file, true, 0, q(1_000), 25, child)?;
-        common::pin_self(None);
-        res.latency_placement = format!("world on CPU {}, child on CPU {}", me.unwrap_or(0), child.unwrap_or(0));
-        res.latency.push(swarm_lat::merge(lock));
-        res.latency.push(swarm_lat::merge(spin));
-        res.latency.push(rt);
-        res.bare_pingpong = Some(bare::merge(bare_pp));
-        res.uds_pingpong = Some(bare::merge(uds_pp));
+        bench_latency(cli, &tmp, &mut res)?;
     }
 
     if want("scaling") {
-        for &n in &cli.ns {
-            let ticks = q(match n {
-                0..=8 => 3000,
-                9..=32 => 2000,
-                33..=128 => 1000,
-                _ => 400,
-            });
-            let warmup = 50;
-            let s = scaling::scenario(n, ticks + warmup + 1, 1);
-            let file = scaling::write_scenario(&s, &tmp)?;
-            step(&format!("scaling N={n}: bare iceoryx2"));
-            res.bare_scaling
-                .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Events)?);
-            step(&format!(
-                "scaling N={n}: bare iceoryx2 on swarm's futex barrier (the floor of swarm's design)"
-            ));
-            res.bare_barrier_scaling
-                .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Barrier)?);
-            step(&format!("scaling N={n}: swarm, trivial controllers (futex barrier)"));
-            res.swarm_scaling.push(scaling::swarm(&s, &file, true, false, warmup)?);
-            step(&format!(
-                "scaling N={n}: swarm, trivial controllers on events (SWARM_BARRIER=0, the protocol before the barrier)"
-            ));
-            res.swarm_scaling.push(scaling::swarm(&s, &file, true, true, warmup)?);
-            step(&format!("scaling N={n}: swarm, real controllers"));
-            res.swarm_scaling.push(scaling::swarm(&s, &file, false, false, warmup)?);
-            step(&format!("scaling N={n}: in-process compute"));
-            res.compute.push(scaling::compute(&s, ticks)?);
-        }
+        bench_scaling(cli, &tmp, &mut res)?;
     }
 
-    // Diagnostic, not in the default list: the bare lockstep loop alone (its start-up time
-    // is the cost of N iceoryx2 processes connecting).
     if want("bare") {
-        for &n in &cli.ns {
-            step(&format!("bare iceoryx2 lockstep N={n}"));
-            res.bare_scaling
-                .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Events)?);
-            step(&format!("bare iceoryx2 on swarm's futex barrier N={n}"));
-            res.bare_barrier_scaling
-                .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Barrier)?);
-        }
+        bench_bare(cli, &mut res)?;
     }
 
-    // Not in the default list (it needs `bash scripts/python-env.sh` first): the example
-    // user controller in Rust and in Python, side by side in one sitting.
     if want("controllers") {
-        let pairs = [
-            ("Rust (target/release/goto-slot)", "configs/controllers/goto-slot.toml"),
-            (
-                "Python (python/examples/goto_slot.py)",
-                "configs/controllers/python-goto-slot.toml",
-            ),
-        ];
-        let rounds = if cli.quick { 1 } else { 3 };
-        let mut figs: Vec<Vec<crate::e2e::RunFigures>> = vec![Vec::new(); pairs.len()];
-        for k in 0..rounds {
-            for (i, (name, file)) in pairs.iter().enumerate() {
-                step(&format!("controllers round {}/{rounds}: {name}", k + 1));
-                let (fig, _) = e2e::swarm_run(Path::new(file), &tmp.join(format!("controllers-{i}")), false)?;
-                anyhow::ensure!(fig.success, "{file}: the run did not succeed");
-                figs[i].push(fig);
-            }
-        }
-        for ((name, file), f) in pairs.iter().zip(figs) {
-            let med = |v: Vec<f64>| swarm_profile::median(v).unwrap_or(f64::NAN);
-            res.controllers.push(report::ControllerFigures {
-                controller: name.to_string(),
-                scenario: file.to_string(),
-                runs: f.len(),
-                ticks: f.first().map(|x| x.ticks).unwrap_or(0),
-                wall_s_median: med(f.iter().map(|x| x.wall_s).collect()),
-                us_per_tick_median: med(f.iter().map(|x| x.wall_s * 1e6 / x.ticks.max(1) as f64).collect()),
-                realtime_factor_median: med(f.iter().map(|x| x.realtime_factor).collect()),
-            });
-        }
+        bench_controllers(cli, &tmp, &mut res)?;
     }
 
     if want("thesis") {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(&cli.configs)
-            .with_context(|| format!("reading {}", cli.configs.display()))?
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-            .collect();
-        files.sort();
-        for f in files {
-            step(&format!("thesis: swarm run {}", f.display()));
-            let name = f
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let (fig, _) = e2e::swarm_run(&f, &tmp.join(format!("thesis-{name}")), false)?;
-            res.thesis.push(fig);
-        }
+        bench_thesis(cli, &tmp, &mut res)?;
     }
 
     if want("profile") {
-        let pairs = if cli.quick { 3 } else { 15 };
-        let file = cli.configs.join("kinematic-5.toml");
-        step(&format!(
-            "cost of --profile: {pairs} alternating pairs of swarm run {}",
-            file.display()
-        ));
-        res.profile_cost.push(e2e::profile_cost(&file, &tmp, pairs)?);
+        bench_profile(cli, &tmp, &mut res)?;
     }
 
     if want("record") {
-        let pairs = if cli.quick { 3 } else { 11 };
-        let file = cli.configs.join("kinematic-5.toml");
-        step(&format!(
-            "cost of recording: {pairs} rounds of swarm run {} with --no-record, the default recording, --record",
-            file.display()
-        ));
-        res.record_cost.push(e2e::record_cost(&file, &tmp, pairs)?);
+        bench_record(cli, &tmp, &mut res)?;
     }
 
     if want("memory") {
-        for &n in &cli.mem_ns {
-            let ticks = q(if n > 64 { 500 } else { 5000 });
-            let mut s = scaling::scenario(n, ticks, 1);
-            s.name = format!("bench-mem-{n}");
-            let file = scaling::write_scenario(&s, &tmp)?;
-            step(&format!("memory N={n}: swarm run (real controllers)"));
-            let (fig, m) = e2e::swarm_run(&file, &tmp.join(format!("mem-{n}")), true)?;
-            res.e2e.push(fig);
-            if let Some(m) = m {
-                res.memory.push(m);
-            }
-        }
+        bench_memory(cli, &tmp, &mut res)?;
     }
 
     res.total_s = started.elapsed().as_secs_f64();
@@ -320,6 +163,206 @@ fn run(cli: &Cli) -> Result<()> {
         res.total_s,
         out.display()
     );
+    Ok(())
+}
+
+fn bench_latency(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
+    // The vehicle's scenario: kinematic-5 (50 Hz: in realtime the period is the
+    // vehicle's own control timer, so the realtime test takes 20 s).
+    let mut s = swarm_scenario::default_scenario();
+    s.name = "bench-latency".into();
+    let file = scaling::write_scenario(&s, tmp)?;
+    // Where the two processes run decides the figures (a wake-up on the other core
+    // costs tens of µs more than on the same one), so every ping-pong pins the world
+    // (this thread) to CPU 0 and its child to CPU 1 (or both to CPU 0 with
+    // `--same-core`), and runs in rounds alternating the three kinds.
+    let (me, child) = match (common::n_cpus() >= 2, cli.same_core) {
+        (true, false) => (Some(0), Some(1)),
+        _ => (Some(0), Some(0)),
+    };
+    common::pin_self(me);
+    let rounds = 4;
+    let mut lock = Vec::new();
+    let mut spin = Vec::new();
+    let mut bare_pp = Vec::new();
+    let mut uds_pp = Vec::new();
+    for k in 0..rounds {
+        step(&format!(
+            "latency round {}/{rounds}: swarm lockstep (blocking, polling first), bare iceoryx2, Unix socket",
+            k + 1
+        ));
+        lock.push(swarm_lat::run(&file, false, 0, q(20_000) / rounds, 200, child)?);
+        // two processes, each with a core: what the supervisor picks on 2 cores for 1 vehicle
+        spin.push(swarm_lat::run(
+            &file,
+            false,
+            swarm_ipc::SPIN_US,
+            q(20_000) / rounds,
+            200,
+            child,
+        )?);
+        bare_pp.push(bare::lockstep(
+            1,
+            q(20_000) / rounds,
+            200,
+            child,
+            bare::BareWake::Events,
+        )?);
+        uds_pp.push(uds::pingpong(q(20_000) / rounds, 200, child)?);
+    }
+    step("latency: swarm realtime (50 Hz)");
+    let rt = swarm_lat::run(&file, true, 0, q(1_000), 25, child)?;
+    common::pin_self(None);
+    res.latency_placement = format!("world on CPU {}, child on CPU {}", me.unwrap_or(0), child.unwrap_or(0));
+    res.latency.push(swarm_lat::merge(lock));
+    res.latency.push(swarm_lat::merge(spin));
+    res.latency.push(rt);
+    res.bare_pingpong = Some(bare::merge(bare_pp));
+    res.uds_pingpong = Some(bare::merge(uds_pp));
+    Ok(())
+}
+
+fn bench_scaling(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
+    for &n in &cli.ns {
+        let ticks = q(match n {
+            0..=8 => 3000,
+            9..=32 => 2000,
+            33..=128 => 1000,
+            _ => 400,
+        });
+        let warmup = 50;
+        let s = scaling::scenario(n, ticks + warmup + 1, 1);
+        let file = scaling::write_scenario(&s, tmp)?;
+        step(&format!("scaling N={n}: bare iceoryx2"));
+        res.bare_scaling
+            .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Events)?);
+        step(&format!(
+            "scaling N={n}: bare iceoryx2 on swarm's futex barrier (the floor of swarm's design)"
+        ));
+        res.bare_barrier_scaling
+            .push(bare::lockstep(n, ticks, warmup, None, bare::BareWake::Barrier)?);
+        step(&format!("scaling N={n}: swarm, trivial controllers (futex barrier)"));
+        res.swarm_scaling.push(scaling::swarm(&s, &file, true, false, warmup)?);
+        step(&format!(
+            "scaling N={n}: swarm, trivial controllers on events (SWARM_BARRIER=0, the protocol before the barrier)"
+        ));
+        res.swarm_scaling.push(scaling::swarm(&s, &file, true, true, warmup)?);
+        step(&format!("scaling N={n}: swarm, real controllers"));
+        res.swarm_scaling.push(scaling::swarm(&s, &file, false, false, warmup)?);
+        step(&format!("scaling N={n}: in-process compute"));
+        res.compute.push(scaling::compute(&s, ticks)?);
+    }
+    Ok(())
+}
+
+/// Diagnostic, not in the default list: the bare lockstep loop alone (its start-up time
+/// is the cost of N iceoryx2 processes connecting).
+fn bench_bare(cli: &Cli, res: &mut report::Results) -> Result<()> {
+    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
+    for &n in &cli.ns {
+        step(&format!("bare iceoryx2 lockstep N={n}"));
+        res.bare_scaling
+            .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Events)?);
+        step(&format!("bare iceoryx2 on swarm's futex barrier N={n}"));
+        res.bare_barrier_scaling
+            .push(bare::lockstep(n, q(1000), 50, None, bare::BareWake::Barrier)?);
+    }
+    Ok(())
+}
+
+/// Not in the default list (it needs `bash scripts/python-env.sh` first): the example
+/// user controller in Rust and in Python, side by side in one sitting.
+fn bench_controllers(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let pairs = [
+        ("Rust (target/release/goto-slot)", "configs/controllers/goto-slot.toml"),
+        (
+            "Python (python/examples/goto_slot.py)",
+            "configs/controllers/python-goto-slot.toml",
+        ),
+    ];
+    let rounds = if cli.quick { 1 } else { 3 };
+    let mut figs: Vec<Vec<crate::e2e::RunFigures>> = vec![Vec::new(); pairs.len()];
+    for k in 0..rounds {
+        for (i, (name, file)) in pairs.iter().enumerate() {
+            step(&format!("controllers round {}/{rounds}: {name}", k + 1));
+            let (fig, _) = e2e::swarm_run(Path::new(file), &tmp.join(format!("controllers-{i}")), false)?;
+            anyhow::ensure!(fig.success, "{file}: the run did not succeed");
+            figs[i].push(fig);
+        }
+    }
+    for ((name, file), f) in pairs.iter().zip(figs) {
+        let med = |v: Vec<f64>| swarm_profile::median(v).unwrap_or(f64::NAN);
+        res.controllers.push(report::ControllerFigures {
+            controller: name.to_string(),
+            scenario: file.to_string(),
+            runs: f.len(),
+            ticks: f.first().map(|x| x.ticks).unwrap_or(0),
+            wall_s_median: med(f.iter().map(|x| x.wall_s).collect()),
+            us_per_tick_median: med(f.iter().map(|x| x.wall_s * 1e6 / x.ticks.max(1) as f64).collect()),
+            realtime_factor_median: med(f.iter().map(|x| x.realtime_factor).collect()),
+        });
+    }
+    Ok(())
+}
+
+fn bench_thesis(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&cli.configs)
+        .with_context(|| format!("reading {}", cli.configs.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    for f in files {
+        step(&format!("thesis: swarm run {}", f.display()));
+        let name = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let (fig, _) = e2e::swarm_run(&f, &tmp.join(format!("thesis-{name}")), false)?;
+        res.thesis.push(fig);
+    }
+    Ok(())
+}
+
+fn bench_profile(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let pairs = if cli.quick { 3 } else { 15 };
+    let file = cli.configs.join("kinematic-5.toml");
+    step(&format!(
+        "cost of --profile: {pairs} alternating pairs of swarm run {}",
+        file.display()
+    ));
+    res.profile_cost.push(e2e::profile_cost(&file, tmp, pairs)?);
+    Ok(())
+}
+
+fn bench_record(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let pairs = if cli.quick { 3 } else { 11 };
+    let file = cli.configs.join("kinematic-5.toml");
+    step(&format!(
+        "cost of recording: {pairs} rounds of swarm run {} with --no-record, the default recording, --record",
+        file.display()
+    ));
+    res.record_cost.push(e2e::record_cost(&file, tmp, pairs)?);
+    Ok(())
+}
+
+fn bench_memory(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let q = |full: u64| if cli.quick { (full / 4).max(50) } else { full };
+    for &n in &cli.mem_ns {
+        let ticks = q(if n > 64 { 500 } else { 5000 });
+        let mut s = scaling::scenario(n, ticks, 1);
+        s.name = format!("bench-mem-{n}");
+        let file = scaling::write_scenario(&s, tmp)?;
+        step(&format!("memory N={n}: swarm run (real controllers)"));
+        let (fig, m) = e2e::swarm_run(&file, &tmp.join(format!("mem-{n}")), true)?;
+        res.e2e.push(fig);
+        if let Some(m) = m {
+            res.memory.push(m);
+        }
+    }
     Ok(())
 }
 

@@ -97,39 +97,8 @@ pub fn run(
     let listener = &output.listener;
     let (frame_service, frame_pub) = swarm_ipc_world::create_frame(&node, n_vehicles)?;
 
-    let args = vec![
-        "vehicle".to_string(),
-        "uav-0".into(),
-        "--prefix".into(),
-        procs.prefix.clone(),
-        "--scenario".into(),
-        scenario_file.display().to_string(),
-        "--mode".into(),
-        if realtime { "realtime" } else { "lockstep" }.into(),
-        "--world-pid".into(),
-        std::process::id().to_string(),
-        "--connect-timeout-s".into(),
-        "30".into(),
-        "--spin-us".into(),
-        spin_us.to_string(),
-    ];
-    procs.kids.push(spawn_on(
-        &sibling_exe("swarm")?,
-        &args,
-        &[("SWARM_TRIVIAL_CONTROLLER", "1")],
-        child_cpu,
-    )?);
-    let t0 = Instant::now();
-    while service.dynamic_config().number_of_subscribers() < 1
-        || out_service.dynamic_config().number_of_publishers() < 1
-        || frame_service.dynamic_config().number_of_subscribers() < 1
-    {
-        procs.check_alive()?;
-        if t0.elapsed() > Duration::from_secs(30) {
-            return Err(anyhow!("swarm vehicle did not connect"));
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    let args = vehicle_args(&procs.prefix, scenario_file, realtime, spin_us);
+    start_vehicle(&mut procs, &args, child_cpu, &service, out_service, &frame_service)?;
 
     // A UAV state and a 4-message inbox, encoded the way the world encodes them.
     let messages: Vec<WireRadio> = (0..INBOX as u16)
@@ -176,82 +145,26 @@ pub fn run(
         Ok(sent)
     };
 
-    let mut rt = Hist::new()?;
-    let mut to_v = Hist::new()?;
-    let mut to_w = Hist::new()?;
-    let total = warmup + samples;
-    let mut late = None;
-    if !realtime {
-        for tick in 0..total {
-            let sent = publish(tick)?;
-            let deadline = Instant::now() + Duration::from_secs(10);
-            'wait: loop {
-                while let Some(r) = sub.receive().map_err(ix("receive reply"))? {
-                    let now = mono_ns();
-                    let h = *r.user_header();
-                    if h.tick == tick {
-                        if tick >= warmup {
-                            rt.record_ns(since(now, sent));
-                            to_v.record_ns(since(h.sent_mono_ns, sent));
-                            to_w.record_ns(since(now, h.sent_mono_ns));
-                        }
-                        break 'wait;
-                    }
-                }
-                let now = Instant::now();
-                if now >= deadline {
-                    procs.check_alive()?;
-                    return Err(anyhow!("no reply to tick {tick}"));
-                }
-                if spin_us > 0
-                    && swarm_ipc::spin_until(Duration::from_micros(spin_us), || sub.has_samples().unwrap_or(true))
-                {
-                    // take the notification without blocking
-                    swarm_ipc::wait_at_most(listener, Duration::ZERO, |_| {})?;
-                    continue;
-                }
-                swarm_ipc::wait_at_most(listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
-            }
-        }
+    let mut h = Hists {
+        rt: Hist::new()?,
+        to_v: Hist::new()?,
+        to_w: Hist::new()?,
+    };
+    let replies = Replies { sub, listener };
+    let late = if realtime {
+        Some(realtime_loop(
+            &publish,
+            &replies,
+            s.time.dt_s(),
+            warmup,
+            samples,
+            &mut h,
+        )?)
     } else {
-        let period = Duration::from_secs_f64(s.time.dt_s());
-        let mut sent_at: Vec<u64> = Vec::new();
-        let mut late_h = Hist::new()?;
-        let start = Instant::now();
-        let mut tick = 0u64;
-        let deadline = start + period * (2 * total as u32 + 100) + Duration::from_secs(5);
-        while rt.len() < samples {
-            if Instant::now() >= deadline {
-                return Err(anyhow!("realtime: only {} replies", rt.len()));
-            }
-            if tick >= warmup {
-                late_h.record(Instant::now().saturating_duration_since(start + period * tick as u32));
-            }
-            sent_at.push(publish(tick)?);
-            let due = start + period * (tick as u32 + 1);
-            tick += 1;
-            loop {
-                while let Some(r) = sub.receive().map_err(ix("receive reply"))? {
-                    let now = mono_ns();
-                    let h = *r.user_header();
-                    if h.tick < warmup {
-                        continue;
-                    }
-                    if let Some(&sent) = sent_at.get(h.tick as usize) {
-                        rt.record_ns(since(now, sent));
-                        to_v.record_ns(since(h.sent_mono_ns, sent));
-                        to_w.record_ns(since(now, h.sent_mono_ns));
-                    }
-                }
-                let now = Instant::now();
-                if now >= due {
-                    break;
-                }
-                swarm_ipc::wait_at_most(listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
-            }
-        }
-        late = Some(late_h.pcts());
-    }
+        lockstep_loop(&publish, &replies, &mut procs, warmup, samples, spin_us, &mut h)?;
+        None
+    };
+    let Hists { rt, to_v, to_w } = h;
     let _ = notifier.notify_with_custom_event_id(EventId::new(EVENT_STOP));
     procs.finish(Duration::from_secs(5));
     Ok(SwarmLatency {
@@ -271,4 +184,162 @@ pub fn run(
         publish_late: late,
         raw: vec![rt, to_v, to_w],
     })
+}
+
+/// The three figures of every reply recorded.
+struct Hists {
+    rt: Hist,
+    to_v: Hist,
+    to_w: Hist,
+}
+
+/// Where the vehicle's replies come in.
+struct Replies<'a> {
+    sub: &'a swarm_ipc_world::OutSub,
+    listener: &'a iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+/// Lockstep: publishes tick after tick, each once the reply to the one before is in.
+fn lockstep_loop(
+    publish: &dyn Fn(u64) -> Result<u64>,
+    r: &Replies,
+    procs: &mut Procs,
+    warmup: u64,
+    samples: u64,
+    spin_us: u64,
+    h: &mut Hists,
+) -> Result<()> {
+    let total = warmup + samples;
+    for tick in 0..total {
+        let sent = publish(tick)?;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        'wait: loop {
+            while let Some(reply) = r.sub.receive().map_err(ix("receive reply"))? {
+                let now = mono_ns();
+                let hd = *reply.user_header();
+                if hd.tick == tick {
+                    if tick >= warmup {
+                        h.rt.record_ns(since(now, sent));
+                        h.to_v.record_ns(since(hd.sent_mono_ns, sent));
+                        h.to_w.record_ns(since(now, hd.sent_mono_ns));
+                    }
+                    break 'wait;
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                procs.check_alive()?;
+                return Err(anyhow!("no reply to tick {tick}"));
+            }
+            if spin_us > 0
+                && swarm_ipc::spin_until(Duration::from_micros(spin_us), || r.sub.has_samples().unwrap_or(true))
+            {
+                // take the notification without blocking
+                swarm_ipc::wait_at_most(r.listener, Duration::ZERO, |_| {})?;
+                continue;
+            }
+            swarm_ipc::wait_at_most(r.listener, (deadline - now).min(Duration::from_millis(100)), |_| {})?;
+        }
+    }
+    Ok(())
+}
+
+/// Realtime: publishes on the wall clock every `dt_s` and takes the replies as they come
+/// until `samples` are in; how late each publication was.
+fn realtime_loop(
+    publish: &dyn Fn(u64) -> Result<u64>,
+    r: &Replies,
+    dt_s: f64,
+    warmup: u64,
+    samples: u64,
+    h: &mut Hists,
+) -> Result<Pcts> {
+    let total = warmup + samples;
+    let period = Duration::from_secs_f64(dt_s);
+    let mut sent_at: Vec<u64> = Vec::new();
+    let mut late_h = Hist::new()?;
+    let start = Instant::now();
+    let mut tick = 0u64;
+    let deadline = start + period * (2 * total as u32 + 100) + Duration::from_secs(5);
+    while h.rt.len() < samples {
+        if Instant::now() >= deadline {
+            return Err(anyhow!("realtime: only {} replies", h.rt.len()));
+        }
+        if tick >= warmup {
+            late_h.record(Instant::now().saturating_duration_since(start + period * tick as u32));
+        }
+        sent_at.push(publish(tick)?);
+        let due = start + period * (tick as u32 + 1);
+        tick += 1;
+        loop {
+            while let Some(reply) = r.sub.receive().map_err(ix("receive reply"))? {
+                let now = mono_ns();
+                let hd = *reply.user_header();
+                if hd.tick < warmup {
+                    continue;
+                }
+                if let Some(&sent) = sent_at.get(hd.tick as usize) {
+                    h.rt.record_ns(since(now, sent));
+                    h.to_v.record_ns(since(hd.sent_mono_ns, sent));
+                    h.to_w.record_ns(since(now, hd.sent_mono_ns));
+                }
+            }
+            let now = Instant::now();
+            if now >= due {
+                break;
+            }
+            swarm_ipc::wait_at_most(r.listener, (due - now).min(Duration::from_millis(100)), |_| {})?;
+        }
+    }
+    Ok(late_h.pcts())
+}
+
+/// The vehicle process's command line: uav-0 of `scenario_file` on this prefix.
+fn vehicle_args(prefix: &str, scenario_file: &Path, realtime: bool, spin_us: u64) -> Vec<String> {
+    vec![
+        "vehicle".to_string(),
+        "uav-0".into(),
+        "--prefix".into(),
+        prefix.to_string(),
+        "--scenario".into(),
+        scenario_file.display().to_string(),
+        "--mode".into(),
+        if realtime { "realtime" } else { "lockstep" }.into(),
+        "--world-pid".into(),
+        std::process::id().to_string(),
+        "--connect-timeout-s".into(),
+        "30".into(),
+        "--spin-us".into(),
+        spin_us.to_string(),
+    ]
+}
+
+/// Starts the vehicle process (trivial controller) and waits until it has connected to
+/// its input, its output shard and the frames.
+fn start_vehicle(
+    procs: &mut Procs,
+    args: &[String],
+    child_cpu: Option<usize>,
+    service: &swarm_ipc_world::InFactory,
+    out_service: &swarm_ipc_world::OutFactory,
+    frame_service: &swarm_ipc_world::FrameFactory,
+) -> Result<()> {
+    procs.kids.push(spawn_on(
+        &sibling_exe("swarm")?,
+        args,
+        &[("SWARM_TRIVIAL_CONTROLLER", "1")],
+        child_cpu,
+    )?);
+    let t0 = Instant::now();
+    while service.dynamic_config().number_of_subscribers() < 1
+        || out_service.dynamic_config().number_of_publishers() < 1
+        || frame_service.dynamic_config().number_of_subscribers() < 1
+    {
+        procs.check_alive()?;
+        if t0.elapsed() > Duration::from_secs(30) {
+            return Err(anyhow!("swarm vehicle did not connect"));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
 }

@@ -11,6 +11,7 @@
 //! world waits for every reply whatever the network does, so a lockstep run across hosts
 //! gives the same trajectory as on one host.
 
+pub mod cluster;
 pub mod codec;
 pub mod proto;
 

@@ -31,8 +31,16 @@ pub fn world_open_files(n_vehicles: usize) -> u64 {
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    #[error("iceoryx2: {op}: {detail}")]
-    Iox { op: &'static str, detail: String },
+    /// An iceoryx2 operation failed: which one, and iceoryx2's own typed error (a
+    /// `PublisherCreateError`, `LoanError`, … : downcast the source to tell them apart).
+    #[error("iceoryx2: {op}: {source}")]
+    Iox {
+        op: &'static str,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+    #[error("writing the iceoryx2 command line's config: {0}")]
+    CliConfig(#[source] toml::ser::Error),
     #[error("no world is running for this run (iceoryx2 prefix `{prefix}`): service `{service}` does not exist after {waited_s:.1} s")]
     NoWorld {
         prefix: String,
@@ -72,11 +80,12 @@ pub enum IpcError {
 
 const SHM_TEXT: &str = "/dev/shm";
 
-/// Maps an iceoryx2 error of operation `op` (create a service, loan a sample, …).
-pub fn iox<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> IpcError {
+/// Maps an iceoryx2 error of operation `op` (create a service, loan a sample, …),
+/// keeping it as the error's source.
+pub fn iox<E: std::error::Error + Send + Sync + 'static>(op: &'static str) -> impl FnOnce(E) -> IpcError {
     move |e| IpcError::Iox {
         op,
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
@@ -131,10 +140,7 @@ pub fn vehicle_config(prefix: &str) -> Result<Config, IpcError> {
 /// `./config/iceoryx2.toml`) lists the run's services and nodes when started in `dir`.
 pub fn write_cli_config(prefix: &str, dir: &std::path::Path) -> Result<(), IpcError> {
     let cfg = config(prefix)?;
-    let text = toml::to_string_pretty(&cfg).map_err(|e| IpcError::Iox {
-        op: "write the command line's config",
-        detail: e.to_string(),
-    })?;
+    let text = toml::to_string_pretty(&cfg).map_err(IpcError::CliConfig)?;
     std::fs::create_dir_all(dir.join("config"))?;
     std::fs::write(dir.join("config/iceoryx2.toml"), text)?;
     Ok(())
@@ -265,7 +271,19 @@ pub fn wait_until(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::error::Error as _;
     use std::time::{Duration, Instant};
+
+    #[test]
+    fn an_iceoryx2_error_is_kept_as_the_source_naming_the_operation() {
+        let inner = ServiceName::new("").unwrap_err();
+        let said = inner.to_string();
+        let e = iox("service name")(inner);
+        assert_eq!(e.to_string(), format!("iceoryx2: service name: {said}"));
+        let source = e.source().expect("the iceoryx2 error is the source");
+        assert_eq!(source.to_string(), said);
+        assert!(matches!(e, IpcError::Iox { op: "service name", .. }));
+    }
 
     #[test]
     fn a_vehicles_config_is_the_runs_but_for_its_subscribers_expired_connections() {

@@ -10,6 +10,10 @@
 //!   over time;
 //! - `radio`: radio copies sent, delivered and dropped (by reason) per second, with the
 //!   faults marked.
+//!
+//! And [`sweep`]: a sweep's picture (success rate and time to formation per cell).
+
+pub mod sweep;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;

@@ -1,5 +1,5 @@
 //! Text mutations for the property tests of the file loaders (the scenario's here, the
-//! sweep's in `swarm-supervisor`): each edit replaces, inserts or deletes one byte with one
+//! sweep's in `swarm-sweep`): each edit replaces, inserts or deletes one byte with one
 //! that makes TOML interesting (digits, signs, quotes, brackets, `inf`, `nan`, …).
 
 /// `base` with `edits` applied in order: (position, operation, byte), each taken modulo

@@ -1,34 +1,27 @@
-//! The supervisor of swarm: resolves a scenario, prepares the run directory, runs the
-//! swarm (as processes, or in this process) and writes the results and a summary.
+//! The supervisor of swarm, for one run: resolves a scenario, prepares the run directory,
+//! runs the swarm (as processes, or in this process), watches the processes, injects the
+//! process faults, cleans up and writes the results and a summary. The command line is
+//! `swarm-cli`'s, sweeps are `swarm-sweep`'s (each of their runs is one [`run`] here), and
+//! the other hosts of a run are `swarm-hosts`'s (this crate knows them by its traits
+//! `Hosts` and `RemoteHost`).
 //!
 //! Its modules:
 //!
 //! - this file: [`run`] and [`run_and_plot`] (one run, from a [`RunRequest`]: the checks
 //!   that refuse a start before anything is written, the open-files limit, the run
 //!   directory, the in-process runner), the exit statuses and [`SwarmError`];
-//! - [`cli`]: the `swarm` command line (`run`, `sweep`, `plot`, `replay`, `top`, `agent`
-//!   and the hidden `world` and `vehicle`), parsing and dispatch only;
 //! - [`procs`]: the processes of a run: spawning, the world's handshakes, the watch
 //!   loop (`Supervision`), process faults, restarts, deaths, clean-up, processes.json;
 //! - [`child`]: the world's process (`world_main`, its arguments, its typed stdout
 //!   protocol `WorldLine`, the supervisor's notes on its stdin); the vehicle's process
 //!   comes from the SDK `swarm-vehicle`;
 //! - [`rundir`]: choosing and checking a run directory;
-//! - [`progress`] and [`top`]: the progress bar and `swarm top`;
-//! - [`sweep`]: `swarm sweep` (plan, workers, resume, shards and merge, results);
-//! - `agent` and `remote` (feature `hosts`): `swarm agent`, and the supervisor's side of
-//!   vehicles on other hosts.
+//! - [`progress`] and [`top`]: the progress bar and `swarm top`.
 
-#[cfg(feature = "hosts")]
-pub mod agent;
 pub mod child;
-pub mod cli;
 pub mod procs;
 pub mod progress;
-#[cfg(feature = "hosts")]
-pub mod remote;
 pub mod rundir;
-pub mod sweep;
 pub mod top;
 
 pub use top::top;
@@ -54,11 +47,43 @@ pub const EXIT_INTERRUPTED: i32 = 130;
 #[derive(Debug, thiserror::Error)]
 pub enum SwarmError {
     #[error(transparent)]
-    Invalid(anyhow::Error),
+    Invalid(Failure),
     #[error(transparent)]
-    Runtime(anyhow::Error),
+    Runtime(Failure),
     #[error("{}", interrupted(.0))]
     Interrupted(PathBuf),
+}
+
+/// What went wrong, said in words, with its causes as the
+/// [`source`](std::error::Error::source) chain (`{:#}` prints them all, `: `-separated).
+#[derive(Debug)]
+pub struct Failure(anyhow::Error);
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if f.alternate() {
+            write!(f, "{:#}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
+}
+
+impl std::error::Error for Failure {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+impl SwarmError {
+    /// Invalid input (exit status [`EXIT_INVALID`]).
+    pub(crate) fn invalid(e: impl Into<anyhow::Error>) -> Self {
+        SwarmError::Invalid(Failure(e.into()))
+    }
+    /// A runtime failure (exit status [`EXIT_RUNTIME`]).
+    pub(crate) fn runtime(e: impl Into<anyhow::Error>) -> Self {
+        SwarmError::Runtime(Failure(e.into()))
+    }
 }
 
 /// Makes sure the processes of a run of `n_vehicles` may open the files they need: raises
@@ -86,7 +111,7 @@ fn open_files_for(n_vehicles: usize) -> Result<(), SwarmError> {
             return Ok(());
         }
     }
-    Err(SwarmError::Runtime(anyhow::anyhow!(
+    Err(SwarmError::runtime(anyhow::anyhow!(
         "too many open files (limit {}): a run of {n_vehicles} vehicles needs {need} open files in its world process (its shared-memory services); raise the limit (`ulimit -n {need}`) or run fewer vehicles",
         lim.rlim_cur
     )))
@@ -152,7 +177,7 @@ pub fn spin_us(mode: Mode, n_processes: usize, parallel_runs: usize) -> Result<u
 fn parse_spin_us(v: &str) -> Result<u64, SwarmError> {
     match v.trim().parse::<u64>() {
         Ok(us) if us <= 1_000_000 => Ok(us),
-        _ => Err(SwarmError::Invalid(anyhow::anyhow!(
+        _ => Err(SwarmError::invalid(anyhow::anyhow!(
             "environment variable SWARM_SPIN_US = `{v}`: expected the µs to poll before blocking, 0 to 1000000"
         ))),
     }
@@ -184,7 +209,7 @@ impl Instrument {
 /// Loads the scenario (or the embedded default) and applies the seed override.
 pub fn resolve_scenario(path: Option<&Path>, seed: Option<u64>) -> Result<Scenario, SwarmError> {
     let mut s = match path {
-        Some(p) => swarm_scenario::load(p).map_err(|e| SwarmError::Invalid(e.into()))?,
+        Some(p) => swarm_scenario::load(p).map_err(SwarmError::invalid)?,
         None => swarm_scenario::default_scenario(),
     };
     if let Some(seed) = seed {
@@ -258,27 +283,27 @@ fn run_calling(
 ) -> Result<RunOutcome, SwarmError> {
     // Every check that can refuse the run comes before anything is written.
     if req.in_process && instr.any() {
-        return Err(SwarmError::Invalid(anyhow::anyhow!(
+        return Err(SwarmError::invalid(anyhow::anyhow!(
             "--profile, --trace and --live measure processes; they do not go with --in-process"
         )));
     }
     if req.in_process && req.mode == Mode::Realtime {
-        return Err(SwarmError::Invalid(anyhow::anyhow!(
+        return Err(SwarmError::invalid(anyhow::anyhow!(
             "--in-process runs in lockstep only (--mode realtime needs processes)"
         )));
     }
     if instr.live_view.is_some() {
         if !cfg!(feature = "live-view") {
-            return Err(SwarmError::Invalid(swarm_record::RecordError::NoLiveView.into()));
+            return Err(SwarmError::invalid(swarm_record::RecordError::NoLiveView));
         }
         if req.in_process || instr.record.is_none() {
-            return Err(SwarmError::Invalid(anyhow::anyhow!(
+            return Err(SwarmError::invalid(anyhow::anyhow!(
                 "--live-view serves the world process's recording: it goes with neither --in-process nor --no-record"
             )));
         }
     }
     if req.hosts.is_some() && req.in_process {
-        return Err(SwarmError::Invalid(anyhow::anyhow!(
+        return Err(SwarmError::invalid(anyhow::anyhow!(
             "--hosts places vehicle processes on other hosts: it does not go with --in-process"
         )));
     }
@@ -291,7 +316,7 @@ fn run_calling(
     }
     if req.in_process {
         if let Some((key, c)) = s.controllers.iter().next() {
-            return Err(SwarmError::Invalid(anyhow::anyhow!(
+            return Err(SwarmError::invalid(anyhow::anyhow!(
                 "scenario field controllers.{key}: runs the executable `{}`, and --in-process (or a sweep's in_process) has only the built-in controllers; run it as processes, or in-process from Rust with swarm_world::run_in_process_with and the controller's library",
                 c.command
             )));
@@ -301,11 +326,11 @@ fn run_calling(
     }
     let hosts = match &req.hosts {
         Some(p) => {
-            let h = swarm_hosts::HostsFile::load(p, &s).map_err(|e| SwarmError::Invalid(e.into()))?;
+            let h = swarm_hosts::HostsFile::load(p, &s).map_err(SwarmError::invalid)?;
             for host in &h.hosts {
                 for id in host.ids() {
                     if let Some(c) = s.controller_for(id) {
-                        return Err(SwarmError::Invalid(anyhow::anyhow!(
+                        return Err(SwarmError::invalid(anyhow::anyhow!(
                             "{}: {id} is placed on host {} but runs the user controller `{}`; an agent runs swarm's own vehicles only: place it beside the world",
                             p.display(),
                             host.name,
@@ -315,7 +340,7 @@ fn run_calling(
                 }
             }
             if !cfg!(feature = "hosts") {
-                return Err(SwarmError::Invalid(anyhow::anyhow!(
+                return Err(SwarmError::invalid(anyhow::anyhow!(
                     "--hosts needs a swarm built with the multi-host feature: cargo build --release --features hosts"
                 )));
             }
@@ -325,12 +350,12 @@ fn run_calling(
     };
     let spin = spin_us(req.mode, s.ugvs.len() + 2, req.parallel_runs)?;
     // (the world reads it too; refused here, before anything starts)
-    swarm_ipc::barrier::groups_for_run(s.ugvs.len() + 1).map_err(|e| SwarmError::Invalid(anyhow::anyhow!(e)))?;
-    let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(|e| SwarmError::Invalid(e.into()))?;
+    swarm_ipc::barrier::groups_for_run(s.ugvs.len() + 1).map_err(|e| SwarmError::invalid(anyhow::anyhow!(e)))?;
+    let dir = rundir::choose(req.out.as_deref(), &s.name).map_err(SwarmError::invalid)?;
     // From here on the run directory exists: a failure says what happened in error.txt.
     let mut out = swarm_world::output::RunDir::create(&dir, &s)
         .with_context(|| format!("cannot create run directory {}", dir.display()))
-        .map_err(SwarmError::Invalid)?;
+        .map_err(SwarmError::invalid)?;
     // an earlier run's results in the same --out must not pass for this run's
     for stale in [
         "metrics.json",
@@ -344,7 +369,7 @@ fn run_calling(
         if p.exists() {
             std::fs::remove_file(&p)
                 .with_context(|| format!("cannot remove the earlier run's {}", p.display()))
-                .map_err(SwarmError::Invalid)?;
+                .map_err(SwarmError::invalid)?;
         }
     }
     let ended = if req.in_process {
@@ -394,22 +419,22 @@ fn run_here(
     let m = if let Some(detail) = record {
         let mut rec = swarm_record::Recorder::create(dir, s, "in-process", detail)
             .context("starting run.mcap")
-            .map_err(SwarmError::Runtime)?;
+            .map_err(SwarmError::runtime)?;
         let m = {
             let mut both = swarm_world::stepper::Tee(&mut bar, &mut rec);
-            swarm_world::run_in_process(s, shutdown, &mut both).map_err(|e| SwarmError::Runtime(e.into()))
+            swarm_world::run_in_process(s, shutdown, &mut both).map_err(SwarmError::runtime)
         };
         let finished = rec.finish();
         let m = m?;
-        finished.context("writing run.mcap").map_err(SwarmError::Runtime)?;
+        finished.context("writing run.mcap").map_err(SwarmError::runtime)?;
         m
     } else {
-        swarm_world::run_in_process(s, shutdown, &mut bar).map_err(|e| SwarmError::Runtime(e.into()))?
+        swarm_world::run_in_process(s, shutdown, &mut bar).map_err(SwarmError::runtime)?
     };
     bar.finish();
     out.write_metrics(&m)
         .with_context(|| format!("cannot write {}", dir.join("metrics.json").display()))
-        .map_err(SwarmError::Runtime)?;
+        .map_err(SwarmError::runtime)?;
     Ok(Ended {
         interrupted: m.end_reason == swarm_world::EndReason::Interrupted,
         profile: None,
@@ -431,9 +456,9 @@ fn run_as_processes(
     #[cfg(feature = "hosts")]
     let mut cluster = match hosts {
         Some(h) => Some(
-            remote::Cluster::connect(h)
+            swarm_hosts::net::remote::Cluster::connect(h)
                 .context("connecting to the hosts")
-                .map_err(SwarmError::Runtime)?,
+                .map_err(SwarmError::runtime)?,
         ),
         None => None,
     };
@@ -473,10 +498,10 @@ fn results(dir: &Path, ended: Ended) -> Result<RunOutcome, SwarmError> {
     let metrics = dir.join("metrics.json");
     let text = std::fs::read_to_string(&metrics)
         .with_context(|| format!("the run wrote no {}", metrics.display()))
-        .map_err(SwarmError::Runtime)?;
+        .map_err(SwarmError::runtime)?;
     let m: Metrics = serde_json::from_str(&text)
         .with_context(|| format!("{} does not parse", metrics.display()))
-        .map_err(SwarmError::Runtime)?;
+        .map_err(SwarmError::runtime)?;
     if ended.interrupted {
         return Err(SwarmError::Interrupted(dir.to_path_buf()));
     }
@@ -488,7 +513,7 @@ fn results(dir: &Path, ended: Ended) -> Result<RunOutcome, SwarmError> {
 fn check_failed(m: Metrics, dir: PathBuf) -> Result<(Metrics, PathBuf), SwarmError> {
     if m.end_reason == swarm_world::EndReason::Failed {
         let why = m.failure.clone().unwrap_or_else(|| "a fault ended the run".into());
-        return Err(SwarmError::Runtime(anyhow::anyhow!(
+        return Err(SwarmError::runtime(anyhow::anyhow!(
             "{why}; results are in {}",
             dir.display()
         )));
@@ -503,7 +528,7 @@ pub fn replay_vehicle(
     vehicle: &str,
     scenario: Option<&Path>,
 ) -> Result<swarm_record::ReplayReport, SwarmError> {
-    let invalid = |e: anyhow::Error| SwarmError::Invalid(e);
+    let invalid = |e: anyhow::Error| SwarmError::invalid(e);
     let sp = scenario.map_or_else(|| dir.join("scenario.toml"), Path::to_path_buf);
     let s = swarm_scenario::load(&sp)
         .with_context(|| format!("scenario {}", sp.display()))
@@ -603,6 +628,19 @@ pub fn summary(m: &Metrics, dir: &Path) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::error::Error as _;
+
+    #[test]
+    fn a_failure_keeps_its_causes_as_the_source_chain() {
+        let io = std::io::Error::other("disk full");
+        let e = SwarmError::runtime(anyhow::Error::new(io).context("writing metrics.json"));
+        assert_eq!(e.exit_code(), EXIT_RUNTIME);
+        assert_eq!(e.to_string(), "writing metrics.json");
+        assert_eq!(format!("{e:#}"), "writing metrics.json: disk full");
+        let cause = e.source().expect("the io error is the cause");
+        assert_eq!(cause.to_string(), "disk full");
+        assert_eq!(SwarmError::invalid(anyhow::anyhow!("bad")).exit_code(), EXIT_INVALID);
+    }
 
     #[test]
     fn only_lockstep_runs_with_a_core_per_process_poll() {

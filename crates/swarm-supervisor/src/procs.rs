@@ -41,32 +41,7 @@ pub struct ProcessRecord {
     pub by_fault: bool,
 }
 
-/// The agent of another host, as the supervisor's processes see it (`--hosts`; the
-/// Zenoh side is `crate::remote`, with the `hosts` feature).
-pub trait RemoteHost: Send + Sync {
-    fn name(&self) -> &str;
-    /// Starts (or restarts) the vehicle's process there; its pid.
-    fn spawn(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<u32>;
-    /// Sends a signal to the vehicle's latest process there.
-    fn signal(&self, id: VehicleId, sig: i32) -> anyhow::Result<()>;
-    /// The raw wait status of process `pid` there, once it was reaped.
-    fn exit_of(&self, pid: u32) -> Option<i32>;
-    /// Why the host is lost (unreachable), once it is.
-    fn lost(&self) -> Option<String>;
-}
-
-/// The other hosts of a run (`--hosts`), as the supervisor's process loop uses them.
-pub trait Hosts {
-    /// Starts the run on every host, once the world's services exist (`prefix`).
-    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> anyhow::Result<()>;
-    /// The host that runs vehicle `id`, if not this one.
-    fn host_of(&self, id: VehicleId) -> Option<std::sync::Arc<dyn RemoteHost>>;
-    /// Hosts lost since the last call, and why.
-    fn newly_lost(&mut self) -> Vec<(String, String)>;
-    /// Ends the run on every host still reachable: what was left behind, said in words,
-    /// and what crossed each host's link.
-    fn end(&mut self) -> (Vec<String>, Vec<swarm_hosts::HostFigures>);
-}
+pub use swarm_hosts::cluster::{HostError, Hosts, RemoteHost};
 
 enum Handle {
     Local(Child),
@@ -193,7 +168,7 @@ impl Proc {
 pub fn swarm_exe() -> Result<PathBuf, SwarmError> {
     std::env::current_exe()
         .context("cannot find the running executable (/proc/self/exe)")
-        .map_err(SwarmError::Runtime)
+        .map_err(SwarmError::runtime)
 }
 
 /// The executable of vehicle `id`: the user's command the scenario names for it
@@ -245,20 +220,17 @@ pub fn check_controllers(s: &Scenario, file: Option<&Path>) -> Result<(), SwarmE
         };
         if let Some(why) = why {
             let Some(file) = file else {
-                return Err(SwarmError::Invalid(anyhow::anyhow!("scenario field {field}: {why}")));
+                return Err(SwarmError::invalid(anyhow::anyhow!("scenario field {field}: {why}")));
             };
             let at = swarm_scenario::read_text(file, swarm_scenario::MAX_FILE_BYTES)
                 .ok()
                 .and_then(|text| swarm_scenario::locate::locate(&text, &field));
-            return Err(SwarmError::Invalid(
-                swarm_scenario::ScenarioError::Invalid {
-                    path: file.display().to_string(),
-                    at,
-                    field,
-                    message: why,
-                }
-                .into(),
-            ));
+            return Err(SwarmError::invalid(swarm_scenario::ScenarioError::Invalid {
+                path: file.display().to_string(),
+                at,
+                field,
+                message: why,
+            }));
         }
     }
     Ok(())
@@ -342,10 +314,10 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
 /// Starts a vehicle process of an agent's run (a child of the agent: SIGKILLed when the
 /// agent dies).
 #[cfg(feature = "hosts")]
-pub(crate) fn spawn_child(exe: &Path, args: &[String], name: &str) -> anyhow::Result<Child> {
-    match spawn(exe, args, name, libc::SIGKILL, false)?.handle {
+pub fn spawn_child(exe: &Path, args: &[String], name: &str) -> Result<Child, SwarmError> {
+    match spawn(exe, args, name, libc::SIGKILL, false).map_err(SwarmError::runtime)?.handle {
         Handle::Local(c) => Ok(c),
-        Handle::Remote { .. } => Err(anyhow!("not a local process")),
+        Handle::Remote { .. } => Err(SwarmError::runtime(anyhow!("not a local process"))),
     }
 }
 
@@ -374,12 +346,12 @@ fn vehicle_scenario(s: &Scenario, id: VehicleId, dir: &Path) -> PathBuf {
 }
 
 fn write_compact_scenario(s: &Scenario, dir: &Path) -> Result<(), SwarmError> {
-    let bytes = s.to_compact().map_err(|e| SwarmError::Runtime(e.into()))?;
+    let bytes = s.to_compact().map_err(SwarmError::runtime)?;
     let path = dir.join(COMPACT_SCENARIO);
     if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d).map_err(|e| SwarmError::Runtime(anyhow!("creating {}: {e}", d.display())))?;
+        std::fs::create_dir_all(d).map_err(|e| SwarmError::runtime(anyhow!("creating {}: {e}", d.display())))?;
     }
-    swarm_world::output::write_atomic(&path, &bytes).map_err(|e| SwarmError::Runtime(e.into()))
+    swarm_world::output::write_atomic(&path, &bytes).map_err(SwarmError::runtime)
 }
 
 /// What the supervisor's watch tells its caller while a run goes.
@@ -436,7 +408,7 @@ pub fn run_processes_with(
     let t_start = probe.now();
     swarm_ipc::cleanup::remove_orphaned_runs();
     // (a sweep's parallel runs each check for their own)
-    swarm_ipc::cleanup::check_shm_room(s.ugvs.len() + 1).map_err(|e| SwarmError::Runtime(e.into()))?;
+    swarm_ipc::cleanup::check_shm_room(s.ugvs.len() + 1).map_err(SwarmError::runtime)?;
     // Unique per run, also for runs started from threads of one process (sweeps).
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let nonce = std::time::SystemTime::now()
@@ -447,9 +419,9 @@ pub fn run_processes_with(
     let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
     // held while this supervisor lives: the run is live for every other supervisor, in
     // whatever PID namespace (released with the last descriptor when it dies)
-    let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix).map_err(|e| SwarmError::Runtime(e.into()))?;
+    let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix).map_err(SwarmError::runtime)?;
     // `cd <run dir> && iox2 service list` shows this run's services
-    swarm_ipc::write_cli_config(&prefix, dir).map_err(|e| SwarmError::Runtime(e.into()))?;
+    swarm_ipc::write_cli_config(&prefix, dir).map_err(SwarmError::runtime)?;
     write_compact_scenario(s, dir)?;
     let exe = swarm_exe()?;
     let mut procs: Vec<Proc> = Vec::new();
@@ -602,7 +574,7 @@ impl Launch<'_> {
         if self.shutdown.load(Ordering::Relaxed) {
             SwarmError::Interrupted(self.dir.to_path_buf())
         } else {
-            SwarmError::Runtime(e)
+            SwarmError::runtime(e)
         }
     }
 
@@ -706,7 +678,7 @@ impl Supervision<'_, '_> {
     fn start_vehicles(&mut self) -> Result<(), SwarmError> {
         let l = &self.launch;
         if let Some(h) = self.hosts.as_deref_mut() {
-            h.start(l.s, l.mode, l.prefix).map_err(|e| l.failed(e))?;
+            h.start(l.s, l.mode, l.prefix).map_err(|e| l.failed(e.into()))?;
         }
         for i in 0..=l.s.ugvs.len() as u16 {
             let id = VehicleId::from_index(i);
@@ -771,7 +743,7 @@ impl Supervision<'_, '_> {
         }
         let w = &self.watched;
         if !st.success() && !w.interrupted {
-            return Err(SwarmError::Runtime(anyhow!(
+            return Err(SwarmError::runtime(anyhow!(
                 "{}",
                 world_failed(st, w.sim_t_s, w.world_done)
             )));
@@ -821,7 +793,7 @@ impl Supervision<'_, '_> {
         while Instant::now() < until && self.procs[0].poll().is_none() {
             std::thread::sleep(timeouts::RETRY_FAST);
         }
-        Err(SwarmError::Runtime(anyhow!(
+        Err(SwarmError::runtime(anyhow!(
             "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
             describe(st),
             self.launch.dir.display()

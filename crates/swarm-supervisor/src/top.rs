@@ -12,7 +12,7 @@ pub fn top(dir: Option<&Path>, once: bool, interval: std::time::Duration) -> Res
     let dir = match dir {
         Some(d) => d.to_path_buf(),
         None => newest_live_run(Path::new("runs")).ok_or_else(|| {
-            SwarmError::Invalid(anyhow::anyhow!(
+            SwarmError::invalid(anyhow::anyhow!(
                 "no run directory under runs/ has live status (start the run with --live or --profile, or name its directory)"
             ))
         })?,
@@ -28,7 +28,7 @@ pub fn top(dir: Option<&Path>, once: bool, interval: std::time::Duration) -> Res
                 return Ok(());
             }
             if once || started.elapsed() > crate::timeouts::TOP_APPEAR {
-                return Err(SwarmError::Invalid(anyhow::anyhow!(
+                return Err(SwarmError::invalid(anyhow::anyhow!(
                     "no live status in {} (is the run going, started with --live or --profile?)",
                     dir.display()
                 )));

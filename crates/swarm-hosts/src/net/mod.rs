@@ -22,8 +22,10 @@
 //! executable with its own iceoryx2 tool stack, and would still need Zenoh beside it for
 //! the supervisor's control queries. Here one Zenoh session per process carries both.
 
+pub mod agent;
 pub mod gateway;
 pub mod relay;
+pub mod remote;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};

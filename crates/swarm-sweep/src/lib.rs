@@ -49,11 +49,13 @@
 //! Resume: a run whose directory already holds the same resolved `scenario.toml` (text),
 //! a `metrics.json` of the same mode that did not end by interruption, and no `error.txt`
 //! is not run again; its metrics are read back.
+//!
+//! Its modules: this file (the request, the workers, resume, the results written);
+//! `file` (the sweep file, paths into the scenario, the grid, every run resolved up
+//! front); `results` (results.csv, each cell's figures, summary.md); [`shard`]
+//! (`--shard` and `merge`); `plot` (what the picture shows; `swarm-plot` draws it).
 
-use crate::{Mode, RunRequest, SwarmError};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use plotters::coord::Shift;
-use plotters::prelude::*;
 use serde::Deserialize;
 use std::collections::BTreeSet;
 use std::fmt::Write as _;
@@ -64,6 +66,7 @@ use std::time::{Duration, Instant};
 use swarm_model::agent::ModelKind;
 use swarm_model::radio::LinkClass;
 use swarm_scenario::Scenario;
+use swarm_supervisor::{Mode, RunRequest, SwarmError};
 use swarm_world::{EndReason, Metrics};
 use toml::Value;
 
@@ -103,9 +106,11 @@ pub enum SweepError {
 impl SweepError {
     pub fn exit_code(&self) -> i32 {
         match self {
-            SweepError::Invalid { .. } => crate::EXIT_INVALID,
-            SweepError::Io { .. } | SweepError::Plot { .. } | SweepError::Incomplete { .. } => crate::EXIT_RUNTIME,
-            SweepError::Interrupted { .. } => crate::EXIT_INTERRUPTED,
+            SweepError::Invalid { .. } => swarm_supervisor::EXIT_INVALID,
+            SweepError::Io { .. } | SweepError::Plot { .. } | SweepError::Incomplete { .. } => {
+                swarm_supervisor::EXIT_RUNTIME
+            }
+            SweepError::Interrupted { .. } => swarm_supervisor::EXIT_INTERRUPTED,
         }
     }
 
@@ -325,7 +330,7 @@ fn execute(
         parallel_runs: jobs,
         hosts: None,
     };
-    match crate::run(&req, shutdown) {
+    match swarm_supervisor::run(&req, shutdown) {
         Ok((m, _)) => Ok(Ran::Done(Box::new(m))),
         Err(SwarmError::Interrupted(_)) => Ok(Ran::Interrupted),
         Err(_) if shutdown.load(Ordering::Relaxed) => Ok(Ran::Interrupted),

@@ -2,7 +2,7 @@
 //! listens on a Zenoh endpoint, answers the supervisors' queries (`swarm/agent/<name>/ctl`:
 //! hello, start a run, start or signal a vehicle, end a run), relays each run's samples
 //! between the world's host and this host's iceoryx2 services
-//! ([`swarm_hosts::net::relay`]), reports every exit of its processes, and ends a run by
+//! ([`crate::net::relay`]), reports every exit of its processes, and ends a run by
 //! itself when the run's supervisor vanishes (its liveliness token goes: it died, or the
 //! network is cut), so that nothing of a run outlives it on this host: its vehicles (also
 //! `PR_SET_PDEATHSIG` children of the agent), their shared memory and iceoryx2 files.
@@ -12,8 +12,10 @@
 //! started for that run. Anyone who reaches its endpoint can start runs: listen on a
 //! trusted network (or give Zenoh TLS and authentication in `--zenoh-config`).
 
-use crate::child::VehicleArgs;
-use crate::{timeouts, Mode};
+use crate::cluster::HostError;
+use crate::net::relay::{Relay, RelaySpec};
+use crate::net::Session;
+use crate::proto::{self, ExitReport, RemoteProcess, Reply, Request, StartRun};
 use anyhow::{anyhow, bail, Context};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -21,10 +23,10 @@ use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use swarm_hosts::net::relay::{Relay, RelaySpec};
-use swarm_hosts::net::Session;
-use swarm_hosts::proto::{self, ExitReport, RemoteProcess, Reply, Request, StartRun};
+use swarm_controller::Mode;
+use swarm_ipc::timeouts;
 use swarm_model::VehicleId;
+use swarm_vehicle::args::VehicleArgs;
 use zenoh::Wait;
 
 /// `swarm agent`'s options.
@@ -70,35 +72,34 @@ struct Run {
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
-/// Runs the agent until SIGINT/SIGTERM; returns the exit status.
-pub fn agent_main(args: &AgentArgs, shutdown: &AtomicBool) -> i32 {
-    match agent(args, shutdown) {
-        Ok(()) => crate::EXIT_OK,
-        Err(e) => {
-            eprintln!("swarm agent: {e:#}");
-            crate::EXIT_RUNTIME
-        }
-    }
+/// How the agent starts one of its vehicle processes: the `swarm vehicle …` arguments
+/// and the process's name in, the child out. The `swarm` executable gives its own spawn
+/// (the process group, `PR_SET_PDEATHSIG` = SIGKILL, the output prefixed by the name).
+pub type Spawn = dyn Fn(&[String], &str) -> Result<Child, HostError> + Sync;
+
+/// Runs the agent until SIGINT/SIGTERM.
+pub fn agent_main(args: &AgentArgs, shutdown: &AtomicBool, spawn: &Spawn) -> Result<(), HostError> {
+    agent(args, shutdown, spawn).map_err(HostError::from)
 }
 
 /// Checks the agent's options: exit status 2 with what is wrong.
 pub fn check_args(args: &AgentArgs) -> Result<(), String> {
-    if !swarm_hosts::valid_name(&args.name) {
+    if !crate::valid_name(&args.name) {
         return Err(format!("--name {:?}: 1 to 32 of a-z, 0-9 and -", args.name));
     }
-    swarm_hosts::check_endpoint(&args.listen).map_err(|e| format!("--listen {e}"))?;
+    crate::check_endpoint(&args.listen).map_err(|e| format!("--listen {e}"))?;
     if !(args.lease_s.is_finite() && (0.2..=60.0).contains(&args.lease_s)) {
         return Err(format!("--lease-s must be in [0.2, 60], got {}", args.lease_s));
     }
     Ok(())
 }
 
-fn agent(args: &AgentArgs, shutdown: &AtomicBool) -> anyhow::Result<()> {
+fn agent(args: &AgentArgs, shutdown: &AtomicBool, spawn: &Spawn) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.dir).with_context(|| format!("cannot create {}", args.dir.display()))?;
     // what crashed runs left on this host
     swarm_ipc::cleanup::remove_orphaned_runs();
     let lease = Duration::from_secs_f64(args.lease_s);
-    let session = swarm_hosts::net::open_session(Some(&args.listen), &[], lease, args.zenoh_config.as_deref())?;
+    let session = crate::net::open_session(Some(&args.listen), &[], lease, args.zenoh_config.as_deref())?;
     let queries = session
         .declare_queryable(proto::ctl_key(&args.name))
         .wait()
@@ -114,7 +115,7 @@ fn agent(args: &AgentArgs, shutdown: &AtomicBool) -> anyhow::Result<()> {
         if let Ok(Some(q)) = queries.recv_timeout(timeouts::RETRY) {
             let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
             let reply = match proto::parse::<Request>(&body) {
-                Ok(r) => handle(args, &session, &mut runs, r).unwrap_or_else(|e| Reply::Error {
+                Ok(r) => handle(args, &session, &mut runs, r, spawn).unwrap_or_else(|e| Reply::Error {
                     message: format!("{e:#}"),
                 }),
                 Err(e) => Reply::Error {
@@ -151,7 +152,13 @@ fn agent(args: &AgentArgs, shutdown: &AtomicBool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn handle(args: &AgentArgs, session: &Session, runs: &mut HashMap<String, Run>, r: Request) -> anyhow::Result<Reply> {
+fn handle(
+    args: &AgentArgs,
+    session: &Session,
+    runs: &mut HashMap<String, Run>,
+    r: Request,
+    spawn: &Spawn,
+) -> anyhow::Result<Reply> {
     let run_of = |runs: &mut HashMap<String, Run>, run: &str| -> anyhow::Result<()> {
         if runs.contains_key(run) {
             Ok(())
@@ -196,8 +203,7 @@ fn handle(args: &AgentArgs, session: &Session, runs: &mut HashMap<String, Run>, 
                 live: false,
             }
             .to_args();
-            let exe = crate::procs::swarm_exe()?;
-            let child = crate::procs::spawn_child(&exe, &vargs, &id.name())?;
+            let child = spawn(&vargs, &id.name())?;
             let pid = child.id();
             r.procs.push(VehicleProc {
                 id,
@@ -368,7 +374,7 @@ fn end_run(
     session: &Session,
     host: &str,
     mut run: Run,
-) -> (Vec<RemoteProcess>, Vec<String>, Option<swarm_hosts::Percentiles>) {
+) -> (Vec<RemoteProcess>, Vec<String>, Option<crate::Percentiles>) {
     reap(session, host, &mut run);
     for p in run.procs.iter().filter(|p| p.status.is_none()) {
         // SAFETY: a signal to our own child, not yet reaped.
@@ -456,9 +462,12 @@ mod tests {
             lease_s: 2.0,
             zenoh_config: None,
         };
-        let session = swarm_hosts::net::open_session(None, &[], Duration::from_secs(2), None).unwrap();
+        let session = crate::net::open_session(None, &[], Duration::from_secs(2), None).unwrap();
         let mut runs = HashMap::new();
-        let mut ask = |r: Request| handle(&args, &session, &mut runs, r);
+        let spawn = |_: &[String], name: &str| -> Result<Child, HostError> {
+            Err(HostError::new(format!("{name}: no process is started in this test")))
+        };
+        let mut ask = |r: Request| handle(&args, &session, &mut runs, r, &spawn);
         // nothing of an unknown run
         let e = refused(
             ask(Request::Spawn {

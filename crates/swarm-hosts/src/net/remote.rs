@@ -1,20 +1,20 @@
 //! The supervisor's side of a run across hosts (`swarm run --hosts FILE`, cargo feature
 //! `hosts`): one Zenoh session connected to every host's `swarm agent`, the run's
 //! liveliness token (the agents end the run when it vanishes), a gateway per host beside
-//! the world ([`swarm_hosts::net::gateway`]), the agents' exit reports, and each agent's
+//! the world ([`crate::net::gateway`]), the agents' exit reports, and each agent's
 //! liveliness: a host whose token vanishes (no keep-alive for the lease) is lost, and its
 //! vehicles are cut off from the run.
 
-use crate::procs::{Hosts, RemoteHost};
+use crate::cluster::{HostError, Hosts, RemoteHost};
+use crate::net::gateway::{Gateway, GatewaySpec};
+use crate::net::Session;
+use crate::proto::{self, Reply, Request};
+use crate::{Host, HostsFile};
 use anyhow::{anyhow, bail, Context};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_controller::Mode;
-use swarm_hosts::net::gateway::{Gateway, GatewaySpec};
-use swarm_hosts::net::Session;
-use swarm_hosts::proto::{self, Reply, Request};
-use swarm_hosts::{Host, HostsFile};
 use swarm_model::VehicleId;
 use swarm_scenario::Scenario;
 use zenoh::Wait;
@@ -34,7 +34,7 @@ impl Link {
         if let Some(why) = self.lost() {
             bail!("host {} is lost ({why})", self.host.name);
         }
-        match swarm_hosts::net::ask(&self.session, &self.host.name, r, self.timeout)? {
+        match crate::net::ask(&self.session, &self.host.name, r, self.timeout)? {
             Reply::Error { message } => bail!("host {}'s agent: {message}", self.host.name),
             r => Ok(r),
         }
@@ -48,7 +48,22 @@ impl RemoteHost for Link {
     fn name(&self) -> &str {
         &self.host.name
     }
-    fn spawn(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<u32> {
+    fn spawn(&self, id: VehicleId, rejoin: bool) -> Result<u32, HostError> {
+        Ok(self.start_vehicle(id, rejoin)?)
+    }
+    fn signal(&self, id: VehicleId, sig: i32) -> Result<(), HostError> {
+        Ok(self.signal_vehicle(id, sig)?)
+    }
+    fn exit_of(&self, pid: u32) -> Option<i32> {
+        self.exits.lock().ok().and_then(|e| e.get(&pid).copied())
+    }
+    fn lost(&self) -> Option<String> {
+        self.lost.lock().ok().and_then(|l| l.clone())
+    }
+}
+
+impl Link {
+    fn start_vehicle(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<u32> {
         match self.ask(&Request::Spawn {
             run: self.run(),
             vehicle: id.name(),
@@ -58,19 +73,13 @@ impl RemoteHost for Link {
             r => bail!("host {}'s agent answered {r:?} to a start of {id}", self.host.name),
         }
     }
-    fn signal(&self, id: VehicleId, sig: i32) -> anyhow::Result<()> {
+    fn signal_vehicle(&self, id: VehicleId, sig: i32) -> anyhow::Result<()> {
         self.ask(&Request::Signal {
             run: self.run(),
             vehicle: id.name(),
             signal: sig,
         })
         .map(|_| ())
-    }
-    fn exit_of(&self, pid: u32) -> Option<i32> {
-        self.exits.lock().ok().and_then(|e| e.get(&pid).copied())
-    }
-    fn lost(&self) -> Option<String> {
-        self.lost.lock().ok().and_then(|l| l.clone())
     }
 }
 
@@ -88,17 +97,21 @@ pub struct Cluster {
 impl Cluster {
     /// Connects to every host's agent and checks that it answers and speaks this
     /// protocol; names the first host that does not.
-    pub fn connect(file: &HostsFile) -> anyhow::Result<Self> {
+    pub fn connect(file: &HostsFile) -> Result<Self, HostError> {
+        Ok(Self::connect_all(file)?)
+    }
+
+    fn connect_all(file: &HostsFile) -> anyhow::Result<Self> {
         let endpoints: Vec<String> = file.hosts.iter().map(|h| h.endpoint.clone()).collect();
         let lease = Duration::from_secs_f64(file.lease_s);
-        let session = swarm_hosts::net::open_session(None, &endpoints, lease, None)?;
+        let session = crate::net::open_session(None, &endpoints, lease, None)?;
         let timeout = Duration::from_secs_f64(file.request_timeout_s);
         let mut links = Vec::new();
         for h in &file.hosts {
             // the agent's token says the link is up (the TCP connection may take a moment)
             let key = proto::agent_alive_key(&h.name);
             let until = std::time::Instant::now() + timeout;
-            while !swarm_hosts::net::alive(&session, &key, Duration::from_millis(300))? {
+            while !crate::net::alive(&session, &key, Duration::from_millis(300))? {
                 if std::time::Instant::now() >= until {
                     bail!(
                         "host {} ({}): no swarm agent answered within {:.1} s (is `swarm agent --name {} --listen {}` running there, and the address reachable?)",
@@ -157,7 +170,22 @@ fn run_id(prefix: &str) -> String {
 }
 
 impl Hosts for Cluster {
-    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> anyhow::Result<()> {
+    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> Result<(), HostError> {
+        Ok(self.start_run(s, mode, prefix)?)
+    }
+    fn host_of(&self, id: VehicleId) -> Option<Arc<dyn RemoteHost>> {
+        self.host_of_vehicle(id)
+    }
+    fn newly_lost(&mut self) -> Vec<(String, String)> {
+        self.lost_since()
+    }
+    fn end(&mut self) -> (Vec<String>, Vec<crate::HostFigures>) {
+        self.end_run()
+    }
+}
+
+impl Cluster {
+    fn start_run(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> anyhow::Result<()> {
         let run = run_id(prefix);
         self._token = Some(
             self.session
@@ -236,7 +264,7 @@ impl Hosts for Cluster {
         Ok(())
     }
 
-    fn host_of(&self, id: VehicleId) -> Option<Arc<dyn RemoteHost>> {
+    fn host_of_vehicle(&self, id: VehicleId) -> Option<Arc<dyn RemoteHost>> {
         let h = self.file.host_of(id)?;
         self.links
             .iter()
@@ -244,7 +272,7 @@ impl Hosts for Cluster {
             .map(|l| l.clone() as Arc<dyn RemoteHost>)
     }
 
-    fn newly_lost(&mut self) -> Vec<(String, String)> {
+    fn lost_since(&mut self) -> Vec<(String, String)> {
         let mut out = Vec::new();
         for (k, l) in self.links.iter().enumerate() {
             if let (false, Some(why)) = (self.reported_lost[k], l.lost()) {
@@ -255,9 +283,9 @@ impl Hosts for Cluster {
         out
     }
 
-    fn end(&mut self) -> (Vec<String>, Vec<swarm_hosts::HostFigures>) {
+    fn end_run(&mut self) -> (Vec<String>, Vec<crate::HostFigures>) {
         let mut notes = Vec::new();
-        let mut figures: Vec<swarm_hosts::HostFigures> = self.gateways.iter().map(Gateway::figures).collect();
+        let mut figures: Vec<crate::HostFigures> = self.gateways.iter().map(Gateway::figures).collect();
         self.gateways.clear();
         for l in &self.links {
             if l.lost().is_some() {

@@ -33,7 +33,7 @@ proptest! {
         let d = dir("mutations");
         let f = d.join(format!("s{k}.toml"));
         std::fs::write(&f, mutate(SMOKE, &edits)).unwrap();
-        if let Err(e) = swarm_supervisor::sweep::plan(&f) {
+        if let Err(e) = swarm_sweep::plan(&f) {
             prop_assert!(e.to_string().contains(".toml"), "{}", e);
         }
         let _ = std::fs::remove_file(&f);
@@ -52,7 +52,7 @@ fn a_grid_too_large_is_refused_not_allocated() {
          [[parameters]]\npath = \"radio.ugv_to_ugv.delay_s\"\nvalues = [{v}]\n"
     );
     std::fs::write(&f, text).unwrap();
-    let e = match swarm_supervisor::sweep::plan(&f) {
+    let e = match swarm_sweep::plan(&f) {
         Ok(_) => panic!("a grid of 10⁹ runs was planned"),
         Err(e) => e.to_string(),
     };

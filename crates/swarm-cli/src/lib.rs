@@ -1,13 +1,14 @@
 //! The `swarm` command line: `swarm run`, `swarm sweep`, `swarm top`, and the hidden
 //! `swarm world` / `swarm vehicle NAME` that the supervisor starts its children with.
-//! `bin/swarm.rs` only calls [`main`].
+//! `bin/swarm.rs` only calls [`main`]; the work is the supervisor's (`swarm-supervisor`),
+//! the sweeps' (`swarm-sweep`), the pictures' (`swarm-plot`) and the hosts' (`swarm-hosts`).
 
-use crate::child::{VehicleArgs, WorldArgs};
-use crate::{Mode, RunRequest, SwarmError};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
+use swarm_supervisor::child::{VehicleArgs, WorldArgs};
+use swarm_supervisor::{Mode, RunRequest, SwarmError};
 
 #[derive(Parser)]
 #[command(
@@ -124,7 +125,7 @@ enum Command {
 }
 
 #[cfg(feature = "hosts")]
-type AgentCli = crate::agent::AgentArgs;
+type AgentCli = swarm_hosts::net::agent::AgentArgs;
 
 /// `swarm agent`'s options (the build has no multi-host feature: it says so).
 #[cfg(not(feature = "hosts"))]
@@ -154,8 +155,8 @@ pub struct SweepArgs {
     /// Run only slice I of N of the grid (runs k with k mod N = I) and write its manifest
     /// instead of the results; `env` takes it from a Slurm job array or a Kubernetes
     /// Indexed Job. `swarm sweep merge` then writes the results.
-    #[arg(long, value_parser = crate::sweep::Shard::parse, value_name = "I/N|env")]
-    shard: Option<crate::sweep::Shard>,
+    #[arg(long, value_parser = swarm_sweep::Shard::parse, value_name = "I/N|env")]
+    shard: Option<swarm_sweep::Shard>,
 }
 
 #[derive(Subcommand)]
@@ -194,8 +195,8 @@ pub fn main() -> i32 {
             interval_s,
         } => {
             let every = std::time::Duration::from_secs_f64(interval_s);
-            match crate::top(run_dir.as_deref(), once, every) {
-                Ok(()) => crate::EXIT_OK,
+            match swarm_supervisor::top(run_dir.as_deref(), once, every) {
+                Ok(()) => swarm_supervisor::EXIT_OK,
                 Err(e) => report(&e),
             }
         }
@@ -206,31 +207,31 @@ pub fn main() -> i32 {
                     eprintln!("swarm: warning: {why}: the pictures end where it does");
                 }
                 println!("wrote {} in {}", p.files.join(", "), run_dir.display());
-                crate::EXIT_OK
+                swarm_supervisor::EXIT_OK
             }
             Err(e) => {
                 eprintln!("swarm: invalid input: {e}");
-                crate::EXIT_INVALID
+                swarm_supervisor::EXIT_INVALID
             }
         },
         Command::Replay {
             run_dir,
             vehicle,
             scenario,
-        } => match crate::replay_vehicle(&run_dir, &vehicle, scenario.as_deref()) {
+        } => match swarm_supervisor::replay_vehicle(&run_dir, &vehicle, scenario.as_deref()) {
             Ok(r) => {
                 println!("{r}");
                 if r.identical() {
-                    crate::EXIT_OK
+                    swarm_supervisor::EXIT_OK
                 } else {
-                    crate::EXIT_DIVERGED
+                    swarm_supervisor::EXIT_DIVERGED
                 }
             }
             Err(e) => report(&e),
         },
         Command::Agent(args) => agent(args),
-        Command::World(args) => crate::child::world_main(&args),
-        Command::Vehicle(args) => crate::child::vehicle_main(&args),
+        Command::World(args) => swarm_supervisor::child::world_main(&args),
+        Command::Vehicle(args) => swarm_supervisor::child::vehicle_main(&args),
     }
 }
 
@@ -247,7 +248,7 @@ fn run_command(r: RunCli) -> i32 {
         parallel_runs: 1,
         hosts: r.hosts,
     };
-    let instr = crate::Instrument {
+    let instr = swarm_supervisor::Instrument {
         profile: r.profile,
         trace: r.trace,
         live: r.live,
@@ -260,7 +261,7 @@ fn run_command(r: RunCli) -> i32 {
     };
     // the pictures are drawn from the recording (a failed run's only when its
     // world wrote its results; `swarm plot` draws what a recording holds)
-    let (result, plots) = crate::run_and_plot(&req, &instr, &shutdown, !r.no_plot);
+    let (result, plots) = swarm_supervisor::run_and_plot(&req, &instr, &shutdown, !r.no_plot);
     match plots {
         Some(Ok(p)) if !r.quiet => println!("  plots: {}", p.files.join(", ")),
         Some(Ok(_)) | None => {}
@@ -269,12 +270,12 @@ fn run_command(r: RunCli) -> i32 {
     match result {
         Ok((m, dir, prof)) => {
             if !r.quiet {
-                print!("{}", crate::summary(&m, &dir));
+                print!("{}", swarm_supervisor::summary(&m, &dir));
                 if let Some(p) = prof {
                     print!("{}", swarm_profile::report::table(&p));
                 }
             }
-            crate::EXIT_OK
+            swarm_supervisor::EXIT_OK
         }
         Err(e) => report(&e),
     }
@@ -282,7 +283,7 @@ fn run_command(r: RunCli) -> i32 {
 
 /// `swarm sweep`: a sweep, or the merge of its shards.
 fn sweep_command(a: SweepArgs) -> i32 {
-    let report = |r: Result<crate::sweep::SweepOutcome, crate::sweep::SweepError>, quiet: bool| match r {
+    let report = |r: Result<swarm_sweep::SweepOutcome, swarm_sweep::SweepError>, quiet: bool| match r {
         Ok(o) => {
             if !quiet {
                 print!("{}", o.summary_md);
@@ -293,9 +294,9 @@ fn sweep_command(a: SweepArgs) -> i32 {
                     "swarm: run failed: {} of {} runs failed (see error.txt in their run directories)",
                     o.failed, o.total
                 );
-                crate::EXIT_RUNTIME
+                swarm_supervisor::EXIT_RUNTIME
             } else {
-                crate::EXIT_OK
+                swarm_supervisor::EXIT_OK
             }
         }
         Err(e) => {
@@ -305,40 +306,50 @@ fn sweep_command(a: SweepArgs) -> i32 {
     };
     match (a.merge, a.sweep) {
         (Some(SweepCommand::Merge { dirs, out, quiet }), _) => {
-            report(crate::sweep::merge(&crate::sweep::MergeRequest { dirs, out }), quiet)
+            report(swarm_sweep::merge(&swarm_sweep::MergeRequest { dirs, out }), quiet)
         }
         (None, Some(sweep)) => {
             let shutdown = shutdown_flag();
-            let req = crate::sweep::SweepRequest {
+            let req = swarm_sweep::SweepRequest {
                 sweep,
                 out: a.out,
                 jobs: a.jobs.map(|j| j as usize),
                 quiet: a.quiet,
                 shard: a.shard,
             };
-            report(crate::sweep::run(&req, &shutdown), a.quiet)
+            report(swarm_sweep::run(&req, &shutdown), a.quiet)
         }
         (None, None) => {
             eprintln!("swarm: invalid input: swarm sweep needs a sweep file (or `merge DIR…`)");
-            crate::EXIT_INVALID
+            swarm_supervisor::EXIT_INVALID
         }
     }
 }
 
 #[cfg(feature = "hosts")]
 fn agent(args: AgentCli) -> i32 {
-    if let Err(e) = crate::agent::check_args(&args) {
+    if let Err(e) = swarm_hosts::net::agent::check_args(&args) {
         eprintln!("swarm agent: invalid input: {e}");
-        return crate::EXIT_INVALID;
+        return swarm_supervisor::EXIT_INVALID;
     }
     let shutdown = shutdown_flag();
-    crate::agent::agent_main(&args, &shutdown)
+    let spawn = |args: &[String], name: &str| {
+        let exe = swarm_supervisor::procs::swarm_exe().map_err(swarm_hosts::cluster::HostError::new)?;
+        swarm_supervisor::procs::spawn_child(&exe, args, name).map_err(swarm_hosts::cluster::HostError::new)
+    };
+    match swarm_hosts::net::agent::agent_main(&args, &shutdown, &spawn) {
+        Ok(()) => swarm_supervisor::EXIT_OK,
+        Err(e) => {
+            eprintln!("swarm agent: {e}");
+            swarm_supervisor::EXIT_RUNTIME
+        }
+    }
 }
 
 #[cfg(not(feature = "hosts"))]
 fn agent(_: AgentCli) -> i32 {
     eprintln!("swarm agent: invalid input: this swarm was built without the multi-host feature: cargo build --release --features hosts");
-    crate::EXIT_INVALID
+    swarm_supervisor::EXIT_INVALID
 }
 
 /// SIGINT/SIGTERM set the returned flag (the run stops cleanly and keeps its results).
@@ -347,7 +358,7 @@ fn shutdown_flag() -> Arc<AtomicBool> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(sig, Arc::clone(&shutdown)) {
             eprintln!("swarm: cannot install signal handler: {e}");
-            std::process::exit(crate::EXIT_RUNTIME);
+            std::process::exit(swarm_supervisor::EXIT_RUNTIME);
         }
     }
     shutdown

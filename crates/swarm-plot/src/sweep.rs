@@ -1,7 +1,10 @@
-//! A sweep's `plot.svg` and `plot.png`: success rate and time to formation per cell (the
-//! PNG with the font swarm-plot builds in).
+//! A sweep's `plot.svg` and `plot.png`: two panels (success rate, median time to
+//! formation) over the first swept parameter, one line per combination of the others.
+//! The sweep (`swarm-sweep`) says what to draw ([`SweepChart`]); this module draws it.
 
-use super::*;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
 
 const COLOURS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
@@ -16,26 +19,40 @@ const COLOURS: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-/// One line of a panel: its label and a y (or a gap) per value of the first parameter.
-pub(super) struct Series {
-    label: String,
-    ys: Vec<Option<f64>>,
+/// One line of a panel: its label and a y (or a gap) per x.
+pub struct Series {
+    pub label: String,
+    pub ys: Vec<Option<f64>>,
 }
 
-/// Draws the sweep's picture into `svg` and `png`.
-pub(super) fn plot(svg: &Path, png: &Path, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
+/// What a sweep's picture shows.
+pub struct SweepChart {
+    pub title: String,
+    /// The x axis's name (the first parameter's path).
+    pub x_desc: String,
+    /// The x positions: the first parameter's values where they are all numbers, else
+    /// 0, 1, 2 … with [`x_names`](Self::x_names) as their labels.
+    pub xs: Vec<f64>,
+    pub x_names: Vec<String>,
+    /// Success rate (%) per x, one series per line.
+    pub success: Vec<Series>,
+    /// Median time to formation (s) per x, one series per line.
+    pub ttf: Vec<Series>,
+}
+
+/// Draws a sweep's picture into `svg` and `png`, each whole or not at all.
+pub fn draw_sweep(svg: &Path, png: &Path, chart: &SweepChart) -> Result<(), String> {
     // (both backends measure text with the registered font)
-    swarm_plot::register_font().map_err(|e| e.to_string())?;
-    // each whole or not at all (drawn beside, then renamed)
+    crate::register_font().map_err(|e| e.to_string())?;
     let moved = |e: std::io::Error| format!("cannot move the drawn picture into place: {e}");
-    swarm_plot::written_whole(
+    crate::written_whole(
         svg,
-        |p| draw(SVGBackend::new(p, (1200, 480)).into_drawing_area(), plan, stats),
+        |p| draw(SVGBackend::new(p, (1200, 480)).into_drawing_area(), chart),
         moved,
     )?;
-    swarm_plot::written_whole(
+    crate::written_whole(
         png,
-        |p| draw(BitMapBackend::new(p, (1200, 480)).into_drawing_area(), plan, stats),
+        |p| draw(BitMapBackend::new(p, (1200, 480)).into_drawing_area(), chart),
         moved,
     )
 }
@@ -44,92 +61,50 @@ fn err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String
     e.to_string()
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, plan: &Plan, stats: &[CellStats]) -> Result<(), String> {
-    let params = &plan.file.parameters;
-    // x: the first parameter's values (numbers where they all are, positions otherwise).
-    let (xs, x_names, x_desc): (Vec<f64>, Vec<String>, String) = match params.first() {
-        Some(p) => {
-            let nums: Option<Vec<f64>> = p.values.iter().map(number).collect();
-            let names = p.values.iter().map(show).collect();
-            match nums {
-                Some(n) => (n, Vec::new(), p.path.clone()),
-                None => ((0..p.values.len()).map(|i| i as f64).collect(), names, p.path.clone()),
-            }
-        }
-        None => (vec![0.0], vec!["all runs".into()], String::new()),
-    };
-    let per_line = params.first().map_or(1, |p| p.values.len());
-    let n_lines = (stats.len() / per_line.max(1)).max(1);
-    // Lines: one per combination of the other parameters (cells are first-parameter-slowest,
-    // so line j takes cells j, j + n_lines, …).
-    let line_label = |j: usize| -> String {
-        if params.len() < 2 {
-            return params.first().map(|p| p.path.clone()).unwrap_or_default();
-        }
-        let cell = &plan.cells[j];
-        params
-            .iter()
-            .zip(&cell.values)
-            .skip(1)
-            .map(|(p, &k)| format!("{} = {}", label(&p.path), show(&p.values[k])))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let series = |f: &dyn Fn(&CellStats) -> Option<f64>| -> Vec<Series> {
-        (0..n_lines)
-            .map(|j| Series {
-                label: line_label(j),
-                ys: (0..per_line).map(|i| f(&stats[i * n_lines + j])).collect(),
-            })
-            .collect()
-    };
-    let success = series(&|c| c.success_rate().map(|r| r * 100.0));
-    let ttf = series(&|c| c.median_ttf_s);
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, c: &SweepChart) -> Result<(), String> {
     let e = err::<DB::ErrorType>;
     root.fill(&WHITE).map_err(e)?;
-    let root = root
-        .titled(&format!("sweep {}", plan.file.name), ("sans-serif", 20))
-        .map_err(e)?;
+    let root = root.titled(&c.title, ("sans-serif", 20)).map_err(e)?;
     let (left, right) = root.split_horizontally(600);
-    let ttf_max = ttf
+    let ttf_max = c
+        .ttf
         .iter()
         .flat_map(|s| s.ys.iter().flatten())
         .fold(0.0f64, |a, &b| a.max(b));
-    panel(
-        &left,
-        "success rate",
-        "success (%)",
-        (0.0, 105.0),
-        &xs,
-        &x_names,
-        &x_desc,
-        &success,
-    )?;
+    let axis = Axis {
+        xs: &c.xs,
+        names: &c.x_names,
+        desc: &c.x_desc,
+    };
+    panel(&left, "success rate", "success (%)", (0.0, 105.0), &axis, &c.success)?;
     panel(
         &right,
         "median time to formation (successful runs)",
         "time to formation (s)",
         (0.0, if ttf_max > 0.0 { ttf_max * 1.15 } else { 1.0 }),
-        &xs,
-        &x_names,
-        &x_desc,
-        &ttf,
+        &axis,
+        &c.ttf,
     )?;
     root.present().map_err(e)?;
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn panel<DB: DrawingBackend>(
+/// The x axis of both panels.
+struct Axis<'a> {
+    xs: &'a [f64],
+    names: &'a [String],
+    desc: &'a str,
+}
+
+fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     caption: &str,
     y_desc: &str,
     y: (f64, f64),
-    xs: &[f64],
-    x_names: &[String],
-    x_desc: &str,
+    axis: &Axis,
     lines: &[Series],
 ) -> Result<(), String> {
+    let (xs, x_names, x_desc) = (axis.xs, axis.names, axis.desc);
     let e = err::<DB::ErrorType>;
     let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);

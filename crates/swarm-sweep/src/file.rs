@@ -32,7 +32,7 @@ pub(super) fn label(path: &str) -> String {
     }
 }
 
-pub(super) use crate::rundir::sanitise;
+pub(super) use swarm_supervisor::rundir::sanitise;
 
 pub(super) fn value_kind(v: &Value) -> &'static str {
     match v {
