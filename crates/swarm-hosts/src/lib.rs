@@ -1,10 +1,13 @@
 //! Vehicles on several hosts. This crate says which vehicle runs where (the hosts file,
 //! [`HostsFile`]), what supervisor and agents say to each other ([`proto`], JSON over
 //! Zenoh queries) and how a run's samples cross a network ([`codec`]: the `#[repr(C)]`
-//! wire types as their bytes, no serialiser). With the `net` feature it also holds the
-//! two ends of the bridge over Zenoh ([`net`]): the *gateway* beside the world, which
-//! stands in for every remote vehicle on the world's iceoryx2 services, and the *relay*
-//! in each `swarm agent`, which stands in for the world on that host's own services.
+//! wire types as their bytes, no serialiser), and how the supervisor's process loop sees
+//! the other hosts ([`cluster`]: the `Hosts` and `RemoteHost` traits, `HostError`). With
+//! the `net` feature it also holds the two ends of the bridge over Zenoh ([`net`]): the
+//! *gateway* beside the world, which stands in for every remote vehicle on the world's
+//! iceoryx2 services, and the *relay* in each `swarm agent`, which stands in for the world
+//! on that host's own services; and the two ends of the control: `swarm agent` itself
+//! (`net::agent`) and the supervisor's side (`net::remote::Cluster`).
 //!
 //! Inside a host everything stays zero-copy on iceoryx2; only the hop between hosts
 //! copies bytes. The radio's delay, jitter and loss stay the world's: in lockstep the
