@@ -156,6 +156,10 @@ pub struct UgvAgent {
     /// Scratch of `step` (kept to spare an allocation per step).
     alive: Vec<Neighbour>,
     bodies: Vec<Body>,
+    /// What does not move, as this UGV knows it: the mapped obstacles and the last
+    /// positions of the neighbours fallen silent (dead bodies, mostly). The slots turn off
+    /// them and the way to a slot goes round them.
+    still: Vec<CircleObstacle>,
     phase: Phase,
     /// The time of the step being decided.
     now_s: f64,
@@ -201,6 +205,7 @@ impl UgvAgent {
             neighbours: Vec::new(),
             alive: Vec::new(),
             bodies: Vec::new(),
+            still: Vec::new(),
             phase: Phase::Waiting,
             now_s: 0.0,
             parked_n: 0,
@@ -328,6 +333,17 @@ impl UgvAgent {
             }
         }
         let n_alive = alive.len() + 1;
+        self.still.clear();
+        self.still.extend_from_slice(&self.obstacles);
+        for h in self.neighbours.iter().flatten() {
+            if t_s - h.sent_s > timeout_s {
+                self.still.push(CircleObstacle {
+                    x_m: h.pos.x,
+                    y_m: h.pos.y,
+                    radius_m,
+                });
+            }
+        }
         let cmd = self.decide(t_s, dt_s, own, me, &alive, &bodies);
         let cmd = avoidance::govern(
             own,
@@ -476,19 +492,21 @@ impl UgvAgent {
         t + self.d_t_m * Vector2::new(phi.cos(), phi.sin())
     }
 
-    /// The slots' rotation, moved off the obstacles ([`crate::slots`]): every slot keeps
-    /// a UGV's radius plus the stop gap (and a margin, where the layout leaves room) from
-    /// every obstacle, so that the governor never stops a UGV short of its slot.
+    /// The slots' rotation, moved off the obstacles and the dead bodies ([`crate::slots`]):
+    /// every slot keeps a UGV's radius plus the stop gap (and a margin, where the layout
+    /// leaves room) from every one of them, so that the governor never stops a UGV short
+    /// of its slot.
     fn slot_rotation(&self, t: Vector2<f64>, n: usize, phi0: f64) -> f64 {
-        if self.obstacles.is_empty() {
+        let still = &self.still;
+        if still.is_empty() {
             return phi0;
         }
         let need = self.body.radius_m + self.p.avoidance.stop_gap_m;
-        let roomy = slots::rotation(t, self.d_t_m, n, phi0, need + SLOT_MARGIN_M, &self.obstacles);
-        if slots::min_clearance(t, self.d_t_m, n, roomy, &self.obstacles).0 >= need + SLOT_MARGIN_M - 1e-9 {
+        let roomy = slots::rotation(t, self.d_t_m, n, phi0, need + SLOT_MARGIN_M, still);
+        if slots::min_clearance(t, self.d_t_m, n, roomy, still).0 >= need + SLOT_MARGIN_M - 1e-9 {
             roomy
         } else {
-            slots::rotation(t, self.d_t_m, n, phi0, need, &self.obstacles)
+            slots::rotation(t, self.d_t_m, n, phi0, need, still)
         }
     }
 
@@ -531,6 +549,10 @@ impl UgvAgent {
             asked,
             u1,
             by.map(|i| &bodies[i]),
+            avoidance::Around {
+                radius_m: self.body.radius_m,
+                bodies,
+            },
             &self.p.avoidance,
         );
         let r = Reference {
@@ -607,6 +629,10 @@ impl UgvAgent {
             asked,
             signed,
             by.map(|i| &bodies[i]),
+            avoidance::Around {
+                radius_m: self.body.radius_m,
+                bodies,
+            },
             &self.p.avoidance,
         );
         let moved = if speed > 1e-9 { v / speed * signed.abs() } else { v };
@@ -631,11 +657,12 @@ impl UgvAgent {
     }
 
     /// Where to head for on the way to `goal`: the goal itself when the straight way is
-    /// clear of the mapped obstacles, else the first point of the way round them
+    /// clear of the mapped obstacles and the dead bodies, else the first point of the way
+    /// round them
     /// ([`crate::detour`]), replanned every [`DETOUR_REPLAN_S`], when the goal moves or when
     /// the point is reached.
     fn waypoint(&mut self, t_s: f64, me: Vector2<f64>, goal: Vector2<f64>) -> Vector2<f64> {
-        if self.obstacles.is_empty() {
+        if self.still.is_empty() {
             return goal;
         }
         let fresh = self.detour.is_some_and(|d| {
@@ -648,7 +675,7 @@ impl UgvAgent {
             self.detour = Some(Detour {
                 planned_s: t_s,
                 goal,
-                waypoint: detour::first_waypoint(me, goal, &self.obstacles, clearance),
+                waypoint: detour::first_waypoint(me, goal, &self.still, clearance),
             });
         }
         self.detour.and_then(|d| d.waypoint).unwrap_or(goal)

@@ -287,6 +287,7 @@ impl Yielding {
         asked: f64,
         allowed: f64,
         blocker: Option<&Body>,
+        around: Around<'_>,
         a: &AvoidanceParams,
     ) {
         if self.backing_off(t_s).is_some() {
@@ -312,16 +313,44 @@ impl Yielding {
             a.stubborn_after_s
         };
         if t_s - since >= patience {
-            let away = me - b.pos;
-            let away = if away.norm() > 1e-9 {
-                away / away.norm()
-            } else {
-                Vector2::new(1.0, 0.0)
-            };
+            let away = away_from_all(me, b, around, a);
             self.back_off = Some((t_s + a.back_off_s, rotate(away, -std::f64::consts::FRAC_PI_6)));
             self.held = None;
         }
     }
+}
+
+/// What surrounds a UGV held back: its own radius and the bodies it senses.
+#[derive(Debug, Clone, Copy)]
+pub struct Around<'a> {
+    pub radius_m: f64,
+    pub bodies: &'a [Body],
+}
+
+/// The way out for a UGV at `me` held back by `blocker`: away from every body whose surface
+/// is within the slow gap at once (the sum of their pushes, each the unit vector away from
+/// it weighted by the inverse of the gap, so the nearest pushes hardest), never from the
+/// blocker alone — backing off from one body into another is how a UGV gets trapped in a
+/// notch between a dead body and an obstacle. Away from the blocker where the pushes cancel.
+pub fn away_from_all(me: Vector2<f64>, blocker: &Body, around: Around<'_>, a: &AvoidanceParams) -> Vector2<f64> {
+    let unit = |v: Vector2<f64>| (v.norm() > 1e-9).then(|| v / v.norm());
+    let push = |b: &Body| -> Option<Vector2<f64>> {
+        let r = me - b.pos;
+        let gap = r.norm() - b.radius_m - around.radius_m;
+        unit(r).map(|u| u / gap.max(0.05))
+    };
+    let mut sum = push(blocker).unwrap_or_else(Vector2::zeros);
+    for b in around.bodies {
+        if b == blocker || surely_beyond(me - b.pos, b.radius_m + around.radius_m + a.slow_gap_m) {
+            continue;
+        }
+        if (me - b.pos).norm() - b.radius_m - around.radius_m <= a.slow_gap_m {
+            sum += push(b).unwrap_or_else(Vector2::zeros);
+        }
+    }
+    unit(sum)
+        .or_else(|| unit(me - blocker.pos))
+        .unwrap_or(Vector2::new(1.0, 0.0))
 }
 
 /// Rule 2 applied to a wheel command.
@@ -337,6 +366,69 @@ mod tests {
     use super::*;
     use crate::unicycle::{step_exact, UgvParams};
     use rand::{Rng, SeedableRng};
+
+    /// Holds a UGV at the origin (radius 0.3) back by `blocker` past its patience, with
+    /// `others` around it; the direction it then backs off in.
+    fn backs_off_in(blocker: Body, others: &[Body]) -> Vector2<f64> {
+        let a = AvoidanceParams::default();
+        let mut bodies = vec![blocker];
+        bodies.extend_from_slice(others);
+        let around = Around {
+            radius_m: 0.3,
+            bodies: &bodies,
+        };
+        let mut y = Yielding::default();
+        let me = Vector2::zeros();
+        y.observe(0.0, 3, me, 0.5, 0.0, Some(&blocker), around, &a);
+        y.observe(a.stubborn_after_s + 0.1, 3, me, 0.5, 0.0, Some(&blocker), around, &a);
+        y.backing_off(a.stubborn_after_s + 0.2).expect("backing off")
+    }
+
+    fn still(x: f64, y: f64, radius_m: f64, id: Option<u16>) -> Body {
+        Body {
+            pos: Vector2::new(x, y),
+            radius_m,
+            moving: false,
+            id,
+        }
+    }
+
+    /// Away from every body of a notch at once: the direction has no component towards
+    /// any of them (backing off from the blocker alone, turned right, runs into the other).
+    fn assert_leaves_the_notch(blocker: Body, other: Body) {
+        let dir = backs_off_in(blocker, &[other]);
+        for b in [blocker, other] {
+            assert!(dir.dot(&b.pos) < 0.0, "backs off towards {b:?}: {dir:?}");
+        }
+        // (the layout is a notch: the blocker-only rule would have gone into `other`)
+        let alone = rotate(-blocker.pos / blocker.pos.norm(), -std::f64::consts::FRAC_PI_6);
+        assert!(alone.dot(&other.pos) > 0.0, "not a notch: {alone:?}");
+    }
+
+    #[test]
+    fn a_ugv_in_a_notch_between_a_dead_body_and_an_obstacle_backs_out_of_it() {
+        assert_leaves_the_notch(still(0.8, 0.0, 0.3, Some(7)), still(0.0, 1.2, 0.8, None));
+    }
+
+    #[test]
+    fn a_ugv_in_a_notch_between_two_obstacles_backs_out_of_it() {
+        assert_leaves_the_notch(still(1.5, 0.3, 1.1, None), still(-0.2, 1.9, 1.5, None));
+    }
+
+    #[test]
+    fn a_ugv_in_a_notch_between_two_dead_bodies_backs_out_of_it() {
+        assert_leaves_the_notch(still(0.75, -0.1, 0.3, Some(4)), still(0.1, 0.72, 0.3, Some(9)));
+    }
+
+    #[test]
+    fn a_body_far_away_does_not_push() {
+        let blocker = still(0.8, 0.0, 0.3, Some(7));
+        let alone = backs_off_in(blocker, &[]);
+        let with_far = backs_off_in(blocker, &[still(0.0, 5.0, 0.3, Some(2))]);
+        assert_eq!(alone, with_far);
+        let expect = rotate(Vector2::new(-1.0, 0.0), -std::f64::consts::FRAC_PI_6);
+        assert!((alone - expect).norm() < 1e-12, "{alone:?}");
+    }
 
     /// The prefilter only skips what the exact tests after it skip: wherever it says a
     /// body is beyond `gap + radii`, the callers' own gap (`r.norm() − r_a − r_b`, in the

@@ -96,6 +96,39 @@ pub fn formation(
     }
 }
 
+/// How far each UGV (`ugvs`: their positions) is from its slot of the formation the
+/// success criteria ask for: the n evenly spaced points of the circle of radius `d_t_m`
+/// round `target`, turned to fit the UGVs' angles best (the circular mean of their
+/// offsets), the k-th UGV by angle on the k-th point. A measure of a UGV's progress that
+/// needs nothing of its controller: it falls as the UGV closes in on its place, and an
+/// oscillation or a circle never takes it below the least it reached.
+pub fn slot_distances(target: Vector2<f64>, d_t_m: f64, ugvs: &[Vector2<f64>]) -> Vec<f64> {
+    let n = ugvs.len();
+    let mut order: Vec<(f64, usize)> = ugvs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let r = p - target;
+            (r.y.atan2(r.x), i)
+        })
+        .collect();
+    order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let step = std::f64::consts::TAU / n.max(1) as f64;
+    let (mut s, mut c) = (0.0, 0.0);
+    for (k, (a, _)) in order.iter().enumerate() {
+        let off = a - step * k as f64;
+        s += off.sin();
+        c += off.cos();
+    }
+    let phi0 = s.atan2(c);
+    let mut out = vec![0.0; n];
+    for (k, &(_, i)) in order.iter().enumerate() {
+        let phi = phi0 + step * k as f64;
+        out[i] = (ugvs[i] - (target + d_t_m * Vector2::new(phi.cos(), phi.sin()))).norm();
+    }
+    out
+}
+
 /// Largest deviation of an angular gap between circle neighbours from 360°/n.
 pub fn spacing_error_deg(angles: &mut [f64]) -> f64 {
     let n = angles.len();
@@ -118,6 +151,31 @@ pub fn spacing_error_deg(angles: &mut [f64]) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn slot_distances_are_zero_on_an_even_circle_and_grow_off_it() {
+        use crate::Vector2;
+        let t = Vector2::new(3.0, -1.0);
+        let on: Vec<Vector2<f64>> = (0..5)
+            .map(|k| {
+                let a = 0.3 + std::f64::consts::TAU * k as f64 / 5.0;
+                t + 4.0 * Vector2::new(a.cos(), a.sin())
+            })
+            .collect();
+        for d in super::slot_distances(t, 4.0, &on) {
+            assert!(d < 1e-9, "{d}");
+        }
+        // one UGV 1 m outside the circle: 1 m from its slot (the others' slots barely move)
+        let mut off = on.clone();
+        off[2] = t + 5.0 * (on[2] - t) / 4.0;
+        let d = super::slot_distances(t, 4.0, &off);
+        assert!((d[2] - 1.0).abs() < 1e-9, "{d:?}");
+        assert!(d[0] < 1e-9 && d[4] < 1e-9);
+        // one UGV alone: its distance to the circle
+        let d = super::slot_distances(t, 4.0, &[t + Vector2::new(0.0, 6.5)]);
+        assert!((d[0] - 2.5).abs() < 1e-12);
+        assert!(super::slot_distances(t, 4.0, &[]).is_empty());
+    }
+
     use super::*;
 
     fn ring(n: usize, d_t: f64, jitter_deg: f64) -> Vec<UgvTruth> {

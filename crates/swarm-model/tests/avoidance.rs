@@ -19,12 +19,29 @@ struct Outcome {
     /// Least surface gap between two UGVs, or a UGV and an obstacle, over the run.
     min_gap_m: f64,
     phases: Vec<Phase>,
+    /// Where every UGV ended (the dead where they died).
+    states: Vec<UgvState>,
 }
 
 /// Runs UGVs from `starts` (x, y, heading in degrees) towards the circle of `d_t` around
 /// the origin, with the UAV on target from the start and the slot phase forced at once
 /// (park_wait_s = 0), statuses delivered one step late and never lost.
 fn run(model: ModelKind, d_t: f64, starts: &[(f64, f64, f64)], obstacles: &[CircleObstacle], limit_s: f64) -> Outcome {
+    run_with_deaths(model, d_t, starts, obstacles, &[], limit_s)
+}
+
+/// [`run`], with UGV `k` of `deaths` (k, t) dead from `t` on: it neither steps nor
+/// speaks any more, and its body stays where it died (the others must neither hit it
+/// nor wait for it).
+fn run_with_deaths(
+    model: ModelKind,
+    d_t: f64,
+    starts: &[(f64, f64, f64)],
+    obstacles: &[CircleObstacle],
+    deaths: &[(usize, f64)],
+    limit_s: f64,
+) -> Outcome {
+    let dead = |k: usize, t: f64| deaths.iter().any(|&(j, at)| j == k && t >= at);
     let body = UgvParams::default();
     let params = UgvAgentParams {
         park_wait_s: 0.0,
@@ -59,6 +76,9 @@ fn run(model: ModelKind, d_t: f64, starts: &[(f64, f64, f64)], obstacles: &[Circ
         inbox.append(&mut air);
         let mut all_parked = true;
         for (k, a) in agents.iter_mut().enumerate() {
+            if dead(k, t) {
+                continue;
+            }
             out.clear();
             let d = a.step(t, DT, &states[k], &inbox, &mut out);
             all_parked &= d.phase == Phase::Parked;
@@ -87,6 +107,7 @@ fn run(model: ModelKind, d_t: f64, starts: &[(f64, f64, f64)], obstacles: &[Circ
                 parked_s: Some(t),
                 min_gap_m: min_gap,
                 phases: agents.iter().map(|a| a.phase()).collect(),
+                states,
             };
         }
     }
@@ -94,6 +115,27 @@ fn run(model: ModelKind, d_t: f64, starts: &[(f64, f64, f64)], obstacles: &[Circ
         parked_s: None,
         min_gap_m: min_gap,
         phases: agents.iter().map(|a| a.phase()).collect(),
+        states,
+    }
+}
+
+/// The UGVs `live` ended as the success criteria ask: on the circle of `d_t` round the
+/// origin (5 %), evenly spaced (5°).
+fn assert_even(name: &str, o: &Outcome, d_t: f64, live: &[usize]) {
+    let th = swarm_model::metrics::Thresholds::default();
+    let mut angles: Vec<f64> = live.iter().map(|&k| o.states[k].y_m.atan2(o.states[k].x_m)).collect();
+    let spacing = swarm_model::metrics::spacing_error_deg(&mut angles);
+    assert!(
+        spacing <= th.spacing_deg,
+        "{name}: spaced {spacing:.1}° off even: {:?}",
+        o.states
+    );
+    for &k in live {
+        let r = Vector2::new(o.states[k].x_m, o.states[k].y_m).norm();
+        assert!(
+            (r - d_t).abs() <= th.radius_frac * d_t,
+            "{name}: ugv {k} {r} m from the centre"
+        );
     }
 }
 
@@ -214,6 +256,64 @@ fn a_slot_beside_an_obstacle_rotates_off_it_and_is_reached() {
         parked < 35.0,
         "parked only at {parked} s: the slots did not rotate off the obstacle"
     );
+}
+
+#[test]
+fn a_slot_on_a_dead_body_rotates_off_it_and_is_reached() {
+    // five UGVs at their natural slots' bearings just inside the circle; ugv-1 dies at
+    // once where the others' slots of four would be (bearing 180°, on the circle): the
+    // slots must turn off its body, as they do off a mapped obstacle
+    let d_t = 2.0;
+    let mut starts: Vec<(f64, f64, f64)> = (0..4)
+        .map(|k| {
+            let a = (90.0 * k as f64).to_radians();
+            (1.5 * a.cos(), 1.5 * a.sin(), a.to_degrees())
+        })
+        .collect();
+    starts.insert(0, (-d_t, 0.0, 0.0));
+    starts[3] = (-1.2, 0.4, 180.0); // (the one that would take the slot on the body)
+    let o = run_with_deaths(ModelKind::Kinematic, d_t, &starts, &[], &[(0, 0.1)], 150.0);
+    assert_formed("a slot on a dead body", &o);
+    assert_even("a slot on a dead body", &o, d_t, &[1, 2, 3, 4]);
+    // with the slots left on the body, the UGV held back by it drags the formation round
+    // by backing off, and all park only after about 60 s (sim time)
+    let parked = o.parked_s.unwrap_or(f64::INFINITY);
+    assert!(
+        parked < 35.0,
+        "parked only at {parked} s: the slots did not turn off the body"
+    );
+}
+
+#[test]
+fn a_dead_body_on_the_way_to_a_slot_is_gone_round() {
+    // ugv-2 dies between ugv-1 and ugv-1's slot; the others already sit on theirs
+    let d_t = 3.0;
+    let mut starts = fillers(d_t, 5, 1);
+    starts.insert(0, (0.5, 0.0, 0.0));
+    starts.insert(1, (1.7, 0.0, 0.0));
+    let o = run_with_deaths(ModelKind::Kinematic, d_t, &starts, &[], &[(1, 0.1)], 150.0);
+    assert_formed("a dead body on the way", &o);
+    assert_even("a dead body on the way", &o, d_t, &[0, 2, 3, 4, 5]);
+}
+
+#[test]
+fn a_dead_body_beside_an_obstacle_on_the_way_is_gone_round_the_open_side() {
+    // the straight way to ugv-1's slot (bearing 0) crosses an obstacle, and ugv-2 dies
+    // against one side of it: that side is a notch, the way is round the other
+    let d_t = 3.0;
+    let obstacle = CircleObstacle {
+        x_m: 1.6,
+        y_m: 0.0,
+        radius_m: 0.5,
+    };
+    for side in [1.0, -1.0] {
+        let mut starts = fillers(d_t, 5, 1);
+        starts.insert(0, (0.3, 0.0, 0.0));
+        starts.insert(1, (1.6, side * 0.95, 0.0));
+        let o = run_with_deaths(ModelKind::Kinematic, d_t, &starts, &[obstacle], &[(1, 0.1)], 150.0);
+        assert_formed("a dead body beside an obstacle", &o);
+        assert_even("a dead body beside an obstacle", &o, d_t, &[0, 2, 3, 4, 5]);
+    }
 }
 
 #[test]

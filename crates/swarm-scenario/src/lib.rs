@@ -65,7 +65,7 @@ pub struct TimeConfig {
     /// Rows per second and vehicle in trajectory.csv.
     pub trajectory_rate_hz: f64,
     /// The run ends `stalled` when no live vehicle that is not done (a UGV not parked, the
-    /// UAV before it hovers on T) has moved for this long.
+    /// UAV before it hovers on T) has come closer to its goal for this long.
     pub stall_timeout_s: f64,
 }
 

@@ -16,18 +16,25 @@ pub enum EndReason {
     Interrupted,
     /// A fault the run cannot go on from (a restart limit exceeded): see `failure`.
     Failed,
-    /// No vehicle that is not done has moved for `time.stall_timeout_s`: see `stalled`.
+    /// No vehicle that is not done has come closer to its goal for
+    /// `time.stall_timeout_s`: see `stalled`.
     Stalled,
 }
 
-/// A vehicle that made no progress, and since when.
+/// A vehicle that made no progress, where, and since when.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Stuck {
     pub vehicle: String,
-    /// Sim time of its last progress (a move of at least 5 cm).
+    /// Sim time of its last progress: the last time it came 5 cm closer to its goal
+    /// than ever before (T, V_L's neighbourhood, its slot), or got a new goal.
     pub since_s: f64,
-    /// Its mission phase then (UGVs).
+    /// Its mission phase at the end (UGVs).
     pub phase: Option<String>,
+    /// Where it was at the end.
+    #[serde(default)]
+    pub x_m: f64,
+    #[serde(default)]
+    pub y_m: f64,
 }
 
 /// The outcome figures of SPEC "Success".
@@ -70,7 +77,9 @@ pub struct Metrics {
     /// Why the run failed, when it did (end_reason `failed`).
     #[serde(default)]
     pub failure: Option<String>,
-    /// The vehicles that were stuck when the run ended `stalled`.
+    /// The vehicles without progress for `time.stall_timeout_s` when the run ended: all
+    /// that were not done when it ended `stalled`; at `time_limit`, those that had stopped
+    /// progressing while another had not.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub stalled: Vec<Stuck>,
     /// Faults the run ended before (each is an event too: "… not applied: the run ended at

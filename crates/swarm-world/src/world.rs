@@ -62,13 +62,15 @@ pub struct World {
     inbox_overflow: u64,
     /// The most radio messages a vehicle may send in one control step.
     outbox_cap: usize,
-    /// Per vehicle (dense index): where it was when it last made progress, and when.
-    progress: Vec<(Vector3<f64>, f64)>,
+    /// Per vehicle (dense index): how close to its goal it has come, and when it last
+    /// came closer ([`World::check_stall`]).
+    progress: Vec<Progress>,
     /// When a vehicle that was not done last made progress.
     last_progress_s: f64,
     /// Whether the UAV has said it hovers on T (its beacons).
     uav_on_target: bool,
-    /// The vehicles stuck when the run ended `stalled`.
+    /// The vehicles without progress for `time.stall_timeout_s` when the run ended
+    /// (`stalled`, or `time_limit` while another still progressed).
     stalled: Vec<crate::metrics::Stuck>,
     /// Rejected samples by kind ([`Metrics::rejected`]), and the (vehicle, kind) pairs
     /// already recorded as an event.
@@ -95,8 +97,38 @@ struct Inputs {
     stats: FrameStats,
 }
 
-/// How far a vehicle that is not done must move to count as making progress (m).
+/// How much closer to its goal than ever before a vehicle that is not done must come to
+/// count as making progress (m).
 pub const STALL_PROGRESS_M: f64 = 0.05;
+
+/// One vehicle's progress towards its goal (the stall detector's).
+#[derive(Debug, Clone, Copy)]
+struct Progress {
+    /// What its goal is now ([`World::goal`]); a new goal is progress, and its least
+    /// distance starts again.
+    goal: Goal,
+    /// The least distance to that goal it has reached.
+    best_m: f64,
+    /// When it last came closer than ever (or got a new goal).
+    since_s: f64,
+}
+
+/// A vehicle's goal, as the stall detector measures it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Goal {
+    /// Done (hovering on T, parked, dead): nothing to measure.
+    Done,
+    /// Nothing it can progress to by itself (a UGV waiting for V_L, or halted).
+    None,
+    /// The UAV: T (its horizontal distance to it).
+    Target,
+    /// A UGV on its approach: V_L's neighbourhood (its distance to the circle of radius
+    /// d_T round the UAV's ground point).
+    Leader,
+    /// A UGV surrounding T or going to its slot, among `alive` UGVs: its slot of the even
+    /// formation ([`swarm_model::metrics::slot_distances`]).
+    Slot { alive: usize },
+}
 
 /// Sorts `order` (x, index) by the current x of `ugvs`, starting from the order it holds
 /// (the last substep's, in which the UGVs barely moved): an insertion sort, a few moves;
@@ -203,7 +235,15 @@ impl World {
         w.apply_schedule();
         w.check_contacts();
         w.evaluate();
-        w.progress = (0..w.n_vehicles()).map(|i| (w.position(i), 0.0)).collect();
+        w.progress = w
+            .goals()
+            .into_iter()
+            .map(|(goal, best_m)| Progress {
+                goal,
+                best_m,
+                since_s: 0.0,
+            })
+            .collect();
         w
     }
 
@@ -554,6 +594,8 @@ impl World {
             self.ok_since = None;
         }
         if t >= self.s.time.time_limit_s - 1e-9 {
+            self.check_stall(t);
+            self.note_stuck_at_the_end(t);
             return Some(EndReason::TimeLimit);
         }
         if self.check_stall(t) {
@@ -585,24 +627,78 @@ impl World {
         }
     }
 
-    /// Stall detection: a vehicle that is not done makes progress when it moves at least
-    /// [`STALL_PROGRESS_M`] from where it last did. When none of them has for
+    /// Each vehicle's goal now, and its distance to it.
+    fn goals(&self) -> Vec<(Goal, f64)> {
+        let t = Vector2::new(self.s.target.x_m, self.s.target.y_m);
+        let uav = Vector2::new(self.uav.pos.x, self.uav.pos.y);
+        let alive: Vec<(usize, Vector2<f64>)> = (0..self.ugvs.len())
+            .filter(|&k| self.ugvs[k].alive)
+            .map(|k| (k, Vector2::new(self.ugvs[k].state.x_m, self.ugvs[k].state.y_m)))
+            .collect();
+        let pos: Vec<Vector2<f64>> = alive.iter().map(|a| a.1).collect();
+        let slot = swarm_model::metrics::slot_distances(t, self.s.target.d_t_m, &pos);
+        let mut out = Vec::with_capacity(self.n_vehicles());
+        out.push(match self.done(0) {
+            true => (Goal::Done, 0.0),
+            false => (Goal::Target, (uav - t).norm()),
+        });
+        for k in 0..self.ugvs.len() {
+            let u = &self.ugvs[k];
+            let here = Vector2::new(u.state.x_m, u.state.y_m);
+            let g = if self.done(k + 1) {
+                (Goal::Done, 0.0)
+            } else {
+                match u.phase {
+                    Phase::Waiting | Phase::Halted => (Goal::None, 0.0),
+                    Phase::Approach if !self.uav_on_target => {
+                        (Goal::Leader, ((here - uav).norm() - self.s.target.d_t_m).max(0.0))
+                    }
+                    _ => {
+                        let rank = alive.iter().position(|a| a.0 == k);
+                        let d = rank.and_then(|r| slot.get(r)).copied().unwrap_or(0.0);
+                        (Goal::Slot { alive: alive.len() }, d)
+                    }
+                }
+            };
+            out.push(g);
+        }
+        out
+    }
+
+    /// Stall detection: a vehicle that is not done makes progress when it comes
+    /// [`STALL_PROGRESS_M`] closer to its goal than it has ever been (the UAV to T, a UGV
+    /// to V_L's neighbourhood on its approach, then to its slot), or gets a new goal (a
+    /// phase, a death that moves the slots). Moving is not progress: a vehicle that
+    /// oscillates or circles comes back no closer. When none of them has progressed for
     /// `time.stall_timeout_s` (and there is one), the run is stalled: nothing will change
-    /// any more (a deadlock, a slot nobody reaches, every UGV halted).
+    /// any more (a deadlock, a slot nobody reaches, every UGV halted, a vehicle that
+    /// backs off and comes back for ever).
     fn check_stall(&mut self, t: f64) -> bool {
         // Stalled: no vehicle that is not done has made progress for the timeout. One
-        // that moves keeps the run going, whatever the others do (regression: UGVs
+        // that progresses keeps the run going, whatever the others do (regression: UGVs
         // waiting for a UAV still on its way were declared stalled while it flew).
         let timeout = self.s.time.stall_timeout_s;
         let mut waiting = Vec::new();
-        for i in 0..self.n_vehicles() {
-            let here = self.position(i);
-            if self.done(i) {
-                self.progress[i] = (here, t);
+        for (i, (goal, d)) in self.goals().into_iter().enumerate() {
+            let p = &mut self.progress[i];
+            if goal == Goal::Done {
+                *p = Progress {
+                    goal,
+                    best_m: 0.0,
+                    since_s: t,
+                };
                 continue;
             }
-            if (here - self.progress[i].0).norm() >= STALL_PROGRESS_M {
-                self.progress[i] = (here, t);
+            if goal == Goal::None {
+                // (waiting for V_L, or halted: no progress of its own to make)
+                p.goal = goal;
+                waiting.push(i);
+            } else if goal != p.goal || d < p.best_m - STALL_PROGRESS_M {
+                *p = Progress {
+                    goal,
+                    best_m: d,
+                    since_s: t,
+                };
                 self.last_progress_s = t;
             } else {
                 waiting.push(i);
@@ -612,18 +708,40 @@ impl World {
             return false;
         }
         // (each stuck vehicle's own last progress is in `stalled`)
-        if waiting.iter().any(|&i| t - self.progress[i].1 < timeout - 1e-9) {
+        if waiting.iter().any(|&i| t - self.progress[i].since_s < timeout - 1e-9) {
             return false;
         }
-        self.stalled = waiting
-            .iter()
-            .map(|&i| crate::metrics::Stuck {
-                vehicle: VehicleId::from_index(i as u16).name(),
-                since_s: self.progress[i].1,
-                phase: (i > 0).then(|| self.ugvs[i - 1].phase.name().to_string()),
-            })
-            .collect();
+        self.stalled = self.stuck(t, &waiting);
         true
+    }
+
+    /// The vehicles of `waiting` without progress for the stall timeout at `t`: who,
+    /// where, in which phase, since when.
+    fn stuck(&self, t: f64, waiting: &[usize]) -> Vec<crate::metrics::Stuck> {
+        let timeout = self.s.time.stall_timeout_s;
+        waiting
+            .iter()
+            .filter(|&&i| t - self.progress[i].since_s >= timeout - 1e-9)
+            .map(|&i| {
+                let at = self.position(i);
+                crate::metrics::Stuck {
+                    vehicle: VehicleId::from_index(i as u16).name(),
+                    since_s: self.progress[i].since_s,
+                    phase: (i > 0).then(|| self.ugvs[i - 1].phase.name().to_string()),
+                    x_m: at.x,
+                    y_m: at.y,
+                }
+            })
+            .collect()
+    }
+
+    /// At the time limit: the vehicles that had stopped progressing (the others were
+    /// still at it, or done).
+    fn note_stuck_at_the_end(&mut self, t: f64) {
+        let waiting: Vec<usize> = (0..self.progress.len())
+            .filter(|&i| self.progress[i].goal != Goal::Done)
+            .collect();
+        self.stalled = self.stuck(t, &waiting);
     }
 
     /// Adds the bits of every body's state and applied command to the run's digest.

@@ -188,9 +188,10 @@ fn a_run_that_can_no_longer_progress_ends_stalled_naming_the_stuck_vehicles() {
     for st in &m.stalled {
         assert!(st.vehicle.starts_with("ugv-"));
         assert_eq!(st.phase.as_deref(), Some("halted"));
-        // the UAV died at 5 s; the UGVs halt after uav_timeout_s and stand still
+        // the UAV died at 5 s; the UGVs halt after uav_timeout_s and come no closer to
+        // anything (their last progress: the last time they closed in on V_L)
         assert!(
-            st.since_s > 5.0 && st.since_s < m.sim_time_s - 9.9,
+            st.since_s < m.sim_time_s - 9.9 && st.since_s < 5.0 + s.ugv.agent.uav_timeout_s,
             "{st:?} at {}",
             m.sim_time_s
         );
@@ -233,6 +234,66 @@ fn regression_ugvs_waiting_for_a_flying_uav_are_not_a_stall() {
     for st in &m.stalled {
         assert_eq!(st.since_s, 0.0, "{st:?}");
     }
+}
+
+/// Regression: a UGV that backed off from a body and came back to the same point, again
+/// and again, never stood still for the stall timeout, so the run ran to its time limit
+/// with `stalled` empty. Moving is not progress: coming closer to its goal is.
+#[test]
+fn regression_a_ugv_oscillating_in_front_of_a_body_is_reported_stalled() {
+    use swarm_controller::{BoxedController, BuildContext, Builtin, Command, Controller, ControllerFactory};
+    use swarm_controller::{VehicleInput, VehicleOutput};
+    use swarm_model::radio::Payload;
+    use swarm_model::unicycle::UgvCommand;
+    /// Drives 2 s forwards and 2 s back, for ever, saying it goes to its slot.
+    struct Oscillate;
+    impl Controller for Oscillate {
+        fn step(&mut self, _dt_s: f64, input: &VehicleInput) -> VehicleOutput {
+            let swarm_controller::OwnState::Ugv(own) = input.own else {
+                panic!("a UGV");
+            };
+            let forwards = (input.t_s / 2.0).floor() as i64 % 2 == 0;
+            VehicleOutput {
+                command: Command::Ugv(UgvCommand {
+                    u1_mps: if forwards { 0.5 } else { -0.5 },
+                    u2_radps: 0.0,
+                }),
+                outbox: vec![Payload::UgvStatus {
+                    pos: swarm_model::Vector2::new(own.x_m, own.y_m),
+                    vel: swarm_model::Vector2::zeros(),
+                    phase: Phase::ToSlot,
+                }],
+            }
+        }
+    }
+    let mut s = swarm_scenario::default_scenario();
+    s.time.stall_timeout_s = 15.0;
+    s.time.time_limit_s = 400.0;
+    let factory = |ctx: &BuildContext<'_>| -> Result<BoxedController, swarm_controller::BuildError> {
+        match ctx.id {
+            swarm_model::VehicleId::Ugv(2) => Ok(Box::new(Oscillate)),
+            _ => Builtin.build(ctx),
+        }
+    };
+    let m = swarm_world::run_in_process_with(&s, Box::new(factory), &AtomicBool::new(false), &mut Collect::default())
+        .unwrap();
+    assert_eq!(m.end_reason, EndReason::Stalled, "{m:?}");
+    assert!(m.sim_time_s < 200.0, "ended at {} s", m.sim_time_s);
+    let st = m
+        .stalled
+        .iter()
+        .find(|st| st.vehicle == "ugv-2")
+        .unwrap_or_else(|| panic!("ugv-2 is not among the stalled: {:?}", m.stalled));
+    assert_eq!(st.phase.as_deref(), Some("toslot"), "{st:?}");
+    // stalled within the timeout of its last real progress, and said where it stood
+    // (the run is stalled once every vehicle not done has stopped progressing: the last
+    // of the others parked meanwhile)
+    let idle = m.sim_time_s - st.since_s;
+    assert!((15.0 - 1e-6..20.0).contains(&idle), "{st:?} at {}", m.sim_time_s);
+    assert!(
+        st.x_m.is_finite() && st.y_m.is_finite() && (st.x_m, st.y_m) != (0.0, 0.0),
+        "{st:?}"
+    );
 }
 
 /// Regression: a kill scheduled after the run had ended at formation was never applied
