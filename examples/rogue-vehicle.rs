@@ -32,7 +32,9 @@ fn main() {
         .nth(1)
         .cloned()
         .expect("a vehicle name");
-    let prefix = arg(&args, "--prefix").expect("--prefix");
+    let prefix = arg(&args, "--prefix")
+        .or_else(|| std::env::var("SWARM_PREFIX").ok())
+        .expect("--prefix or SWARM_PREFIX");
     let id = VehicleId::parse(&name).expect("a vehicle name");
     let cfg = swarm_ipc::config(&prefix).expect("config");
     let node = swarm_ipc::node(&cfg, &name).expect("node");

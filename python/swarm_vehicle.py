@@ -21,8 +21,9 @@ and in the scenario (see ``crates/swarm-scenario/src/controllers.rs``)::
     args = ["path/to/my_controller.py"]
 
 The supervisor then starts every UGV as ``.venv/bin/python path/to/my_controller.py
-vehicle ugv-3 --prefix … --scenario <run dir>/scenario.toml …``; :func:`main` parses that
-command line, connects, and calls ``step`` once per input of the world.
+vehicle ugv-3 --scenario <run dir>/scenario.toml …`` with the run's iceoryx2 prefix in
+``SWARM_PREFIX`` (``--prefix`` is accepted too); :func:`main` parses that command line,
+connects, and calls ``step`` once per input of the world.
 
 What a controller sees
     ``Context`` (at build time): the vehicle's name and dense index, the resolved scenario
@@ -556,12 +557,18 @@ def _vehicle_name(v: str) -> tuple[str, int]:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """Parses ``vehicle NAME --prefix P …`` (the arguments the supervisor gives)."""
+    """Parses ``vehicle NAME …`` (the arguments the supervisor gives; the prefix from
+    ``--prefix`` or ``SWARM_PREFIX``)."""
     p = argparse.ArgumentParser(description="A swarm vehicle process with a Python controller (started by `swarm run`)")
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("vehicle", help="one vehicle process of a run")
     v.add_argument("name", type=_vehicle_name, help="the vehicle: uav-0, ugv-0, ugv-1, …")
-    v.add_argument("--prefix", required=True, help="the run's iceoryx2 prefix")
+    # (the supervisor gives the prefix in the environment: a command line is anyone's to read)
+    v.add_argument(
+        "--prefix",
+        default=os.environ.get("SWARM_PREFIX"),
+        help="the run's iceoryx2 prefix (default: $SWARM_PREFIX)",
+    )
     v.add_argument("--scenario", type=Path, help="the scenario (the run directory's scenario.toml)")
     v.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="timing mode")
     v.add_argument("--world-pid", type=int, help="the world's pid: exit when it is gone")
@@ -571,7 +578,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     v.add_argument("--spin-us", type=_spin_micros, default=0, help="accepted, ignored")
     for f in ("--profile", "--trace", "--live"):
         v.add_argument(f, action="store_true", help="accepted, ignored")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.command == "vehicle" and not args.prefix:
+        p.error("the run's iceoryx2 prefix: neither --prefix nor SWARM_PREFIX is given")
+    return args
 
 
 # --------------------------------------------------------------------------------------

@@ -218,12 +218,16 @@ fn in_private_shm(script: &str) -> Option<std::process::Output> {
 #[test]
 fn finished_runs_leave_nothing_in_dev_shm_not_even_the_users_root() {
     // (two runs side by side: the one that ends first leaves the root to the other, the
-    // last removes it; then one more run makes it again)
+    // last removes it; then one more run makes it again). The last process to let go of
+    // the root may still be removing it for a few ms after its supervisor has been
+    // reaped: the script waits up to 2 s for /dev/shm to empty before it looks.
     let (a, b, c) = (out_dir("root-a"), out_dir("root-b"), out_dir("root-c"));
+    let settle =
+        "n=0; while [ -n \"$(find /dev/shm -mindepth 1)\" ] && [ $n -lt 100 ]; do sleep 0.02; n=$((n+1)); done";
     let script = format!(
         "\"$SWARM\" run tests/data/short.toml -q --out {0} & \
-         \"$SWARM\" run -q --out {1} && wait $! && echo after-two: && find /dev/shm -mindepth 1 && \
-         \"$SWARM\" run tests/data/short.toml -q --out {2} && echo after-three: && find /dev/shm -mindepth 1",
+         \"$SWARM\" run -q --out {1} && wait $! && {settle} && echo after-two: && find /dev/shm -mindepth 1 && \
+         \"$SWARM\" run tests/data/short.toml -q --out {2} && {settle} && echo after-three: && find /dev/shm -mindepth 1",
         a.display(),
         b.display(),
         c.display()
@@ -289,7 +293,46 @@ fn every_file_of_a_run_is_private() {
         .collect();
     // (the root too, while the run holds it: the last run to end removes it)
     // SAFETY: getuid has no preconditions.
-    let root = std::fs::metadata(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() })).unwrap();
+    let root_dir = PathBuf::from(format!("/dev/shm/swarm-{}", unsafe { libc::getuid() }));
+    let root = std::fs::metadata(&root_dir).unwrap();
+    // the run's prefix is on no command line of its processes (any user can read those)
+    let barrier = files
+        .iter()
+        .map(|f| f.0.clone())
+        .find(|f| f.to_string_lossy().ends_with("swarm.barrier"))
+        .expect("the barrier");
+    let prefix = barrier
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .replace("swarm.barrier", "");
+    assert!(prefix.starts_with("swarm_"), "{prefix}");
+    let mut kids = 0;
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+            continue;
+        };
+        let ppid = stat.rsplit(')').next().and_then(|r| r.split_whitespace().nth(1));
+        if ppid != Some(&sup.to_string()) {
+            continue;
+        }
+        kids += 1;
+        let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        assert!(
+            !String::from_utf8_lossy(&cmdline).contains(&prefix),
+            "the prefix is on the command line of pid {:?}",
+            e.file_name()
+        );
+    }
+    assert!(
+        kids >= 2,
+        "the world and the vehicles are the supervisor's children: {kids}"
+    );
+    // the barrier in the user's own root (no other user can make it first), the iceoryx2
+    // command line's config (it names the prefix) readable by this user alone
+    assert_eq!(barrier.parent(), Some(root_dir.as_path()), "{}", barrier.display());
+    let cfg = std::fs::metadata(dir.join("config/iceoryx2.toml")).unwrap();
+    assert_eq!(cfg.mode() & 0o777, 0o600);
     signal(&child, libc::SIGINT);
     let _ = wait_exit(&mut child, Duration::from_secs(20));
     assert!(files.len() > 10, "{files:?}");

@@ -1,5 +1,6 @@
 //! The lockstep wake-up barrier: a few futex words in a small shared-memory file of the
-//! run (`/dev/shm/<prefix>swarm.barrier`), so that a lockstep tick costs the world O(1)
+//! run (`/dev/shm/swarm-<uid>/<prefix>swarm.barrier`: in the user's own 0700 root, so
+//! that no other user can make it first), so that a lockstep tick costs the world O(1)
 //! system calls whatever the number of vehicles — one broadcast `FUTEX_WAKE` starts a tick,
 //! one wake-up comes back when the last reply is in — instead of one event datagram per
 //! vehicle each way.
@@ -176,7 +177,7 @@ unsafe impl Sync for Barrier {}
 
 /// Where the barrier file of the run of `prefix` is.
 pub fn path(prefix: &str) -> PathBuf {
-    PathBuf::from(crate::cleanup::SHM).join(format!("{prefix}{SUFFIX}"))
+    crate::cleanup::root_path().join(format!("{prefix}{SUFFIX}"))
 }
 
 fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> BarrierError + '_ {
@@ -191,6 +192,11 @@ impl Barrier {
     /// whose vehicles are released in `groups` groups (clamped to 1..=[`MAX_GROUPS`]).
     pub fn create(prefix: &str, groups: usize) -> Result<Self, BarrierError> {
         let path = path(prefix);
+        // (the root, made and held as for any process of a run)
+        crate::cleanup::hold_root().map_err(|e| BarrierError::Io {
+            path: path.clone(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)

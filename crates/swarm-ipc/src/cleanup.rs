@@ -161,8 +161,21 @@ pub fn release_root() {
         return;
     };
     // SAFETY: flock on a descriptor we own (the conversion fails while another holds it).
-    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        return;
+    let exclusive = || unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0;
+    if !exclusive() {
+        // Let go of the shared lock and look again a few times: of several processes
+        // that end together, each may find another's lock still held on its first try,
+        // and the root would outlive them all (regression: two runs ending at once left
+        // it). Whichever looks last finds none held.
+        // SAFETY: flock on a descriptor we own.
+        unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_UN) };
+        let got = [2, 5, 10, 20].into_iter().any(|ms| {
+            std::thread::sleep(Duration::from_millis(ms));
+            exclusive()
+        });
+        if !got {
+            return;
+        }
     }
     let root = root_path();
     // (a few looks: the last files of a run may still be on their way out)

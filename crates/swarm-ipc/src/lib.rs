@@ -19,6 +19,7 @@ pub mod timeouts;
 pub mod vehicle_loop;
 
 use iceoryx2::prelude::*;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 
 /// The open files a run's world process needs for `n_vehicles` vehicles (its iceoryx2
 /// services and their segments: measured about 90 for 6 vehicles, 290 for 21, 730 for 61,
@@ -142,7 +143,16 @@ pub fn write_cli_config(prefix: &str, dir: &std::path::Path) -> Result<(), IpcEr
     let cfg = config(prefix)?;
     let text = toml::to_string_pretty(&cfg).map_err(IpcError::CliConfig)?;
     std::fs::create_dir_all(dir.join("config"))?;
-    std::fs::write(dir.join("config/iceoryx2.toml"), text)?;
+    // (readable by this user alone: it names the run's prefix)
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(dir.join("config/iceoryx2.toml"))?;
+    f.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    std::io::Write::write_all(&mut f, text.as_bytes())?;
     Ok(())
 }
 

@@ -33,8 +33,8 @@ pub use swarm_vehicle::vehicle_main;
 /// `swarm world`: the world process of a run.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct WorldArgs {
-    /// The run's iceoryx2 prefix.
-    #[arg(long)]
+    /// The run's iceoryx2 prefix (the supervisor gives it in the environment).
+    #[arg(long, env = swarm_vehicle::args::PREFIX_ENV, hide_env_values = true)]
     pub prefix: String,
     /// The run directory (holds the resolved scenario.toml; results are written there).
     #[arg(long)]

@@ -272,7 +272,12 @@ fn command(exe: &Path, args: &[String], name: &str, piped: bool) -> Command {
         }
         _ => Command::new(exe),
     };
-    cmd.args(args);
+    // (the prefix in the environment, off the command line that every user can read)
+    let (args, prefix) = swarm_vehicle::args::prefix_off_the_command_line(args);
+    cmd.args(&args);
+    if let Some(p) = prefix {
+        cmd.env(swarm_vehicle::args::PREFIX_ENV, p);
+    }
     if let Some(t) = glibc_tunables(std::env::var_os("GLIBC_TUNABLES").as_deref()) {
         cmd.env("GLIBC_TUNABLES", t);
     }
@@ -315,7 +320,10 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
 /// agent dies).
 #[cfg(feature = "hosts")]
 pub fn spawn_child(exe: &Path, args: &[String], name: &str) -> Result<Child, SwarmError> {
-    match spawn(exe, args, name, libc::SIGKILL, false).map_err(SwarmError::runtime)?.handle {
+    match spawn(exe, args, name, libc::SIGKILL, false)
+        .map_err(SwarmError::runtime)?
+        .handle
+    {
         Handle::Local(c) => Ok(c),
         Handle::Remote { .. } => Err(SwarmError::runtime(anyhow!("not a local process"))),
     }

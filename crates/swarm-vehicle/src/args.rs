@@ -9,6 +9,31 @@ use swarm_model::VehicleId;
 /// The subcommand that runs a vehicle process (`<exe> vehicle NAME …`).
 pub const VEHICLE_SUBCOMMAND: &str = "vehicle";
 
+/// The environment variable that gives a child of a run (the world, a vehicle) the run's
+/// iceoryx2 prefix. The supervisor passes it there, not as `--prefix` (which is accepted
+/// too), because every local user can read a process's command line (`/proc/<pid>/cmdline`)
+/// but only its own user its environment: a prefix known to another user lets them make
+/// the run's files first.
+pub const PREFIX_ENV: &str = "SWARM_PREFIX";
+
+/// A child's command line with its `--prefix P` taken out, and P: the supervisor starts
+/// every child with P in [`PREFIX_ENV`] instead.
+pub fn prefix_off_the_command_line(args: &[String]) -> (Vec<String>, Option<String>) {
+    let mut out = Vec::with_capacity(args.len());
+    let mut prefix = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        if a == "--prefix" {
+            prefix = it.next().cloned();
+        } else if let Some(p) = a.strip_prefix("--prefix=") {
+            prefix = Some(p.to_string());
+        } else {
+            out.push(a.clone());
+        }
+    }
+    (out, prefix)
+}
+
 /// A number of seconds from a command line: finite and positive, at most a day.
 pub fn seconds(v: &str) -> Result<f64, String> {
     match v.trim().parse::<f64>() {
@@ -41,8 +66,8 @@ pub struct VehicleArgs {
     /// The vehicle: uav-0, ugv-0, ugv-1, …
     #[arg(value_parser = vehicle_name)]
     pub name: VehicleId,
-    /// The run's iceoryx2 prefix.
-    #[arg(long)]
+    /// The run's iceoryx2 prefix (the supervisor gives it in the environment).
+    #[arg(long, env = PREFIX_ENV, hide_env_values = true)]
     pub prefix: String,
     /// The scenario: a scenario.toml, or a compact copy (`*.msgpack`: the run's
     /// config/scenario.msgpack, which the supervisor hands its built-in vehicles);
@@ -111,5 +136,23 @@ impl VehicleArgs {
         flag(&mut v, self.trace, "--trace");
         flag(&mut v, self.live, "--live");
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_prefix_comes_off_the_command_line_whichever_way_it_was_written() {
+        let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let (rest, p) =
+            super::prefix_off_the_command_line(&v(&["vehicle", "ugv-1", "--prefix", "swarm_1_2_", "--rejoin"]));
+        assert_eq!(
+            (rest, p.as_deref()),
+            (v(&["vehicle", "ugv-1", "--rejoin"]), Some("swarm_1_2_"))
+        );
+        let (rest, p) = super::prefix_off_the_command_line(&v(&["world", "--prefix=swarm_3_"]));
+        assert_eq!((rest, p.as_deref()), (v(&["world"]), Some("swarm_3_")));
+        let (rest, p) = super::prefix_off_the_command_line(&v(&["vehicle", "uav-0"]));
+        assert_eq!((rest, p), (v(&["vehicle", "uav-0"]), None));
     }
 }

@@ -39,8 +39,8 @@ pub fn vehicle_main(args: &VehicleArgs) -> i32 {
 }
 
 /// The `main` of a user's vehicle executable (docs/USAGE.md, "Your own controller"):
-/// parses the command line the supervisor starts a vehicle with (`<exe> vehicle NAME
-/// --prefix …`, as for `swarm vehicle`) and runs the vehicle with the controllers
+/// parses the command line the supervisor starts a vehicle with (`<exe> vehicle NAME …`,
+/// as for `swarm vehicle`, with the run's prefix in `SWARM_PREFIX`) and runs the vehicle with the controllers
 /// `factory` builds, under the same protocol, deadlines, faults, restarts and profiling
 /// as a built-in one. Returns the exit status ([`crate::EXIT_OK`], [`crate::EXIT_FAILED`],
 /// [`crate::EXIT_INVALID`]).
