@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Sets up the Python environment of the Python controllers (python/swarm_vehicle.py,
-# python/examples/, configs/controllers/python-goto-slot.toml, tests/python.rs):
-# a virtual environment .venv in the repository root with iceoryx2's Python bindings,
-# and the reader of the tests of run.mcap (tests/recording.rs): the `mcap` package,
-# an independent implementation of the format.
+# Sets up the Python environment of the Python controllers (python/examples/,
+# configs/controllers/python-goto-slot.toml, tests/python.rs): a virtual environment
+# .venv in the repository root with iceoryx2's Python bindings and swarm's own package
+# `swarm_vehicle` (python/, installed editable: `pip install -e ./python`, so the
+# repository's python/swarm_vehicle.py is what imports), and the reader of the tests of
+# run.mcap (tests/recording.rs): the `mcap` package, an independent implementation of
+# the format.
 #
 #   bash scripts/python-env.sh            # PYTHON=python3.12 bash scripts/python-env.sh
 #
@@ -47,6 +49,16 @@ fi
     echo "python-env: iceoryx2 does not import in $VENV" >&2
     exit 1
 }
+# swarm's package, editable: installed once, then the repository's python/ is what imports
+where=$("$VENV/bin/python" -c 'import swarm_vehicle, os; print(os.path.dirname(os.path.realpath(swarm_vehicle.__file__)))' 2>/dev/null || true)
+if [[ "$where" != "$(realpath python)" ]]; then
+    echo "python-env: installing swarm_vehicle (pip install -e ./python) into $VENV"
+    "$VENV/bin/python" -m pip install --disable-pip-version-check --quiet -e ./python
+fi
+(cd /tmp && "$OLDPWD/$VENV/bin/python" -c 'import swarm_vehicle') || {
+    echo "python-env: swarm_vehicle does not import in $VENV" >&2
+    exit 1
+}
 have=$("$VENV/bin/python" -c 'import importlib.metadata as m; print(m.version("mcap"))' 2>/dev/null || true)
 if [[ "$have" != "$MCAP_VERSION" ]]; then
     echo "python-env: installing mcap==$MCAP_VERSION into $VENV${have:+ (had $have)}"
@@ -56,4 +68,4 @@ fi
     echo "python-env: mcap does not import in $VENV" >&2
     exit 1
 }
-echo "python-env: ready: $VENV/bin/python imports iceoryx2 $IOX2_VERSION and mcap $MCAP_VERSION"
+echo "python-env: ready: $VENV/bin/python imports iceoryx2 $IOX2_VERSION, swarm_vehicle and mcap $MCAP_VERSION"

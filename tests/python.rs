@@ -19,14 +19,14 @@ use swarm_model::radio::{Payload, Phase};
 use swarm_model::Vector2;
 use swarm_wire::{FrameHeader, InHeader, OutHeader, WireRadio, WireRef};
 
-/// Runs a Python snippet that has python/ on its path; its standard output as JSON.
+/// Runs a Python snippet (in the .venv, where `swarm_vehicle` is installed); its standard
+/// output as JSON.
 fn python_json(code: &str, args: &[String]) -> serde_json::Value {
     let out = Command::new(python())
         .arg("-c")
         .arg(code)
         .args(args)
-        .current_dir(repo())
-        .env("PYTHONPATH", repo().join("python"))
+        .current_dir(std::env::temp_dir())
         .stdin(Stdio::null())
         .output()
         .expect("run python");

@@ -28,14 +28,10 @@ from __future__ import annotations
 
 import math
 import struct
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
-# swarm_vehicle is python/swarm_vehicle.py, one directory up
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import swarm_vehicle as sv  # noqa: E402
+# swarm's package (python/: `pip install ./python`, as scripts/python-env.sh does)
+import swarm_vehicle as sv
 
 #: The tag of the θ consensus message.
 TAG_THETA = 0x7E7A

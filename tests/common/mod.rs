@@ -233,7 +233,7 @@ pub fn python() -> PathBuf {
     let py = repo().join(".venv/bin/python");
     let imports = |py: &Path| {
         Command::new(py)
-            .args(["-c", "import iceoryx2, mcap.reader"])
+            .args(["-c", "import iceoryx2, mcap.reader, swarm_vehicle"])
             .stdin(Stdio::null())
             .output()
             .is_ok_and(|o| o.status.success())
