@@ -104,7 +104,7 @@ pub const STALL_PROGRESS_M: f64 = 0.05;
 /// One vehicle's progress towards its goal (the stall detector's).
 #[derive(Debug, Clone, Copy)]
 struct Progress {
-    /// What its goal is now ([`World::goal`]); a new goal is progress, and its least
+    /// What its goal is now ([`World::goals`]); a new goal is progress, and its least
     /// distance starts again.
     goal: Goal,
     /// The least distance to that goal it has reached.
@@ -631,19 +631,23 @@ impl World {
     fn goals(&self) -> Vec<(Goal, f64)> {
         let t = Vector2::new(self.s.target.x_m, self.s.target.y_m);
         let uav = Vector2::new(self.uav.pos.x, self.uav.pos.y);
-        let alive: Vec<(usize, Vector2<f64>)> = (0..self.ugvs.len())
-            .filter(|&k| self.ugvs[k].alive)
-            .map(|k| (k, Vector2::new(self.ugvs[k].state.x_m, self.ugvs[k].state.y_m)))
+        let pos: Vec<Vector2<f64>> = self
+            .ugvs
+            .iter()
+            .filter(|u| u.alive)
+            .map(|u| Vector2::new(u.state.x_m, u.state.y_m))
             .collect();
-        let pos: Vec<Vector2<f64>> = alive.iter().map(|a| a.1).collect();
         let slot = swarm_model::metrics::slot_distances(t, self.s.target.d_t_m, &pos);
         let mut out = Vec::with_capacity(self.n_vehicles());
         out.push(match self.done(0) {
             true => (Goal::Done, 0.0),
             false => (Goal::Target, (uav - t).norm()),
         });
-        for k in 0..self.ugvs.len() {
-            let u = &self.ugvs[k];
+        // (a live UGV's rank among the live ones is its index in `pos` and `slot`)
+        let mut rank = 0;
+        for (k, u) in self.ugvs.iter().enumerate() {
+            let r = rank;
+            rank += usize::from(u.alive);
             let here = Vector2::new(u.state.x_m, u.state.y_m);
             let g = if self.done(k + 1) {
                 (Goal::Done, 0.0)
@@ -653,11 +657,7 @@ impl World {
                     Phase::Approach if !self.uav_on_target => {
                         (Goal::Leader, ((here - uav).norm() - self.s.target.d_t_m).max(0.0))
                     }
-                    _ => {
-                        let rank = alive.iter().position(|a| a.0 == k);
-                        let d = rank.and_then(|r| slot.get(r)).copied().unwrap_or(0.0);
-                        (Goal::Slot { alive: alive.len() }, d)
-                    }
+                    _ => (Goal::Slot { alive: pos.len() }, slot.get(r).copied().unwrap_or(0.0)),
                 }
             };
             out.push(g);
