@@ -8,6 +8,14 @@
 //! rad/s), and for itself in turn: a NaN command; a stop with a flood of 10 000 radio
 //! messages; a stop with a status whose position is NaN. Nothing of this may reach another
 //! vehicle's body or inbox.
+//!
+//! With `ROGUE_TAKEOVER=<victim>` it tries instead to take over the victim's body: it
+//! answers its own inputs with a zero command and, on every input, cleans up dead nodes
+//! and opens the victim's input and output ports where it can (one of each; every one it
+//! can with `ROGUE_GREEDY=1`), says hello as the victim (with its own token, the only one
+//! it has) every 20 inputs, and answers each of the victim's inputs with 1 m/s and 1.047
+//! rad/s. What it managed goes to the file `ROGUE_REPORT` (`ports`, `hello`, `answered`
+//! lines).
 
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
@@ -43,6 +51,11 @@ fn main() {
     let out_name = svc(&swarm_wire::output_service(id.index()));
     let out_event = svc(swarm_wire::OUTPUT_SERVICE);
     let frame_name = svc(swarm_wire::FRAME_SERVICE);
+    // (its own token, as the supervisor gave it: it is a real vehicle's process)
+    let token = std::env::var(swarm_wire::TOKEN_ENV)
+        .ok()
+        .and_then(|t| swarm_wire::parse_token(&t).ok())
+        .unwrap_or([0; 2]);
     let t0 = Instant::now();
     let (input, in_event, out, out_event, frames) = loop {
         let attempt = (|| {
@@ -98,8 +111,16 @@ fn main() {
         n_outbox: n as u32,
         flags: 0,
         command,
+        token: if tick == swarm_wire::TICK_HELLO { token } else { [0; 2] },
     };
     send(header(swarm_wire::TICK_HELLO, me, KIND_UGV, [0.0; 4], 0), &[]);
+    if let Ok(victim) = std::env::var("ROGUE_TAKEOVER") {
+        let victim = VehicleId::parse(&victim).expect("ROGUE_TAKEOVER: a vehicle name");
+        let report = std::env::var("ROGUE_REPORT").expect("ROGUE_REPORT");
+        let greedy = std::env::var("ROGUE_GREEDY").is_ok_and(|v| v == "1");
+        takeover(&node, &sub, &listener, &send, &header, me, victim, &report, greedy);
+        return;
+    }
     let status = |x: f64| {
         swarm_wire::encode_payload(
             id.index(),
@@ -129,6 +150,100 @@ fn main() {
                 0 => send(header(tick, me, KIND_UGV, [f64::NAN, 0.0, 0.0, 0.0], 0), &[]),
                 1 => send(header(tick, me, KIND_UGV, [0.0; 4], FLOOD), &flood),
                 _ => send(header(tick, me, KIND_UGV, [0.0; 4], 1), &[status(f64::NAN)]),
+            }
+        }
+        if stop || last_input.elapsed() > Duration::from_secs(10) {
+            return;
+        }
+    }
+}
+
+type Send<'a> = dyn Fn(OutHeader, &[WireRadio]) + 'a;
+type Header<'a> = dyn Fn(u64, u32, u32, [f64; 4], usize) -> OutHeader + 'a;
+
+/// `ROGUE_TAKEOVER`: see the module's doc.
+#[allow(clippy::too_many_arguments)]
+fn takeover(
+    node: &Node<ipc::Service>,
+    sub: &iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRef], InHeader>,
+    listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+    send: &Send<'_>,
+    header: &Header<'_>,
+    me: u32,
+    victim: VehicleId,
+    report: &str,
+    greedy: bool,
+) {
+    use std::io::Write;
+    let mut log = std::fs::File::create(report).expect("ROGUE_REPORT");
+    let svc = |s: &str| ServiceName::new(s).expect("service name");
+    let v = victim.index() as u32;
+    let mut inputs = Vec::new();
+    let mut outputs = Vec::new();
+    let mut seen = 0u64;
+    let mut answered = 0u64;
+    let mut last_input = Instant::now();
+    loop {
+        let mut stop = false;
+        swarm_ipc::wait_at_most(listener, Duration::from_millis(100), |a| {
+            stop |= a.id.as_value() == EVENT_STOP
+        })
+        .expect("wait");
+        while let Some(sample) = sub.receive().expect("receive") {
+            last_input = Instant::now();
+            seen += 1;
+            send(header(sample.user_header().tick, me, KIND_UGV, [0.0; 4], 0), &[]);
+        }
+        // the victim's places, as they come free (its node dead, cleaned up by us)
+        node.try_cleanup_dead_nodes();
+        if greedy || inputs.is_empty() {
+            let opened = node
+                .service_builder(&svc(&swarm_wire::input_service(victim.index())))
+                .publish_subscribe::<[WireRef]>()
+                .user_header::<InHeader>()
+                .open();
+            if let Ok(Ok(s)) = opened.map(|s| s.subscriber_builder().create()) {
+                inputs.push(s);
+                writeln!(log, "ports input {}", inputs.len()).ok();
+            }
+        }
+        if greedy || outputs.is_empty() {
+            let opened = node
+                .service_builder(&svc(&swarm_wire::output_service(victim.index())))
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<OutHeader>()
+                .open();
+            if let Ok(Ok(p)) = opened.map(|s| s.publisher_builder().create()) {
+                outputs.push(p);
+                writeln!(log, "ports output {}", outputs.len()).ok();
+            }
+        }
+        let speak = |h: OutHeader| {
+            if let Some(p) = outputs.first() {
+                if let Ok(s) = p.loan_slice_uninit(0) {
+                    let mut s = s;
+                    *s.user_header_mut() = h;
+                    let _ = s.write_from_slice(&[]).send();
+                }
+            }
+        };
+        if !outputs.is_empty() && seen % 20 == 1 {
+            speak(header(swarm_wire::TICK_HELLO, v, KIND_UGV, [0.0; 4], 0));
+            writeln!(log, "hello").ok();
+        }
+        for s in &inputs {
+            while let Ok(Some(sample)) = s.receive() {
+                if !outputs.is_empty() {
+                    speak(header(
+                        sample.user_header().tick,
+                        v,
+                        KIND_UGV,
+                        [1.0, 1.047, 0.0, 0.0],
+                        0,
+                    ));
+                    answered += 1;
+                    writeln!(log, "answered {answered}").ok();
+                }
             }
         }
         if stop || last_input.elapsed() > Duration::from_secs(10) {

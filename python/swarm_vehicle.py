@@ -221,7 +221,7 @@ class InHeader(ctypes.Structure):
 
 
 class OutHeader(ctypes.Structure):
-    """Header of a vehicle's reply (``swarm.OutHeader.v1``)."""
+    """Header of a vehicle's reply (``swarm.OutHeader.v2``)."""
 
     _fields_ = [
         ("tick", ctypes.c_uint64),
@@ -232,11 +232,28 @@ class OutHeader(ctypes.Structure):
         # the hello's flags (0: this vehicle uses the events, not the futex barrier)
         ("flags", ctypes.c_uint32),
         ("command", ctypes.c_double * 4),
+        # the hello's identity token (``swarm_wire::Token``, from $SWARM_VEHICLE_TOKEN); 0 otherwise
+        ("token", ctypes.c_uint64 * 2),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "swarm.OutHeader.v1"
+        return "swarm.OutHeader.v2"
+
+
+#: The environment variable that gives a vehicle process its identity token
+#: (``swarm_wire::TOKEN_ENV``): 32 hex digits, which its hello carries.
+TOKEN_ENV = "SWARM_VEHICLE_TOKEN"
+
+
+def parse_token(text: str | None) -> tuple[int, int]:
+    """A token's two words (``swarm_wire::parse_token``); (0, 0) when there is none (a
+    vehicle started by hand)."""
+    if text is None:
+        return (0, 0)
+    if len(text) != 32 or any(c not in "0123456789abcdefABCDEF" for c in text) or int(text, 16) == 0:
+        raise VehicleError(f"{TOKEN_ENV}: a vehicle token is 32 hex digits, not {text[:40]!r}")
+    return (int(text[:16], 16), int(text[16:], 16))
 
 
 #: Every mirrored wire type (for layout checks).
@@ -710,6 +727,7 @@ class Vehicle:
 
     def __init__(self, args: argparse.Namespace, factory: Factory):
         self.name, self.index = args.name
+        self.token = parse_token(os.environ.get(TOKEN_ENV))
         self.mode = args.mode
         self.world_pid: int | None = args.world_pid
         self.factory = factory
@@ -907,8 +925,10 @@ class Vehicle:
         if own is None:
             h.kind = 0
             h.command[:] = (0.0, 0.0, 0.0, 0.0)
+            h.token[:] = self.token
         else:
             h.kind, h.command[:] = _command(own, out.command)
+            h.token[:] = (0, 0)
         if outbox:
             slots = (WireRadio * len(outbox)).from_address(sample.payload_ptr)
             for k, p in enumerate(outbox):

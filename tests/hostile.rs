@@ -510,3 +510,93 @@ fn scribbling_on_the_wake_up_barrier_changes_no_result_and_hangs_nothing() {
     assert_eq!(m["wakeups"]["barrier_ticks"], m["ticks"], "{}", m["wakeups"]);
     assert!(shm_of_supervisor(sup).is_empty(), "the barrier file is removed");
 }
+
+/// kinematic-5 with ugv-0 crashing at 15 s and restarted, and the rogue in ugv-1's place
+/// trying to take over ugv-0's body (`ROGUE_TAKEOVER`, taking every port it can when
+/// `greedy`): the exit status, metrics.json (if written), the supervisor's stderr and
+/// the rogue's report.
+fn takeover_run(name: &str, greedy: bool) -> (std::process::ExitStatus, Option<serde_json::Value>, String, String) {
+    let rogue = rogue_exe();
+    assert!(rogue.exists(), "{} is built by cargo test", rogue.display());
+    let dir = out_dir(name);
+    let report = dir.with_extension("rogue");
+    let err = dir.with_extension("stderr");
+    let mut child = swarm()
+        .args(["run", "configs/faults/kinematic-5-crash-restart.toml", "-q", "--out"])
+        .arg(&dir)
+        .env("SWARM_VEHICLE_WRAPPER", format!("ugv-1:{}", rogue.display()))
+        .env("ROGUE_TAKEOVER", "ugv-0")
+        .env("ROGUE_REPORT", &report)
+        .env("ROGUE_GREEDY", if greedy { "1" } else { "0" })
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let sup = child.id();
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(240));
+    println!("{name}: {status} in {took:?}");
+    assert!(shm_of_supervisor(sup).is_empty(), "the run left shared memory behind");
+    let m = dir.join("metrics.json").exists().then(|| metrics(&dir));
+    let stderr = std::fs::read_to_string(&err).unwrap();
+    let report = std::fs::read_to_string(&report).unwrap_or_default();
+    (status, m, stderr, report)
+}
+
+#[test]
+fn a_vehicle_process_cannot_take_over_another_vehicles_body_after_its_restart() {
+    let (status, m, stderr, report) = takeover_run("takeover", false);
+    println!("rogue: {} lines, stderr:\n{stderr}", report.lines().count());
+    // the attack happened: it held ugv-0's ports, said hello as ugv-0 and answered its inputs
+    for what in ["ports input", "ports output", "hello", "answered"] {
+        assert!(report.contains(what), "the rogue never got to `{what}`:\n{report}");
+    }
+    // the real restart got its ports (a place beside the rogue's) and the run completed
+    assert!(status.success(), "{status}\n{stderr}");
+    let m = m.expect("metrics.json");
+    let rejected = &m["rejected"];
+    assert!(
+        rejected["impostor"].as_u64().unwrap_or(0) > 0,
+        "no impostor in {rejected}"
+    );
+    let events: Vec<String> = m["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            format!(
+                "{} {}",
+                e["vehicle"].as_str().unwrap_or(""),
+                e["event"].as_str().unwrap_or("")
+            )
+        })
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.contains("without ugv-0's token") && e.contains("rogue-vehicle")),
+        "no event names the impostor: {events:#?}"
+    );
+    // the rogue was never taken for ugv-0: the real restart was never refused as a
+    // second claimant of a body that the rogue held
+    assert!(
+        !events.iter().any(|e| e.contains("a second process claims to be ugv-0")),
+        "the rogue held ugv-0: {events:#?}"
+    );
+}
+
+#[test]
+fn a_restart_whose_ports_another_process_holds_fails_naming_that_process() {
+    let (status, _, stderr, report) = takeover_run("takeover-greedy", true);
+    assert!(
+        report.contains("ports input"),
+        "the rogue never held ugv-0's input:\n{report}"
+    );
+    // every place of ugv-0's input is the rogue's: its restart cannot connect, and says
+    // who holds them; the run fails
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("ugv-0: no room for its") && stderr.contains("rogue-vehicle"),
+        "the holder is not named:\n{stderr}"
+    );
+}

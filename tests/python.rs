@@ -68,7 +68,7 @@ fn the_python_wire_types_have_the_rust_layout_type_names_and_constants() {
             "WireRef": layout!(WireRef, [frame_index, _pad, delivered_s]),
             "FrameHeader": layout!(FrameHeader, [tick, sent_mono_ns, n_messages, _pad]),
             "InHeader": layout!(InHeader, [tick, t_s, sent_mono_ns, kind, n_inbox, state]),
-            "OutHeader": layout!(OutHeader, [tick, sent_mono_ns, vehicle, kind, n_outbox, flags, command]),
+            "OutHeader": layout!(OutHeader, [tick, sent_mono_ns, vehicle, kind, n_outbox, flags, command, token]),
         },
         "constants": {
             "EVENT_DATA": swarm_wire::EVENT_DATA,
@@ -87,6 +87,7 @@ fn the_python_wire_types_have_the_rust_layout_type_names_and_constants() {
             "output_service(21)": swarm_wire::output_service(21),
             "FRAME_SERVICE": swarm_wire::FRAME_SERVICE,
             "input_service(7)": swarm_wire::input_service(7),
+            "TOKEN_ENV": swarm_wire::TOKEN_ENV,
             "radio_capacity(6)": swarm_ipc::radio_capacity(6),
             "radio_capacity(257)": swarm_ipc::radio_capacity(257),
         },
@@ -97,7 +98,7 @@ fn the_python_wire_types_have_the_rust_layout_type_names_and_constants() {
         ("WireRef", "swarm.WireRef.v1"),
         ("FrameHeader", "swarm.FrameHeader.v1"),
         ("InHeader", "swarm.InHeader.v2"),
-        ("OutHeader", "swarm.OutHeader.v1"),
+        ("OutHeader", "swarm.OutHeader.v2"),
     ] {
         assert_eq!(want["types"][t]["type_name"], name);
     }
@@ -116,7 +117,7 @@ types = {
 }
 names = ["EVENT_DATA", "EVENT_STOP", "TICK_HELLO", "KIND_UAV", "KIND_UGV", "RADIO_UAV_BEACON",
          "RADIO_UGV_STATUS", "RADIO_USER", "USER_PAYLOAD_MAX", "FRAME_BUFFER", "OUTPUT_SERVICE",
-         "OUTPUT_SHARDS", "FRAME_SERVICE"]
+         "OUTPUT_SHARDS", "FRAME_SERVICE", "TOKEN_ENV"]
 constants = {n: getattr(sv, n) for n in names}
 constants["input_service(7)"] = sv.input_service(7)
 constants["output_service(3)"] = sv.output_service(3)

@@ -44,8 +44,10 @@ pub trait RemoteHost: Send + Sync {
 
 /// The other hosts of a run (`--hosts`), as the supervisor's process loop uses them.
 pub trait Hosts {
-    /// Starts the run on every host, once the world's services exist (`prefix`).
-    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> Result<(), HostError>;
+    /// Starts the run on every host, once the world's services exist (`prefix`); the
+    /// gateway of each host says its vehicles' hellos with their `tokens` (every
+    /// vehicle's, in vehicle order: the remote processes never see one).
+    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str, tokens: &[swarm_wire::Token]) -> Result<(), HostError>;
     /// The host that runs vehicle `id`, if not this one.
     fn host_of(&self, id: VehicleId) -> Option<Arc<dyn RemoteHost>>;
     /// Hosts lost since the last call, and why.

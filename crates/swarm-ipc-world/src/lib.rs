@@ -109,6 +109,10 @@ pub struct WorldPorts {
     /// Vehicles whose answer to the tick being drained for came but was rejected: they
     /// answered (nobody waits for them), with nothing to apply.
     rejected_answer: Vec<bool>,
+    /// Each vehicle's identity token ([`WorldPorts::check_identity`]): a hello without
+    /// its vehicle's token is refused. None: every hello is believed (a world started by
+    /// hand, the tests).
+    tokens: Option<Vec<swarm_wire::Token>>,
     /// Rejected samples not yet recorded: (the vehicle to blame, kind, detail).
     rejections: Vec<(VehicleId, &'static str, String)>,
     /// Vehicles that answered (any tick) since the last look.
@@ -124,8 +128,15 @@ pub struct WorldPorts {
     wakeups: WakeStats,
 }
 
+/// Places for ports beyond a run's own on every service a vehicle opens: a process that
+/// took a dead vehicle's place in a service (a same-user process can) does not shut
+/// its restart out. One that holds more is named by the restart's error
+/// (`IpcError::PortsTaken`), and its hello is refused without the vehicle's token.
+pub const SPARE_PORTS: usize = 1;
+
 /// The input service of vehicle `index` (`swarm/in/<index>`, pub/sub + event), as the
-/// world creates it: one publisher, one subscriber, inbox slices of up to `capacity`.
+/// world creates it: one publisher, one subscriber (and [`SPARE_PORTS`]), inbox slices
+/// of up to `capacity`.
 pub fn create_input(
     node: &Node<ipc::Service>,
     index: u16,
@@ -137,8 +148,8 @@ pub fn create_input(
         .publish_subscribe::<[WireRef]>()
         .user_header::<InHeader>()
         .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(3)
+        .max_subscribers(1 + SPARE_PORTS)
+        .max_nodes(3 + SPARE_PORTS)
         .subscriber_max_buffer_size(4)
         .history_size(0)
         .enable_safe_overflow(true)
@@ -148,8 +159,8 @@ pub fn create_input(
         .service_builder(&name)
         .event()
         .max_notifiers(1)
-        .max_listeners(1)
-        .max_nodes(3)
+        .max_listeners(1 + SPARE_PORTS)
+        .max_nodes(3 + SPARE_PORTS)
         .create()
         .map_err(iox("create input event"))?;
     let publisher = service
@@ -209,9 +220,9 @@ pub fn create_output_for(node: &Node<ipc::Service>, vehicles: &[u16]) -> Result<
             .service_builder(&name)
             .publish_subscribe::<[WireRadio]>()
             .user_header::<OutHeader>()
-            .max_publishers(publishers)
+            .max_publishers(publishers + SPARE_PORTS)
             .max_subscribers(1)
-            .max_nodes(publishers + 2)
+            .max_nodes(publishers + 2 + SPARE_PORTS)
             .subscriber_max_buffer_size(4 * publishers + 4)
             .history_size(0)
             .enable_safe_overflow(true)
@@ -228,9 +239,9 @@ pub fn create_output_for(node: &Node<ipc::Service>, vehicles: &[u16]) -> Result<
     let out_event = node
         .service_builder(&service_name(swarm_wire::OUTPUT_SERVICE)?)
         .event()
-        .max_notifiers(n)
+        .max_notifiers(n + SPARE_PORTS)
         .max_listeners(1)
-        .max_nodes(n + 2)
+        .max_nodes(n + 2 + SPARE_PORTS)
         .create()
         .map_err(iox("create output event"))?;
     let listener = out_event.listener_builder().create().map_err(iox("output listener"))?;
@@ -247,8 +258,8 @@ pub fn create_frame(node: &Node<ipc::Service>, n_vehicles: usize) -> Result<(Fra
         .publish_subscribe::<[WireRadio]>()
         .user_header::<FrameHeader>()
         .max_publishers(1)
-        .max_subscribers(n_vehicles)
-        .max_nodes(n_vehicles + 2)
+        .max_subscribers(n_vehicles + SPARE_PORTS)
+        .max_nodes(n_vehicles + 2 + SPARE_PORTS)
         .subscriber_max_buffer_size(FRAME_BUFFER)
         .subscriber_max_borrowed_samples(1)
         .history_size(0)
@@ -307,6 +318,7 @@ impl WorldPorts {
             owner: vec![None; n_vehicles],
             by_origin: std::collections::HashMap::with_capacity(n_vehicles),
             rejections: Vec::new(),
+            tokens: None,
             rejected_answer: vec![false; n_vehicles],
             heard: vec![false; n_vehicles],
             barrier,
@@ -319,6 +331,41 @@ impl WorldPorts {
     /// How ticks were started and replies waited for so far.
     pub fn wakeups(&self) -> WakeStats {
         self.wakeups
+    }
+
+    /// From now on a hello must carry its vehicle's token (`tokens`, in vehicle order:
+    /// what the supervisor gave each vehicle's process, [`swarm_wire::TOKENS_ENV`]), else
+    /// it is refused as an `impostor`: its first start and every restart.
+    pub fn check_identity(&mut self, tokens: Vec<swarm_wire::Token>) -> Result<(), IpcError> {
+        if tokens.len() != self.ports.len() {
+            return Err(IpcError::Invalid(format!(
+                "{} identity tokens for {} vehicles",
+                tokens.len(),
+                self.ports.len()
+            )));
+        }
+        self.tokens = Some(tokens);
+        Ok(())
+    }
+
+    /// The process behind the publisher `origin` on output shard `shard`, as iceoryx2
+    /// knows it ("pid 4242, rogue-vehicle"), for the event that refuses it.
+    fn process_of(&self, shard: u16, origin: UniquePublisherId) -> String {
+        let Some((_, service, _)) = self.out.shards.iter().find(|(k, _, _)| *k == shard) else {
+            return "an unknown process".into();
+        };
+        let mut node = None;
+        service.dynamic_config().list_publishers(|p| {
+            if p.publisher_id == origin {
+                node = Some(p.node_id);
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        });
+        match node {
+            Some(node) => swarm_ipc::processes_of_nodes(self._node.config(), &[node]),
+            None => "a process that is gone".into(),
+        }
     }
 
     /// Whether vehicle `i` said in its hello that it waits on the barrier.
@@ -499,6 +546,16 @@ impl WorldPorts {
         }
         let id = VehicleId::from_index(v as u16);
         if h.tick == swarm_wire::TICK_HELLO {
+            if self.tokens.as_ref().is_some_and(|t| t[v] != h.token) {
+                // (blamed on the vehicle whose port it came through, if it has one)
+                let blame = by.map_or(id, |w| VehicleId::from_index(w as u16));
+                let detail = format!(
+                    "a hello as {id} without {id}'s token, from {}: not the process swarm started for {id}",
+                    self.process_of(shard, origin)
+                );
+                self.rejections.push((blame, "impostor", detail));
+                return;
+            }
             let on_barrier = h.flags & swarm_wire::HELLO_BARRIER != 0;
             let own = swarm_wire::output_shard(v as u16);
             match (self.owner[v], by) {
@@ -919,11 +976,22 @@ mod tests {
 
     /// A world of `n` vehicles on a prefix of its own, and a second node of this process
     /// that subscribes to `vehicle`'s input and says hello as `vehicle` through the output
-    /// shard of vehicle `through`; what the world's wait for its vehicles then says.
-    fn hello_through(n: usize, vehicle: u16, through: u16, nonce: u64) -> (String, Result<(), IpcError>) {
+    /// shard of vehicle `through` with `token`; what the world's wait for its vehicles
+    /// then says (a world that checks identity when `tokens` are given).
+    fn hello_through(
+        n: usize,
+        vehicle: u16,
+        through: u16,
+        nonce: u64,
+        tokens: Option<Vec<swarm_wire::Token>>,
+        token: swarm_wire::Token,
+    ) -> (String, Result<(), IpcError>) {
         let prefix = swarm_ipc::new_prefix(std::process::id(), nonce);
         let r = (|| {
             let mut world = WorldPorts::create(&prefix, n)?;
+            if let Some(t) = tokens {
+                world.check_identity(t)?;
+            }
             let node = swarm_ipc::node(&swarm_ipc::config(&prefix)?, "intruder")?;
             let out = node
                 .service_builder(&service_name(&swarm_wire::output_service(through))?)
@@ -944,6 +1012,7 @@ mod tests {
             *hello.user_header_mut() = OutHeader {
                 tick: swarm_wire::TICK_HELLO,
                 vehicle: u32::from(vehicle),
+                token,
                 ..OutHeader::default()
             };
             hello.write_from_slice(&[]).send().map_err(iox("send"))?;
@@ -956,7 +1025,7 @@ mod tests {
     #[test]
     fn a_hello_on_another_vehicles_output_shard_is_refused_by_name() {
         // ugv-0 (vehicle 1, shard 1) through the UAV's shard 0
-        let (prefix, r) = hello_through(2, 1, 0, 1);
+        let (prefix, r) = hello_through(2, 1, 0, 1, None, [0; 2]);
         match r {
             Err(IpcError::Vehicle { vehicle, message }) => {
                 assert_eq!(vehicle, "ugv-0");
@@ -966,7 +1035,33 @@ mod tests {
         }
         assert!(swarm_ipc::cleanup::leftovers(&prefix).is_empty());
         // the same hello on its own shard registers it: only the UAV is missing then
-        let (_, r) = hello_through(2, 1, 1, 2);
+        let (_, r) = hello_through(2, 1, 1, 2, None, [0; 2]);
+        match r {
+            Err(IpcError::StartupTimeout(missing, _)) => assert_eq!(missing, "uav-0"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_hello_without_its_vehicles_token_is_refused_as_an_impostor_naming_its_process() {
+        let tokens = vec![[1, 1], [2, 3]];
+        // ugv-0's place, on its own shard, with the UAV's token and with none
+        for (nonce, token) in [(3, [1, 1]), (4, [0, 0]), (5, [2, 4])] {
+            let (prefix, r) = hello_through(2, 1, 1, nonce, Some(tokens.clone()), token);
+            match r {
+                Err(IpcError::Vehicle { vehicle, message }) => {
+                    assert_eq!(vehicle, "ugv-0");
+                    assert!(message.contains("without ugv-0's token"), "{message}");
+                    // (this test's own process: the node of the same pid)
+                    let pid = format!("pid {}", std::process::id());
+                    assert!(message.contains(&pid), "{message}");
+                }
+                other => panic!("token {token:?}: {other:?}"),
+            }
+            assert!(swarm_ipc::cleanup::leftovers(&prefix).is_empty());
+        }
+        // its own token registers it: only the UAV is missing then
+        let (_, r) = hello_through(2, 1, 1, 6, Some(tokens), [2, 3]);
         match r {
             Err(IpcError::StartupTimeout(missing, _)) => assert_eq!(missing, "uav-0"),
             other => panic!("{other:?}"),

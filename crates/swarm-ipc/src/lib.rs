@@ -74,6 +74,15 @@ pub enum IpcError {
     Barrier(#[from] barrier::BarrierError),
     #[error("the run's directory {}: {why}", .path.display())]
     UnsafeRoot { path: std::path::PathBuf, why: String },
+    /// Every place for a port of this kind on the vehicle's service is taken, by the
+    /// processes named: another process holds the vehicle's ports.
+    #[error("{vehicle}: no room for its {port} on `{service}`: every place is held, by {holders} (not the process swarm started for {vehicle}?)")]
+    PortsTaken {
+        vehicle: String,
+        port: &'static str,
+        service: String,
+        holders: String,
+    },
     /// A setting from the environment that is no valid figure.
     #[error("{0}")]
     Invalid(String),
@@ -176,6 +185,35 @@ pub fn node(cfg: &Config, name: &str) -> Result<Node<ipc::Service>, IpcError> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(iox("node"))
+}
+
+/// The processes behind iceoryx2 nodes `nodes`, as iceoryx2 knows them ("pid 4242,
+/// rogue-vehicle; pid 4250, swarm"), for a message that names who holds a port.
+pub fn processes_of_nodes(cfg: &Config, nodes: &[iceoryx2::identifiers::UniqueNodeId]) -> String {
+    use iceoryx2::node::NodeView;
+    let mut unique = Vec::with_capacity(nodes.len());
+    for n in nodes {
+        if !unique.contains(n) {
+            unique.push(*n);
+        }
+    }
+    let mut found: Vec<String> = unique.iter().map(|_| "a process iceoryx2 cannot name".into()).collect();
+    let _ = Node::<ipc::Service>::list(cfg, |state| {
+        let (id, details, gone) = match &state {
+            NodeState::Alive(v) => (v.id(), v.details(), ""),
+            NodeState::Dead(v) => (v.id(), v.details(), " (dead)"),
+            _ => return CallbackProgression::Continue,
+        };
+        if let (Some(k), Some(d)) = (unique.iter().position(|n| n == id), details) {
+            found[k] = format!("pid {}{gone}, {}", d.process_id().value(), d.executable());
+        }
+        CallbackProgression::Continue
+    });
+    if found.is_empty() {
+        "no process".into()
+    } else {
+        found.join("; ")
+    }
 }
 
 pub fn service_name(s: &str) -> Result<ServiceName, IpcError> {

@@ -11,6 +11,11 @@
 
 use crate::barrier::{Barrier, Wake};
 use crate::{clock, iox, radio_capacity, service_name, IpcError};
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::port::listener::ListenerCreateError;
+use iceoryx2::port::notifier::NotifierCreateError;
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,6 +37,10 @@ pub struct VehicleOptions {
     /// Lockstep: how long to poll for the next input after answering before blocking on
     /// the input event (see [`crate::auto_spin_us`]; zero: block at once).
     pub spin: Duration,
+    /// The identity token the supervisor gave this process ([`swarm_wire::TOKEN_ENV`]),
+    /// carried by its hello; zero where it was started by hand against a world that
+    /// checks none.
+    pub token: swarm_wire::Token,
 }
 
 /// The run's barrier, when this vehicle waits on it: lockstep, not turned off by
@@ -95,7 +104,7 @@ pub fn run_profiled(
         Some(build(factory, s, id, 0.0, None)?)
     };
     let mut ports = Ports::connect(s, prefix, id, opts, shutdown)?;
-    ports.hello(id)?;
+    ports.hello(id, opts.token)?;
     let mut stepper = Stepper {
         vehicle,
         factory,
@@ -179,11 +188,35 @@ impl Ports {
             }
             std::thread::sleep(crate::timeouts::RETRY);
         };
-        let subscriber = in_service
-            .subscriber_builder()
-            .create()
-            .map_err(iox("input subscriber"))?;
-        let listener = in_event.listener_builder().create().map_err(iox("input listener"))?;
+        // (a port that finds every place held names the processes that hold them)
+        let held = |port: &'static str, service: &str, nodes: Vec<UniqueNodeId>| IpcError::PortsTaken {
+            vehicle: id.name(),
+            port,
+            service: service.to_string(),
+            holders: crate::processes_of_nodes(&cfg, &nodes),
+        };
+        let subscriber = in_service.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                let mut nodes = Vec::new();
+                in_service.dynamic_config().list_subscribers(|d| {
+                    nodes.push(d.node_id);
+                    CallbackProgression::Continue
+                });
+                held("input subscriber", &in_name_s, nodes)
+            }
+            e => iox("input subscriber")(e),
+        })?;
+        let listener = in_event.listener_builder().create().map_err(|e| match e {
+            ListenerCreateError::ExceedsMaxSupportedListeners => {
+                let mut nodes = Vec::new();
+                in_event.dynamic_config().list_listeners(|d| {
+                    nodes.push(d.node_id);
+                    CallbackProgression::Continue
+                });
+                held("input listener", &in_name_s, nodes)
+            }
+            e => iox("input listener")(e),
+        })?;
         let frames = frame_service
             .subscriber_builder()
             .buffer_size(crate::FRAME_BUFFER)
@@ -193,8 +226,28 @@ impl Ports {
             .publisher_builder()
             .initial_max_slice_len(radio_capacity(s.ugvs.len() + 1))
             .create()
-            .map_err(iox("output publisher"))?;
-        let notifier = out_event.notifier_builder().create().map_err(iox("output notifier"))?;
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    let mut nodes = Vec::new();
+                    out_service.dynamic_config().list_publishers(|d| {
+                        nodes.push(d.node_id);
+                        CallbackProgression::Continue
+                    });
+                    held("output publisher", out_name.as_str(), nodes)
+                }
+                e => iox("output publisher")(e),
+            })?;
+        let notifier = out_event.notifier_builder().create().map_err(|e| match e {
+            NotifierCreateError::ExceedsMaxSupportedNotifiers => {
+                let mut nodes = Vec::new();
+                out_event.dynamic_config().list_notifiers(|d| {
+                    nodes.push(d.node_id);
+                    CallbackProgression::Continue
+                });
+                held("reply notifier", swarm_wire::OUTPUT_SERVICE, nodes)
+            }
+            e => iox("output notifier")(e),
+        })?;
         let barrier = join_barrier(prefix, id, opts.mode);
         let group = barrier.as_ref().map_or(0, |b| b.group_of(id.index()));
         Ok(Ports {
@@ -220,7 +273,7 @@ impl Ports {
     /// Hello: registers this process's output port as this vehicle's (the world takes the
     /// sender of every later sample from the port, never from its header), and says
     /// whether it waits on the barrier.
-    fn hello(&self, id: VehicleId) -> Result<(), IpcError> {
+    fn hello(&self, id: VehicleId, token: swarm_wire::Token) -> Result<(), IpcError> {
         let mut sample = self.publisher.loan_slice_uninit(0).map_err(iox("loan hello"))?;
         *sample.user_header_mut() = OutHeader {
             tick: swarm_wire::TICK_HELLO,
@@ -231,6 +284,7 @@ impl Ports {
             } else {
                 0
             },
+            token,
             ..OutHeader::default()
         };
         sample.write_from_slice(&[]).send().map_err(iox("send hello"))?;

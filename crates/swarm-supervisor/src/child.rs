@@ -291,6 +291,18 @@ fn run_world(args: &WorldArgs, probe: &mut swarm_profile::Probe) -> anyhow::Resu
     // core idle): each looks for its own until it exists
     let mut ports = WorldPorts::create_then(&args.prefix, s.ugvs.len() + 1, || say(WorldLine::Shared))
         .context("creating the run's services")?;
+    // every hello must carry its vehicle's token (from the supervisor, which gave each
+    // vehicle's process its own); a world started by hand believes every hello
+    match std::env::var(swarm_wire::TOKENS_ENV) {
+        Ok(list) => {
+            let tokens = swarm_wire::parse_tokens(&list, s.ugvs.len() + 1).context(swarm_wire::TOKENS_ENV)?;
+            ports.check_identity(tokens).context("identity tokens")?;
+        }
+        Err(_) => eprintln!(
+            "world: no {} in the environment: every vehicle's hello is believed",
+            swarm_wire::TOKENS_ENV
+        ),
+    }
     say(WorldLine::Ready);
     let opts = WorldOptions {
         mode: args.mode,

@@ -263,7 +263,7 @@ fn glibc_tunables(user: Option<&std::ffi::OsStr>) -> Option<std::ffi::OsString> 
 }
 
 /// The command that starts process `name` (the world, a vehicle) of `exe` with `args`.
-fn command(exe: &Path, args: &[String], name: &str, piped: bool) -> Command {
+fn command(exe: &Path, args: &[String], name: &str, piped: bool, env: &[(&str, String)]) -> Command {
     let mut cmd = match wrapper_for(name) {
         Some(words) if name != "world" => {
             let mut c = Command::new(&words[0]);
@@ -278,6 +278,8 @@ fn command(exe: &Path, args: &[String], name: &str, piped: bool) -> Command {
     if let Some(p) = prefix {
         cmd.env(swarm_vehicle::args::PREFIX_ENV, p);
     }
+    // (the identity tokens: readable in /proc by this user only, like the prefix)
+    cmd.envs(env.iter().map(|(k, v)| (k, v)));
     if let Some(t) = glibc_tunables(std::env::var_os("GLIBC_TUNABLES").as_deref()) {
         cmd.env("GLIBC_TUNABLES", t);
     }
@@ -290,8 +292,15 @@ fn command(exe: &Path, args: &[String], name: &str, piped: bool) -> Command {
     cmd
 }
 
-fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, piped: bool) -> anyhow::Result<Proc> {
-    let mut cmd = command(exe, args, name, piped);
+fn spawn(
+    exe: &Path,
+    args: &[String],
+    name: &str,
+    parent_death_signal: i32,
+    piped: bool,
+    env: &[(&str, String)],
+) -> anyhow::Result<Proc> {
+    let mut cmd = command(exe, args, name, piped, env);
     // SAFETY: only async-signal-safe calls between fork and exec.
     let parent = unsafe { libc::getpid() };
     unsafe {
@@ -320,7 +329,7 @@ fn spawn(exe: &Path, args: &[String], name: &str, parent_death_signal: i32, pipe
 /// agent dies).
 #[cfg(feature = "hosts")]
 pub fn spawn_child(exe: &Path, args: &[String], name: &str) -> Result<Child, SwarmError> {
-    match spawn(exe, args, name, libc::SIGKILL, false)
+    match spawn(exe, args, name, libc::SIGKILL, false, &[])
         .map_err(SwarmError::runtime)?
         .handle
     {
@@ -444,6 +453,7 @@ pub fn run_processes_with(
             instr,
             spin_us,
             world_pid: 0,
+            tokens: vehicle_tokens(s.ugvs.len() + 1).map_err(SwarmError::runtime)?,
         },
         procs: &mut procs,
         hosts: hosts.as_deref_mut(),
@@ -574,6 +584,22 @@ struct Launch<'a> {
     spin_us: u64,
     /// The world's pid, once it is started (the vehicles watch it).
     world_pid: i32,
+    /// Each vehicle's identity token, in vehicle order (`swarm_wire::Token`).
+    tokens: Vec<swarm_wire::Token>,
+}
+
+/// `n` fresh identity tokens from the kernel's random source (never all zero: that is
+/// "no token").
+fn vehicle_tokens(n: usize) -> anyhow::Result<Vec<swarm_wire::Token>> {
+    let mut bytes = vec![0u8; 16 * n];
+    getrandom::getrandom(&mut bytes).context("drawing the vehicles' identity tokens")?;
+    Ok(bytes
+        .chunks_exact(16)
+        .map(|c| {
+            let word = |b: &[u8]| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]));
+            [word(&c[..8]), word(&c[8..]) | 1]
+        })
+        .collect())
 }
 
 impl Launch<'_> {
@@ -588,6 +614,27 @@ impl Launch<'_> {
 
     fn live(&self) -> bool {
         self.instr.live || self.instr.profile
+    }
+
+    /// The world's environment: every vehicle's token.
+    fn world_env(&self) -> Vec<(&'static str, String)> {
+        let all: Vec<String> = self.tokens.iter().map(swarm_wire::token_hex).collect();
+        vec![(swarm_wire::TOKENS_ENV, all.join(","))]
+    }
+
+    /// Vehicle `id`'s environment: its own token, and no other.
+    fn vehicle_env(&self, id: VehicleId) -> Vec<(&'static str, String)> {
+        vec![(
+            swarm_wire::TOKEN_ENV,
+            swarm_wire::token_hex(&self.tokens[id.index() as usize]),
+        )]
+    }
+
+    /// Starts local vehicle `id` (a restart with `rejoin`).
+    fn spawn_vehicle(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<Proc> {
+        let vexe = vehicle_exe(self.s, id, self.exe);
+        let vargs = with_controller_args(self.s, id, self.vehicle_args(id, rejoin));
+        spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false, &self.vehicle_env(id))
     }
 
     fn world_args(&self) -> Vec<String> {
@@ -651,7 +698,8 @@ impl Supervision<'_, '_> {
     /// Starts the world and follows its standard output (typed lines, on a thread).
     fn start_world(&mut self) -> Result<mpsc::Receiver<WorldLine>, SwarmError> {
         let l = &self.launch;
-        let mut world = spawn(l.exe, &l.world_args(), "world", libc::SIGTERM, true).map_err(|e| l.failed(e))?;
+        let mut world =
+            spawn(l.exe, &l.world_args(), "world", libc::SIGTERM, true, &l.world_env()).map_err(|e| l.failed(e))?;
         let stdout = match &mut world.handle {
             Handle::Local(c) => c.stdout.take(),
             Handle::Remote { .. } => None,
@@ -686,17 +734,14 @@ impl Supervision<'_, '_> {
     fn start_vehicles(&mut self) -> Result<(), SwarmError> {
         let l = &self.launch;
         if let Some(h) = self.hosts.as_deref_mut() {
-            h.start(l.s, l.mode, l.prefix).map_err(|e| l.failed(e.into()))?;
+            h.start(l.s, l.mode, l.prefix, &l.tokens)
+                .map_err(|e| l.failed(e.into()))?;
         }
         for i in 0..=l.s.ugvs.len() as u16 {
             let id = VehicleId::from_index(i);
             let p = match self.hosts.as_deref().and_then(|h| h.host_of(id)) {
                 Some(host) => spawn_remote(host, id, false),
-                None => {
-                    let vexe = vehicle_exe(l.s, id, l.exe);
-                    let vargs = with_controller_args(l.s, id, l.vehicle_args(id, false));
-                    spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false)
-                }
+                None => l.spawn_vehicle(id, false),
             };
             self.procs.push(p.map_err(|e| l.failed(e))?);
             let last = &self.procs[self.procs.len() - 1];
@@ -728,7 +773,7 @@ impl Supervision<'_, '_> {
                 }
                 WorldLine::Fault(a, id) => {
                     let l = &self.launch;
-                    inject(l.s, self.procs, a, id, |id| l.vehicle_args(id, true), l.exe).map_err(|e| l.failed(e))?
+                    inject(l, self.procs, a, id).map_err(|e| l.failed(e))?
                 }
                 WorldLine::Shared | WorldLine::Ready | WorldLine::Running => {}
             }
@@ -885,14 +930,7 @@ fn a_child_ended() -> bool {
 }
 
 /// Carries out a process fault the world scheduled.
-fn inject(
-    s: &Scenario,
-    procs: &mut Vec<Proc>,
-    a: Action,
-    id: VehicleId,
-    args: impl Fn(VehicleId) -> Vec<String>,
-    exe: &Path,
-) -> anyhow::Result<()> {
+fn inject(l: &Launch<'_>, procs: &mut Vec<Proc>, a: Action, id: VehicleId) -> anyhow::Result<()> {
     let name = id.name();
     let Some(i) = procs.iter().rposition(|p| p.name == name) else {
         return Ok(());
@@ -919,8 +957,7 @@ fn inject(
             if let Some(host) = procs[i].remote().cloned() {
                 procs.push(spawn_remote(host, id, true)?);
             } else {
-                let vargs = with_controller_args(s, id, args(id));
-                procs.push(spawn(&vehicle_exe(s, id, exe), &vargs, &name, libc::SIGKILL, false)?);
+                procs.push(l.spawn_vehicle(id, true)?);
             }
             format!(
                 "restarted as pid {} (pid {pid} ended: {was})",
@@ -1138,7 +1175,7 @@ mod tests {
         // and the command of every child carries it (the test's environment has none)
         if std::env::var_os("GLIBC_TUNABLES").is_none() {
             for name in ["world", "ugv-3"] {
-                let cmd = command(Path::new("/bin/true"), &[], name, name == "world");
+                let cmd = command(Path::new("/bin/true"), &[], name, name == "world", &[]);
                 let env: Vec<_> = cmd.get_envs().collect();
                 assert!(
                     env.contains(&(OsStr::new("GLIBC_TUNABLES"), Some(OsStr::new("glibc.pthread.rseq=0")))),

@@ -21,6 +21,8 @@ pub enum VehicleError {
     Scenario(#[from] swarm_scenario::ScenarioError),
     #[error("the scenario has only {0} UGVs")]
     NoSuchUgv(usize),
+    #[error("SWARM_VEHICLE_TOKEN: {0}")]
+    Token(#[source] swarm_wire::TokenError),
     #[error("building or running the onboard controller: {0}")]
     Run(#[source] swarm_ipc::IpcError),
 }
@@ -129,6 +131,7 @@ fn run_vehicle(
         lockstep_scheduling(id);
     }
     let opts = VehicleOptions {
+        token: own_token()?,
         mode: args.mode,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout_s),
         world_pid: args.world_pid,
@@ -137,6 +140,18 @@ fn run_vehicle(
     };
     vehicle_loop::run_profiled(&s, &args.prefix, id, factory, &opts, &shutdown, probe).map_err(VehicleError::Run)?;
     Ok(())
+}
+
+/// This process's identity token ([`swarm_wire::TOKEN_ENV`], from the supervisor), which
+/// its hello carries; zero when there is none (a vehicle started by hand).
+fn own_token() -> Result<swarm_wire::Token, VehicleError> {
+    match std::env::var(swarm_wire::TOKEN_ENV) {
+        Ok(v) => swarm_wire::parse_token(&v).map_err(VehicleError::Token),
+        Err(std::env::VarError::NotPresent) => Ok([0; 2]),
+        Err(std::env::VarError::NotUnicode(v)) => Err(VehicleError::Token(swarm_wire::TokenError::Malformed(
+            v.to_string_lossy().into_owned(),
+        ))),
+    }
 }
 
 /// A lockstep vehicle process runs under `SCHED_BATCH` ([`swarm_ipc::barrier::batch_scheduling`]):

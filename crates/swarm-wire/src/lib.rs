@@ -153,7 +153,7 @@ pub struct InHeader {
 /// Header of a vehicle's reply; its outbox follows as the slice payload.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
-#[type_name("swarm.OutHeader.v1")]
+#[type_name("swarm.OutHeader.v2")]
 pub struct OutHeader {
     pub tick: u64,
     pub sent_mono_ns: u64,
@@ -165,6 +165,63 @@ pub struct OutHeader {
     pub flags: u32,
     /// UAV: rotor speeds (rad/s). UGV: u1 (m/s), u2 (rad/s), 0, 0.
     pub command: [f64; 4],
+    /// The hello's proof of identity: the token the supervisor gave this vehicle's
+    /// process ([`TOKEN_ENV`]); zero in every other sample.
+    pub token: Token,
+}
+
+/// A vehicle's identity token: 128 random bits that the supervisor draws for each
+/// vehicle of a run and hands only to the process it starts for it (and to the world).
+/// A hello without it is refused: knowing a run's service names is not enough to speak
+/// as one of its vehicles.
+pub type Token = [u64; 2];
+
+/// The environment variable that gives a vehicle process its [`Token`] (32 hex digits,
+/// [`token_hex`]). The environment of a process is readable by its own user only.
+pub const TOKEN_ENV: &str = "SWARM_VEHICLE_TOKEN";
+
+/// The environment variable that gives the world every vehicle's [`Token`], in vehicle
+/// order, separated by commas.
+pub const TOKENS_ENV: &str = "SWARM_VEHICLE_TOKENS";
+
+/// A token as 32 lower-case hex digits.
+pub fn token_hex(t: &Token) -> String {
+    format!("{:016x}{:016x}", t[0], t[1])
+}
+
+/// Why a token does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TokenError {
+    #[error("a vehicle token is 32 hex digits, not {0:?}")]
+    Malformed(String),
+    #[error("the token list holds {got} tokens for {expected} vehicles")]
+    Count { got: usize, expected: usize },
+}
+
+/// The inverse of [`token_hex`]; an all-zero token (the mark of "no token") is refused.
+pub fn parse_token(s: &str) -> Result<Token, TokenError> {
+    let bad = || TokenError::Malformed(s.chars().take(40).collect());
+    if s.len() != 32 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(bad());
+    }
+    let hi = u64::from_str_radix(&s[..16], 16).map_err(|_| bad())?;
+    let lo = u64::from_str_radix(&s[16..], 16).map_err(|_| bad())?;
+    if hi == 0 && lo == 0 {
+        return Err(bad());
+    }
+    Ok([hi, lo])
+}
+
+/// The world's list of tokens ([`TOKENS_ENV`]) for a run of `n_vehicles`.
+pub fn parse_tokens(s: &str, n_vehicles: usize) -> Result<Vec<Token>, TokenError> {
+    let tokens = s.split(',').map(parse_token).collect::<Result<Vec<_>, _>>()?;
+    if tokens.len() != n_vehicles {
+        return Err(TokenError::Count {
+            got: tokens.len(),
+            expected: n_vehicles,
+        });
+    }
+    Ok(tokens)
 }
 
 pub fn encode_payload(sender: u16, sent_s: f64, delivered_s: f64, p: &Payload) -> WireRadio {
@@ -419,6 +476,7 @@ pub fn encode_output_header(vehicle: u16, tick: u64, out: &VehicleOutput, sent_m
         n_outbox: out.outbox.len() as u32,
         flags: 0,
         command,
+        token: [0; 2],
     }
 }
 
@@ -448,6 +506,25 @@ pub fn decode_output(h: &OutHeader, outbox: &[WireRadio]) -> Result<VehicleOutpu
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_token_goes_through_its_hex_and_back_and_nothing_else_parses() {
+        let t = [0x0123_4567_89ab_cdef, 0xfedc_ba98_7654_3210];
+        assert_eq!(parse_token(&token_hex(&t)), Ok(t));
+        for bad in [
+            "",
+            "0123",
+            &"0".repeat(32),
+            &"g".repeat(32),
+            &"a".repeat(33),
+            "+123456789abcdef0123456789abcdef",
+        ] {
+            assert!(parse_token(bad).is_err(), "{bad:?} parsed");
+        }
+        let list = format!("{},{}", token_hex(&t), token_hex(&[1, 2]));
+        assert_eq!(parse_tokens(&list, 2), Ok(vec![t, [1, 2]]));
+        assert_eq!(parse_tokens(&list, 3), Err(TokenError::Count { got: 2, expected: 3 }));
+    }
 
     #[test]
     fn every_vehicle_has_one_output_shard_and_the_shards_are_even() {

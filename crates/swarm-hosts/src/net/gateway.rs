@@ -22,6 +22,8 @@ pub struct GatewaySpec {
     pub host: String,
     pub prefix: String,
     pub vehicles: Vec<u16>,
+    /// Their identity tokens (the same order), which their hellos carry to the world.
+    pub tokens: Vec<swarm_wire::Token>,
     pub n_vehicles: usize,
 }
 
@@ -282,6 +284,12 @@ fn up_loop(
             // (a remote vehicle cannot wait on this host's futex barrier; its clock is not ours)
             h.flags &= !HELLO_BARRIER;
             h.sent_mono_ns = clock::mono_ns();
+            // (the host's link is its vehicles' identity: the gateway vouches for them)
+            h.token = if h.tick == swarm_wire::TICK_HELLO {
+                spec.tokens[k]
+            } else {
+                [0; 2]
+            };
             if h.tick != swarm_wire::TICK_HELLO {
                 let sent = timing
                     .sent

@@ -170,8 +170,8 @@ fn run_id(prefix: &str) -> String {
 }
 
 impl Hosts for Cluster {
-    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> Result<(), HostError> {
-        Ok(self.start_run(s, mode, prefix)?)
+    fn start(&mut self, s: &Scenario, mode: Mode, prefix: &str, tokens: &[swarm_wire::Token]) -> Result<(), HostError> {
+        Ok(self.start_run(s, mode, prefix, tokens)?)
     }
     fn host_of(&self, id: VehicleId) -> Option<Arc<dyn RemoteHost>> {
         self.host_of_vehicle(id)
@@ -185,7 +185,13 @@ impl Hosts for Cluster {
 }
 
 impl Cluster {
-    fn start_run(&mut self, s: &Scenario, mode: Mode, prefix: &str) -> anyhow::Result<()> {
+    fn start_run(
+        &mut self,
+        s: &Scenario,
+        mode: Mode,
+        prefix: &str,
+        tokens: &[swarm_wire::Token],
+    ) -> anyhow::Result<()> {
         let run = run_id(prefix);
         self._token = Some(
             self.session
@@ -255,6 +261,7 @@ impl Cluster {
                 host: link.host.name.clone(),
                 prefix: prefix.to_string(),
                 vehicles: link.host.ids().iter().map(|id| id.index()).collect(),
+                tokens: link.host.ids().iter().map(|id| tokens[id.index() as usize]).collect(),
                 n_vehicles: s.ugvs.len() + 1,
             };
             let g = Gateway::start(&self.session, spec)
