@@ -56,37 +56,8 @@ fn main() {
         .ok()
         .and_then(|t| swarm_wire::parse_token(&t).ok())
         .unwrap_or([0; 2]);
-    let t0 = Instant::now();
-    let (input, in_event, out, out_event, frames) = loop {
-        let attempt = (|| {
-            let a = node
-                .service_builder(&in_name)
-                .publish_subscribe::<[WireRef]>()
-                .user_header::<InHeader>()
-                .open()
-                .ok()?;
-            let b = node.service_builder(&in_name).event().open().ok()?;
-            let c = node
-                .service_builder(&out_name)
-                .publish_subscribe::<[WireRadio]>()
-                .user_header::<OutHeader>()
-                .open()
-                .ok()?;
-            let d = node.service_builder(&out_event).event().open().ok()?;
-            let e = node
-                .service_builder(&frame_name)
-                .publish_subscribe::<[WireRadio]>()
-                .user_header::<FrameHeader>()
-                .open()
-                .ok()?;
-            Some((a, b, c, d, e))
-        })();
-        if let Some(x) = attempt {
-            break x;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "no world");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let (input, in_event, out, out_event, frames) =
+        open_services(&node, [&in_name, &out_name, &out_event, &frame_name]);
     let sub = input.subscriber_builder().create().expect("subscriber");
     let listener = in_event.listener_builder().create().expect("listener");
     let _frames = frames.subscriber_builder().create().expect("frame subscriber");
@@ -155,6 +126,50 @@ fn main() {
         if stop || last_input.elapsed() > Duration::from_secs(10) {
             return;
         }
+    }
+}
+
+type Services = (
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRef], InHeader>,
+    iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], OutHeader>,
+    iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [WireRadio], FrameHeader>,
+);
+
+/// The vehicle's input (and its event), output shard, reply event and the radio frame,
+/// looked for until the world has made them.
+fn open_services(node: &Node<ipc::Service>, [input, output, reply, frame]: [&ServiceName; 4]) -> Services {
+    let t0 = Instant::now();
+    loop {
+        let attempt = (|| {
+            let a = node
+                .service_builder(input)
+                .publish_subscribe::<[WireRef]>()
+                .user_header::<InHeader>()
+                .open()
+                .ok()?;
+            let b = node.service_builder(input).event().open().ok()?;
+            let c = node
+                .service_builder(output)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<OutHeader>()
+                .open()
+                .ok()?;
+            let d = node.service_builder(reply).event().open().ok()?;
+            let e = node
+                .service_builder(frame)
+                .publish_subscribe::<[WireRadio]>()
+                .user_header::<FrameHeader>()
+                .open()
+                .ok()?;
+            Some((a, b, c, d, e))
+        })();
+        if let Some(x) = attempt {
+            return x;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no world");
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 

@@ -600,3 +600,75 @@ fn a_restart_whose_ports_another_process_holds_fails_naming_that_process() {
         "the holder is not named:\n{stderr}"
     );
 }
+
+/// Another user (uid 4242, as root in a private /dev/shm) that polls for iceoryx2's
+/// `…global_mgmt` node counter from before the world starts, opens it writable whenever it
+/// can and writes 0xff over it: iceoryx2 makes it 0666 for a moment, and the world then
+/// replaces it by a private copy, so what the poller may hold is an orphan that no process
+/// of the run opens again. Six runs in a row: each completes with the same state digest.
+#[test]
+fn another_user_polling_for_the_node_counter_never_holds_the_runs_file() {
+    const POLL: &str = r#"
+import json, os, sys
+stop, ready = sys.argv[1], sys.argv[2]
+open(ready, "w").close()
+opened, seen, fds = [], {}, []
+while not os.path.exists(stop):
+    for n in os.listdir("/dev/shm"):
+        if not n.endswith(".global_mgmt"):
+            continue
+        p = "/dev/shm/" + n
+        try:
+            ino = os.stat(p).st_ino
+        except OSError:
+            continue
+        seen.setdefault(n, []).append(ino)
+        if any(o[0] == n for o in opened):
+            continue
+        try:
+            fd = os.open(p, os.O_RDWR)
+        except OSError:
+            continue
+        os.pwrite(fd, b"\xff" * 16, 0)
+        opened.append((n, os.fstat(fd).st_ino))
+        fds.append(fd)
+print(json.dumps({"opened": opened, "last": {n: v[-1] for n, v in seen.items()}}))
+"#;
+    let dirs: Vec<PathBuf> = (0..6).map(|k| out_dir(&format!("mgmt-poll-{k}"))).collect();
+    let runs: Vec<String> = dirs
+        .iter()
+        .map(|d| {
+            format!(
+                "\"$SWARM\" run tests/data/short.toml -q --out {} || echo run-failed",
+                d.display()
+            )
+        })
+        .collect();
+    let script = format!(
+        "stop=/tmp/mgmt-stop-$$; ready=/tmp/mgmt-ready-$$; rm -f $stop $ready; \
+         setpriv --reuid=4242 --regid=4242 --clear-groups /usr/bin/python3 -c '{POLL}' $stop $ready & \
+         n=0; while [ ! -e $ready ] && [ $n -lt 500 ]; do sleep 0.01; n=$((n+1)); done; \
+         {}; touch $stop; wait",
+        runs.join("; ")
+    );
+    let Some(o) = in_private_shm(&script) else { return };
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stdout.contains("run-failed"), "a run failed:\n{stdout}\n{stderr}");
+    let last_line = stdout.lines().last().unwrap_or("");
+    let poll: serde_json::Value = serde_json::from_str(last_line).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
+    println!("the poller: {poll}");
+    assert!(
+        poll["last"].as_object().is_some_and(|l| !l.is_empty()),
+        "it never saw a counter: {poll}"
+    );
+    // whatever it opened is not what the run's name led to afterwards
+    for o in poll["opened"].as_array().unwrap() {
+        let (name, ino) = (o[0].as_str().unwrap(), o[1].as_u64().unwrap());
+        assert_ne!(poll["last"][name].as_u64(), Some(ino), "it holds the run's {name}");
+    }
+    let digest = metrics(&dirs[0])["state_digest"].clone();
+    for d in &dirs {
+        assert_eq!(metrics(d)["state_digest"], digest, "{}", d.display());
+    }
+}

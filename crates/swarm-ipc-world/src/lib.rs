@@ -291,7 +291,7 @@ impl WorldPorts {
         let groups = swarm_ipc::barrier::groups_for_run(n_vehicles).map_err(IpcError::Invalid)?;
         let barrier = Barrier::create(prefix, groups)?;
         let node = swarm_ipc::node(&cfg, "world")?;
-        // (the node created the prefix's global_mgmt counter, mode 0666)
+        // (the node made the prefix's global_mgmt counter 0666: replaced by a private copy)
         swarm_ipc::cleanup::restrict_modes(prefix);
         let capacity = radio_capacity(n_vehicles);
         let (frame_service, frame_pub) = create_frame(&node, n_vehicles)?;

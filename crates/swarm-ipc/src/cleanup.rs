@@ -4,10 +4,13 @@
 //!   directory of that user, mode 0700, checked for owner, type and mode before every use
 //!   ([`ensure_root`]) and refused with a message otherwise. iceoryx2's own files (service
 //!   and node descriptions, event sockets) go there; its shared-memory segments are
-//!   `/dev/shm/<prefix>…`, mode 0600, except the `…global_mgmt` counter that iceoryx2
-//!   creates 0666 whatever it is told (`enable_global_access(true)` in 0.10), which
-//!   [`restrict_modes`] sets to 0600 right after the world creates it. The prefix holds 64
-//!   random bits, so no other user can create a run's files before it does.
+//!   `/dev/shm/<prefix>…`, mode 0600, except the `…global_mgmt` node counter that
+//!   iceoryx2 0.10 makes 0666 (an `fchmod` after creating it, which no umask narrows):
+//!   right after the world's node made it, [`restrict_modes`] replaces it by a private
+//!   copy, a new file of mode 0600 renamed over it, so a descriptor another user opened
+//!   in that moment holds an orphaned file that no process of the run opens again (the
+//!   counter is read only when a node is created). The prefix holds 64 random bits, so
+//!   no other user can create a run's files before it does.
 //! * **Liveness** of a run is a lock ([`RunLock`]: `flock` on `<root>/<prefix>.lock`) that
 //!   its supervisor holds while it lives. A supervisor that dies releases it with its last
 //!   file descriptor, whatever PID namespace it ran in and whatever pid comes next, so the
@@ -253,22 +256,106 @@ fn lock_is_free(path: &Path) -> bool {
     unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) == 0 }
 }
 
-/// Sets every shared-memory file of `prefix` that this user owns and that others could
-/// read or write to mode 0600 (iceoryx2 creates its `global_mgmt` counter 0666).
+/// Makes every shared-memory file of `prefix` that this user owns and that others could
+/// read or write private: the `…global_mgmt` node counter (iceoryx2 makes it 0666) is
+/// replaced by a private copy ([`replace_by_private_copy`]); any other file is set to
+/// mode 0600. Called by the process whose node created the counter, before any other
+/// process of the run creates a node.
 pub fn restrict_modes(prefix: &str) {
     let Ok(rd) = std::fs::read_dir(SHM) else {
         return;
     };
     for e in rd.flatten().take(SCAN_ENTRIES) {
-        if !e.file_name().to_string_lossy().starts_with(prefix) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.starts_with(prefix) {
             continue;
         }
         if let Ok(m) = e.metadata() {
             if m.file_type().is_file() && m.uid() == uid() && m.mode() & 0o077 != 0 {
+                if name.ends_with(GLOBAL_MGMT_SUFFIX) {
+                    if let Err(err) = replace_by_private_copy(&e.path()) {
+                        eprintln!("swarm: {}: {err}; setting its mode to 0600 instead", e.path().display());
+                    } else {
+                        continue;
+                    }
+                }
                 let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o600));
             }
         }
     }
+}
+
+/// How the name of iceoryx2's node counter of a prefix ends.
+pub const GLOBAL_MGMT_SUFFIX: &str = ".global_mgmt";
+
+/// The bytes of iceoryx2 0.10's node counter `name` (`<prefix>node.<major>_<minor>_<patch>.global_mgmt`)
+/// holding `counter`: its storage's layout, the package version as a u64 (`major << 32 |
+/// minor << 16 | patch`, the one in the name) then the counter (u32) and padding to 16
+/// bytes. None for a name that is not one.
+pub fn node_counter_bytes(name: &str, counter: u32) -> Option<[u8; 16]> {
+    let stem = name.strip_suffix(GLOBAL_MGMT_SUFFIX)?;
+    let version = stem.rsplit_once("node.")?.1;
+    let mut parts = version.split('_').map(|p| p.parse::<u16>().ok());
+    let (Some(Some(major)), Some(Some(minor)), Some(Some(patch)), None) =
+        (parts.next(), parts.next(), parts.next(), parts.next())
+    else {
+        return None;
+    };
+    let v = (u64::from(major) << 32) | (u64::from(minor) << 16) | u64::from(patch);
+    let mut b = [0u8; 16];
+    b[..8].copy_from_slice(&v.to_le_bytes());
+    b[8..12].copy_from_slice(&counter.to_le_bytes());
+    Some(b)
+}
+
+/// Replaces iceoryx2's node counter at `path` (this user's, a small regular file) by a
+/// new file of mode 0600, renamed over it, that holds the counter as iceoryx2 wrote it
+/// ([`node_counter_bytes`]: the version from the name, not from the old bytes, which
+/// another user may have written over meanwhile): whoever opened the old one keeps an
+/// orphan, and the name is never accessible to another user again.
+pub fn replace_by_private_copy(path: &Path) -> std::io::Result<()> {
+    use std::io::{Read, Write};
+    use std::os::unix::fs::OpenOptionsExt;
+    let flags = libc::O_NOFOLLOW | libc::O_NONBLOCK | libc::O_CLOEXEC;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let old = std::fs::OpenOptions::new().read(true).custom_flags(flags).open(path)?;
+    let m = old.metadata()?;
+    if !m.file_type().is_file() || m.uid() != uid() || m.len() > 4096 {
+        return Err(std::io::Error::other(format!(
+            "not a small regular file of uid {} ({} bytes, uid {})",
+            uid(),
+            m.len(),
+            m.uid()
+        )));
+    }
+    let mut was = [0u8; 12];
+    let counter = match old.take(12).read_exact(&mut was) {
+        Ok(()) => u32::from_le_bytes([was[8], was[9], was[10], was[11]]),
+        Err(_) => 0,
+    };
+    let bytes = node_counter_bytes(&name, counter)
+        .ok_or_else(|| std::io::Error::other("not the name of iceoryx2 0.10's node counter"))?;
+    let mut r = [0u8; 8];
+    // SAFETY: getrandom writes at most r.len() bytes into the buffer we own.
+    let _ = unsafe { libc::getrandom(r.as_mut_ptr().cast(), r.len(), 0) };
+    let tmp = path.with_file_name(format!("{name}.private-{:016x}", u64::from_le_bytes(r)));
+    let made = (|| {
+        let mut new = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(flags)
+            .open(&tmp)?;
+        new.write_all(&bytes)?;
+        std::fs::rename(&tmp, path)
+    })();
+    if made.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    made
 }
 
 /// Bytes of shared memory a run of `n_vehicles` touches, with a margin: about 40 KiB,
@@ -507,6 +594,28 @@ fn remove_stale_node_dirs(nodes: &Path) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_node_counter_is_written_as_iceoryx2_lays_it_out_with_the_version_of_its_name() {
+        let b = node_counter_bytes("swarm_1_2_node.0_10_0.global_mgmt", 7).unwrap();
+        assert_eq!(u64::from_le_bytes(b[..8].try_into().unwrap()), 10 << 16);
+        assert_eq!(u32::from_le_bytes(b[8..12].try_into().unwrap()), 7);
+        assert_eq!(&b[12..], &[0; 4]);
+        let b = node_counter_bytes("p_node.1_2_3.global_mgmt", 0).unwrap();
+        assert_eq!(
+            u64::from_le_bytes(b[..8].try_into().unwrap()),
+            (1 << 32) | (2 << 16) | 3
+        );
+        for bad in [
+            "p_node.0_10.global_mgmt",
+            "p_node.0_10_0_1.global_mgmt",
+            "p_node.a_1_0.global_mgmt",
+            "p_0_10_0.global_mgmt",
+            "p_node.0_10_0",
+        ] {
+            assert_eq!(node_counter_bytes(bad, 0), None, "{bad}");
+        }
+    }
 
     /// Regression: the estimate grew linearly (52 KiB a vehicle, from runs of 3 and 6)
     /// while the vehicles' frame connections grow with the square of the run: at 256

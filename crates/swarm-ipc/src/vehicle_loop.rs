@@ -128,6 +128,19 @@ type InputSubscriber = iceoryx2::port::subscriber::Subscriber<ipc::Service, [Wir
 type FrameSubscriber = iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRadio], FrameHeader>;
 type OutputPublisher = iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>;
 
+/// The iceoryx2 nodes of the ports that `list` (`list_subscribers`, …) of a service's
+/// dynamic config `dc` finds.
+macro_rules! holders {
+    ($dc:expr, $list:ident) => {{
+        let mut v = Vec::new();
+        $dc.$list(|d| {
+            v.push(d.node_id);
+            CallbackProgression::Continue
+        });
+        v
+    }};
+}
+
 /// A vehicle's ports on the world's services.
 struct Ports {
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
@@ -189,33 +202,27 @@ impl Ports {
             std::thread::sleep(crate::timeouts::RETRY);
         };
         // (a port that finds every place held names the processes that hold them)
-        let held = |port: &'static str, service: &str, nodes: Vec<UniqueNodeId>| IpcError::PortsTaken {
-            vehicle: id.name(),
-            port,
-            service: service.to_string(),
-            holders: crate::processes_of_nodes(&cfg, &nodes),
-        };
-        let subscriber = in_service.subscriber_builder().create().map_err(|e| match e {
-            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
-                let mut nodes = Vec::new();
-                in_service.dynamic_config().list_subscribers(|d| {
-                    nodes.push(d.node_id);
-                    CallbackProgression::Continue
-                });
-                held("input subscriber", &in_name_s, nodes)
-            }
-            e => iox("input subscriber")(e),
+        let held =
+            |e: IpcError, full: bool, port: &'static str, service: &str, nodes: &dyn Fn() -> Vec<UniqueNodeId>| {
+                if !full {
+                    return e;
+                }
+                IpcError::PortsTaken {
+                    vehicle: id.name(),
+                    port,
+                    service: service.to_string(),
+                    holders: crate::processes_of_nodes(&cfg, &nodes()),
+                }
+            };
+        let subscriber = in_service.subscriber_builder().create().map_err(|e| {
+            let full = matches!(e, SubscriberCreateError::ExceedsMaxSupportedSubscribers);
+            let nodes = || holders!(in_service.dynamic_config(), list_subscribers);
+            held(iox("input subscriber")(e), full, "input subscriber", &in_name_s, &nodes)
         })?;
-        let listener = in_event.listener_builder().create().map_err(|e| match e {
-            ListenerCreateError::ExceedsMaxSupportedListeners => {
-                let mut nodes = Vec::new();
-                in_event.dynamic_config().list_listeners(|d| {
-                    nodes.push(d.node_id);
-                    CallbackProgression::Continue
-                });
-                held("input listener", &in_name_s, nodes)
-            }
-            e => iox("input listener")(e),
+        let listener = in_event.listener_builder().create().map_err(|e| {
+            let full = matches!(e, ListenerCreateError::ExceedsMaxSupportedListeners);
+            let nodes = || holders!(in_event.dynamic_config(), list_listeners);
+            held(iox("input listener")(e), full, "input listener", &in_name_s, &nodes)
         })?;
         let frames = frame_service
             .subscriber_builder()
@@ -226,27 +233,27 @@ impl Ports {
             .publisher_builder()
             .initial_max_slice_len(radio_capacity(s.ugvs.len() + 1))
             .create()
-            .map_err(|e| match e {
-                PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                    let mut nodes = Vec::new();
-                    out_service.dynamic_config().list_publishers(|d| {
-                        nodes.push(d.node_id);
-                        CallbackProgression::Continue
-                    });
-                    held("output publisher", out_name.as_str(), nodes)
-                }
-                e => iox("output publisher")(e),
+            .map_err(|e| {
+                let full = matches!(e, PublisherCreateError::ExceedsMaxSupportedPublishers);
+                let nodes = || holders!(out_service.dynamic_config(), list_publishers);
+                held(
+                    iox("output publisher")(e),
+                    full,
+                    "output publisher",
+                    out_name.as_str(),
+                    &nodes,
+                )
             })?;
-        let notifier = out_event.notifier_builder().create().map_err(|e| match e {
-            NotifierCreateError::ExceedsMaxSupportedNotifiers => {
-                let mut nodes = Vec::new();
-                out_event.dynamic_config().list_notifiers(|d| {
-                    nodes.push(d.node_id);
-                    CallbackProgression::Continue
-                });
-                held("reply notifier", swarm_wire::OUTPUT_SERVICE, nodes)
-            }
-            e => iox("output notifier")(e),
+        let notifier = out_event.notifier_builder().create().map_err(|e| {
+            let full = matches!(e, NotifierCreateError::ExceedsMaxSupportedNotifiers);
+            let nodes = || holders!(out_event.dynamic_config(), list_notifiers);
+            held(
+                iox("output notifier")(e),
+                full,
+                "reply notifier",
+                swarm_wire::OUTPUT_SERVICE,
+                &nodes,
+            )
         })?;
         let barrier = join_barrier(prefix, id, opts.mode);
         let group = barrier.as_ref().map_or(0, |b| b.group_of(id.index()));
