@@ -16,6 +16,9 @@
 //! it has) every 20 inputs, and answers each of the victim's inputs with 1 m/s and 1.047
 //! rad/s. What it managed goes to the file `ROGUE_REPORT` (`ports`, `hello`, `answered`
 //! lines).
+//!
+//! With `ROGUE_BARRIER_LIAR=1` its hello says that it waits on the barrier, but it never
+//! arrives there (nor notifies): it polls its input and answers each with a zero command.
 
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
@@ -84,6 +87,10 @@ fn main() {
         command,
         token: if tick == swarm_wire::TICK_HELLO { token } else { [0; 2] },
     };
+    if std::env::var("ROGUE_BARRIER_LIAR").is_ok_and(|v| v == "1") {
+        barrier_liar(&publisher, &sub, &header, me);
+        return;
+    }
     send(header(swarm_wire::TICK_HELLO, me, KIND_UGV, [0.0; 4], 0), &[]);
     if let Ok(victim) = std::env::var("ROGUE_TAKEOVER") {
         let victim = VehicleId::parse(&victim).expect("ROGUE_TAKEOVER: a vehicle name");
@@ -264,5 +271,30 @@ fn takeover(
         if stop || last_input.elapsed() > Duration::from_secs(10) {
             return;
         }
+    }
+}
+
+/// `ROGUE_BARRIER_LIAR`: see the module's doc.
+fn barrier_liar(
+    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
+    sub: &iceoryx2::port::subscriber::Subscriber<ipc::Service, [WireRef], InHeader>,
+    header: &Header<'_>,
+    me: u32,
+) {
+    let put = |h: OutHeader| {
+        let mut s = publisher.loan_slice_uninit(0).expect("loan");
+        *s.user_header_mut() = h;
+        s.write_from_slice(&[]).send().expect("send");
+    };
+    let mut hello = header(swarm_wire::TICK_HELLO, me, KIND_UGV, [0.0; 4], 0);
+    hello.flags = swarm_wire::HELLO_BARRIER;
+    put(hello);
+    let mut last_input = Instant::now();
+    while last_input.elapsed() < Duration::from_secs(10) {
+        while let Some(sample) = sub.receive().expect("receive") {
+            last_input = Instant::now();
+            put(header(sample.user_header().tick, me, KIND_UGV, [0.0; 4], 0));
+        }
+        std::thread::sleep(Duration::from_micros(200));
     }
 }

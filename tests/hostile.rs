@@ -672,3 +672,75 @@ print(json.dumps({"opened": opened, "last": {n: v[-1] for n, v in seen.items()}}
         assert_eq!(metrics(d)["state_digest"], digest, "{}", d.display());
     }
 }
+
+#[test]
+fn a_barrier_cut_short_by_another_process_is_named_as_the_cause_of_the_sigbus() {
+    let dir = out_dir("barrier-cut");
+    let err = dir.with_extension("stderr");
+    let mut child = swarm()
+        .args(["run", "-q", "--out"])
+        .arg(&dir)
+        .arg(thesis("kinematic-5"))
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let sup = child.id();
+    let mut found = None;
+    assert!(wait_for(Duration::from_secs(20), || {
+        found = shm_of_supervisor(sup)
+            .into_iter()
+            .find(|f| f.to_string_lossy().ends_with("swarm.barrier"));
+        found.is_some()
+    }));
+    // (once the run is under way: its processes have the barrier mapped)
+    assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&dir) > 3));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(found.as_ref().unwrap())
+        .unwrap()
+        .set_len(0)
+        .unwrap();
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(120));
+    let stderr = std::fs::read_to_string(&err).unwrap();
+    println!("{status} in {took:?}:\n{stderr}");
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    let barrier = found.unwrap().display().to_string();
+    assert!(
+        stderr.contains(&format!(
+            "killed by SIGBUS: the run's wake-up barrier {barrier} is 0 bytes, not 4096"
+        )),
+        "the cause is not named:\n{stderr}"
+    );
+    assert!(!stderr.contains("shared memory ran out"), "{stderr}");
+    assert!(shm_of_supervisor(sup).is_empty());
+}
+
+#[test]
+fn a_vehicle_that_says_it_waits_on_the_barrier_but_never_arrives_is_polled_and_named() {
+    let rogue = rogue_exe();
+    assert!(rogue.exists(), "{} is built by cargo test", rogue.display());
+    let dir = out_dir("barrier-liar");
+    let mut child = swarm()
+        .args(["run", "tests/data/short.toml", "-q", "--out"])
+        .arg(&dir)
+        .env("SWARM_VEHICLE_WRAPPER", format!("ugv-1:{}", rogue.display()))
+        .env("ROGUE_BARRIER_LIAR", "1")
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    // (without the polling each of its 4 000 ticks would wait 100 ms for an arrival)
+    let (status, took) = wait_exit(&mut child, Duration::from_secs(150));
+    println!("the run with a barrier liar took {took:?}");
+    assert!(status.success(), "{status}");
+    let m = metrics(&dir);
+    let said: Vec<&serde_json::Value> = m["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["vehicle"] == "ugv-1" && e["event"].as_str().unwrap_or("").contains("without arriving on it"))
+        .collect();
+    assert_eq!(said.len(), 1, "{:#?}", m["events"]);
+}

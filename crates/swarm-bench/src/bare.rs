@@ -508,7 +508,7 @@ pub fn child(prefix: &str, index: usize, wake: BareWake) -> Result<()> {
             sample.send().map_err(ix("send"))?;
             match &bar {
                 Some(b) => {
-                    b.arrive();
+                    b.arrive(index as u16);
                 }
                 None => {
                     notifier.notify().map_err(ix("notify"))?;

@@ -662,6 +662,12 @@ fn wait_hello(
 /// period and lag are corrected for coordinated omission against dt. In lockstep the world
 /// is the schedule (tick k+1 is issued as soon as tick k is complete), so nothing is
 /// omitted: the period is recorded as is and there is no lag.
+/// How many ticks a vehicle whose hello said it waits on the barrier may answer without
+/// arriving on it before the world stops counting it there and polls for its replies.
+pub const NO_ARRIVAL_LIMIT: u32 = 3;
+/// How often the world looks for the replies of such a vehicle.
+pub const POLL_SLICE: Duration = Duration::from_millis(1);
+
 pub struct IoxTransport<'a> {
     ports: &'a mut WorldPorts,
     opts: &'a WorldOptions,
@@ -674,6 +680,12 @@ pub struct IoxTransport<'a> {
     silent: Vec<bool>,
     /// Restarted vehicles that have not said hello yet.
     rejoining: Vec<bool>,
+    /// Lockstep: ticks on which a vehicle whose hello said it waits on the barrier
+    /// answered without arriving on it (found after a barrier wait timed out).
+    no_arrival: Vec<u32>,
+    /// Lockstep: those found [`NO_ARRIVAL_LIMIT`] times: not counted on the barrier, their
+    /// replies polled for every [`POLL_SLICE`] (said once, as an event).
+    polled: Vec<bool>,
     /// Realtime: the tick of each vehicle's last answer.
     last_heard: Vec<u64>,
     /// Probe stamps of this tick: start, inputs published, replies in, applied, advanced.
@@ -701,6 +713,8 @@ impl<'a> IoxTransport<'a> {
             start: Instant::now(),
             silent: vec![false; n],
             rejoining: vec![false; n],
+            no_arrival: vec![0; n],
+            polled: vec![false; n],
             last_heard: vec![0; n],
             t: [0; 5],
             start_ns,
@@ -736,7 +750,7 @@ impl<'a> IoxTransport<'a> {
             if tick.expects_answer(VehicleId::from_index(i as u16)) {
                 if self.ports.on_barrier[i] {
                     any_on_barrier = true;
-                    target += u32::from(!self.silent[i]);
+                    target += u32::from(!self.silent[i] && !self.polled[i]);
                 } else {
                     any_on_events = true;
                 }
@@ -768,10 +782,26 @@ impl<'a> IoxTransport<'a> {
         let deadline = Instant::now() + self.opts.reply_timeout;
         let spin_until = Instant::now() + self.opts.spin;
         self.ports.rejected_answer.iter_mut().for_each(|r| *r = false);
+        // the barrier vehicles waited for when a barrier wait timed out: those whose
+        // answer is there after it, with no arrival marked, came without arriving
+        let mut unarrived: Vec<usize> = Vec::new();
         loop {
             // read before draining: an arrival after this makes the wait below return
             let seen = self.ports.barrier.done();
             self.ports.drain(tick, Some(tick.tick()), replies, self.probe)?;
+            for i in unarrived.drain(..) {
+                if replies[i].is_some() && !self.ports.barrier.arrived(i as u16) {
+                    self.no_arrival[i] += 1;
+                    if self.no_arrival[i] == NO_ARRIVAL_LIMIT {
+                        self.polled[i] = true;
+                        let text = format!(
+                            "said in its hello that it waits on the barrier, but answered {NO_ARRIVAL_LIMIT} times without arriving on it: its replies are looked for every {} ms",
+                            POLL_SLICE.as_millis()
+                        );
+                        tick.record_event(VehicleId::from_index(i as u16), &text);
+                    }
+                }
+            }
             for (i, (quiet, heard)) in self.silent.iter_mut().zip(self.ports.heard.iter_mut()).enumerate() {
                 if *quiet && *heard {
                     *quiet = false;
@@ -811,13 +841,19 @@ impl<'a> IoxTransport<'a> {
             // event while a vehicle without the barrier is missing, else on the barrier's
             // count (its last arrival wakes the world).
             let on_events = (0..n).any(|i| waits_for(i) && !self.ports.on_barrier[i]);
-            let wait = (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL);
+            let polled = (0..n).any(|i| waits_for(i) && self.polled[i]);
+            let mut wait = (deadline - now).min(swarm_ipc::timeouts::SHUTDOWN_POLL);
+            if polled {
+                wait = wait.min(POLL_SLICE);
+            }
             if on_events {
                 swarm_ipc::wait_at_most(&self.ports.out.listener, wait, |_| {})?;
                 self.ports.wakeups.event_waits += 1;
             } else {
                 // (woken, timed out or interrupted: the loop looks at the samples again)
-                let _: Wake = self.ports.barrier.wait_done(seen, wait);
+                if self.ports.barrier.wait_done(seen, wait) == Wake::TimedOut && !polled {
+                    unarrived = (0..n).filter(|&i| waits_for(i) && self.ports.on_barrier[i]).collect();
+                }
                 self.ports.wakeups.barrier_waits += 1;
             }
         }
@@ -921,6 +957,8 @@ impl Transport for IoxTransport<'_> {
             if *a == Action::Restart {
                 let i = id.index() as usize;
                 self.rejoining[i] = true;
+                self.no_arrival[i] = 0;
+                self.polled[i] = false;
                 self.ports.hello[i] = false;
                 // the restarted process registers its own port with its hello
                 self.ports.forget_owner(i);

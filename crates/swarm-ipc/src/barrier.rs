@@ -49,7 +49,7 @@ use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::os::unix::io::AsRawFd;
 use std::path::PathBuf;
 use std::ptr::NonNull;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 /// What the file's first word must hold ("SWBR", protocol 2: release groups).
@@ -71,7 +71,14 @@ struct Words {
     /// `done`, `target` and `early` together: an arrival reads all three.
     count: Line<[AtomicU32; 3]>,
     stop: Line<AtomicU32>,
+    /// One bit per vehicle that arrived this tick (cleared by `begin`): the world tells
+    /// by it which vehicle answered without arriving.
+    arrived: Line<[AtomicU64; ARRIVED_WORDS]>,
 }
+
+/// Words of the arrival bits: one bit for each of up to 1088 vehicles (a scenario has
+/// at most 1025).
+const ARRIVED_WORDS: usize = 17;
 
 /// The most release groups a barrier has (see [`groups_for`]).
 pub const MAX_GROUPS: usize = 4;
@@ -306,6 +313,9 @@ impl Barrier {
     /// World: a tick begins; `target` vehicles are expected to arrive. Call before
     /// publishing the tick's inputs.
     pub fn begin(&self, target: u32) {
+        for w in &self.w().arrived.0 {
+            w.store(0, Ordering::Relaxed);
+        }
         self.target_word().store(target, Ordering::Relaxed);
         self.early_word()
             .store(early_for(target, self.groups()), Ordering::Relaxed);
@@ -372,9 +382,25 @@ impl Barrier {
         futex_wait(self.gen_word(group), seen, timeout)
     }
 
-    /// Vehicle: its reply is sent; the last expected arrival (and any after it) wakes
-    /// the world, and so does the early one ([`early_for`]). Returns whether it woke.
-    pub fn arrive(&self) -> bool {
+    /// World: whether vehicle `index` arrived since the tick began (a hint like every
+    /// word: a process of the user may write it).
+    pub fn arrived(&self, index: u16) -> bool {
+        let (k, bit) = (usize::from(index) / 64, u32::from(index) % 64);
+        self.w()
+            .arrived
+            .0
+            .get(k)
+            .is_some_and(|w| w.load(Ordering::Acquire) & (1 << bit) != 0)
+    }
+
+    /// Vehicle `index`: its reply is sent; it marks its arrival, and the last expected
+    /// arrival (and any after it) wakes the world, and so does the early one
+    /// ([`early_for`]). Returns whether it woke.
+    pub fn arrive(&self, index: u16) -> bool {
+        let (k, bit) = (usize::from(index) / 64, u32::from(index) % 64);
+        if let Some(w) = self.w().arrived.0.get(k) {
+            w.fetch_or(1 << bit, Ordering::Release);
+        }
         let now = self.done_word().fetch_add(1, Ordering::AcqRel).wrapping_add(1);
         let target = self.target_word().load(Ordering::Acquire);
         let early = self.early_word().load(Ordering::Acquire);
@@ -531,7 +557,7 @@ mod tests {
                     }
                     // the "reply" goes out before the arrival
                     replies.fetch_add(1, Ordering::AcqRel);
-                    v.arrive();
+                    v.arrive(0);
                     steps += 1;
                 }
             }));
@@ -575,7 +601,7 @@ mod tests {
             // two ticks: the early arrival is set afresh by each begin
             for _ in 0..2 {
                 world.begin(target);
-                let woke: Vec<u32> = (1..=target + 1).filter(|_| v.arrive()).collect();
+                let woke: Vec<u32> = (1..=target + 1).filter(|_| v.arrive(0)).collect();
                 let want: Vec<u32> = wakers.iter().copied().filter(|&k| k != 9).chain([target + 1]).collect();
                 assert_eq!(woke, want, "{groups} groups, target {target}");
             }
@@ -583,10 +609,32 @@ mod tests {
             // barrier without one, a scribbled early word only moves a wake-up
             world.begin(target);
             world.done_word().store(u32::MAX, Ordering::Release);
-            assert!(!v.arrive(), "a wrapped count is no early arrival");
+            assert!(!v.arrive(0), "a wrapped count is no early arrival");
             world.early_word().store(2, Ordering::Release);
-            assert!(!v.arrive() && v.arrive(), "the arrival the scribbled word names");
+            assert!(!v.arrive(0) && v.arrive(0), "the arrival the scribbled word names");
         }
+    }
+
+    #[test]
+    fn each_arrival_is_marked_for_its_vehicle_until_the_next_tick_begins() {
+        let p = prefix("marks");
+        let world = Barrier::create(&p, 1).unwrap();
+        let v = Barrier::open(&p).unwrap();
+        world.begin(3);
+        for i in [0u16, 63, 64, 1024] {
+            assert!(!world.arrived(i));
+            v.arrive(i);
+            assert!(world.arrived(i), "vehicle {i}");
+        }
+        assert!(!world.arrived(1) && !world.arrived(65) && !world.arrived(1023));
+        // (an index past the bits marks nothing and reads as not arrived)
+        v.arrive(5000);
+        assert!(!world.arrived(5000));
+        world.begin(3);
+        assert!(
+            ![0u16, 63, 64, 1024].iter().any(|&i| world.arrived(i)),
+            "begin clears the marks"
+        );
     }
 
     #[test]
@@ -601,16 +649,16 @@ mod tests {
         assert!(t.elapsed() >= Duration::from_millis(20));
         // one arrival of two does not wake (it counts), a changed word returns at once
         let d = world.done();
-        v.arrive();
+        v.arrive(0);
         assert_eq!(world.done(), d + 1);
         assert_eq!(world.wait_done(d, Duration::from_secs(5)), Wake::Woken);
         // a late arrival of an earlier tick (done past target) and scribbles: every wait
         // still ends, by a wake-up or its timeout
         world.begin(1);
-        v.arrive();
-        v.arrive();
+        v.arrive(0);
+        v.arrive(0);
         world.done_word().store(u32::MAX, Ordering::Release);
-        v.arrive();
+        v.arrive(0);
         assert_eq!(world.done(), 0, "wrapped");
         assert_eq!(world.wait_done(7, Duration::from_secs(5)), Wake::Woken);
         world.target_word().store(u32::MAX, Ordering::Release);
@@ -620,7 +668,7 @@ mod tests {
         world.begin(1);
         let d = world.done();
         std::thread::scope(|s| {
-            s.spawn(|| v.arrive());
+            s.spawn(|| v.arrive(0));
             let mut r = world.wait_done(d, Duration::from_secs(5));
             while r == Wake::Interrupted {
                 r = world.wait_done(d, Duration::from_secs(5));

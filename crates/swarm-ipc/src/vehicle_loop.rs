@@ -791,7 +791,7 @@ fn send(
         }
         // after the send: the world that counts this arrival finds the sample
         Reply::Barrier(b) => {
-            b.arrive();
+            b.arrive(id.index());
         }
     }
     Ok(())

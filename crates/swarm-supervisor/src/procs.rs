@@ -727,7 +727,8 @@ impl Supervision<'_, '_> {
 
     /// Waits for `line` from the world until `deadline`.
     fn expect(&mut self, rx: &mpsc::Receiver<WorldLine>, line: WorldLine, deadline: Instant) -> Result<(), SwarmError> {
-        wait_line(rx, line, deadline, self.procs, self.launch.shutdown).map_err(|e| self.launch.failed(e))
+        wait_line(rx, line, deadline, self.procs, self.launch.shutdown, self.launch.prefix)
+            .map_err(|e| self.launch.failed(e))
     }
 
     /// Starts every vehicle, here or on its host, and notes each in the recording.
@@ -798,7 +799,7 @@ impl Supervision<'_, '_> {
         if !st.success() && !w.interrupted {
             return Err(SwarmError::runtime(anyhow!(
                 "{}",
-                world_failed(st, w.sim_t_s, w.world_done)
+                world_failed(st, w.sim_t_s, w.world_done, self.launch.prefix)
             )));
         }
         Ok(w.interrupted)
@@ -823,12 +824,12 @@ impl Supervision<'_, '_> {
         if self.launch.s.restart.policy == swarm_scenario::faults::RestartPolicy::OnFailure && !st.success() {
             if let Some(id) = VehicleId::parse(&self.procs[i].name) {
                 self.procs[i].expected_exit = true;
-                let line = crate::child::death_line(id, &describe(st));
+                let line = crate::child::death_line(id, &describe(st, self.launch.prefix));
                 eprintln!(
                     "swarm: {} (pid {}) died ({}): the restart policy applies",
                     self.procs[i].name,
                     self.procs[i].pid(),
-                    describe(st)
+                    describe(st, self.launch.prefix)
                 );
                 let told = self.procs[0]
                     .stdin()
@@ -848,7 +849,7 @@ impl Supervision<'_, '_> {
         }
         Err(SwarmError::runtime(anyhow!(
             "{name} (pid {pid}) died without a scheduled fault ({}); partial results are in {}",
-            describe(st),
+            describe(st, self.launch.prefix),
             self.launch.dir.display()
         )))
     }
@@ -953,7 +954,10 @@ fn inject(l: &Launch<'_>, procs: &mut Vec<Proc>, a: Action, id: VehicleId) -> an
         }
         Action::Restart => {
             procs[i].wait(timeouts::STOP_GRACE);
-            let was = procs[i].status.map(describe).unwrap_or_else(|| "status unknown".into());
+            let was = procs[i]
+                .status
+                .map(|st| describe(st, l.prefix))
+                .unwrap_or_else(|| "status unknown".into());
             if let Some(host) = procs[i].remote().cloned() {
                 procs.push(spawn_remote(host, id, true)?);
             } else {
@@ -1023,10 +1027,21 @@ fn note(procs: &mut [Proc], id: VehicleId, text: &str) {
     }
 }
 
-fn describe(st: ExitStatus) -> String {
+/// How a process of the run of `prefix` ended, in words; a SIGBUS names its cause: the
+/// run's barrier file cut short (by another process), or /dev/shm full.
+fn describe(st: ExitStatus, prefix: &str) -> String {
     match (st.code(), st.signal()) {
         (Some(c), _) => format!("exit status {c}"),
         (None, Some(libc::SIGBUS)) => {
+            let barrier = swarm_ipc::barrier::path(prefix);
+            let size = std::fs::symlink_metadata(&barrier).map(|m| m.len()).ok();
+            if let Some(len) = size.filter(|&l| l != swarm_ipc::barrier::SIZE as u64) {
+                return format!(
+                    "killed by SIGBUS: the run's wake-up barrier {} is {len} bytes, not {}: another process cut it short",
+                    barrier.display(),
+                    swarm_ipc::barrier::SIZE
+                );
+            }
             let room = swarm_ipc::cleanup::shm_free_bytes()
                 .map(|(free, total)| format!("{} KiB free of {} KiB", free / 1024, total / 1024))
                 .unwrap_or_else(|| "its free space unknown".into());
@@ -1061,7 +1076,7 @@ fn signal_name(s: i32) -> Option<&'static str> {
 /// What is known of a world that ended badly while the run went on: how it ended, the
 /// last sim time it reported, and whether its results were written. A world killed by a
 /// signal printed nothing of its own; one that exited with a status said why on stderr.
-fn world_failed(st: ExitStatus, sim_t_s: f64, results_written: bool) -> String {
+fn world_failed(st: ExitStatus, sim_t_s: f64, results_written: bool, prefix: &str) -> String {
     let when = format!("at sim time {sim_t_s:.1} s (the last it reported)");
     let results = if results_written {
         "after it wrote metrics.json"
@@ -1071,12 +1086,12 @@ fn world_failed(st: ExitStatus, sim_t_s: f64, results_written: bool) -> String {
     if st.signal().is_some() {
         format!(
             "the world process was {} {when}, {results}; a process killed by a signal prints nothing of its own (another process or the kernel's OOM killer sent it: see `dmesg` for the latter)",
-            describe(st)
+            describe(st, prefix)
         )
     } else {
         format!(
             "the world process failed ({}) {when}, {results}; see its message above",
-            describe(st)
+            describe(st, prefix)
         )
     }
 }
@@ -1087,6 +1102,7 @@ fn wait_line(
     deadline: Instant,
     procs: &mut [Proc],
     shutdown: &AtomicBool,
+    prefix: &str,
 ) -> anyhow::Result<()> {
     loop {
         match rx.recv_timeout(timeouts::RETRY) {
@@ -1098,11 +1114,11 @@ fn wait_line(
                 return Err(match st {
                     Some(st) if st.signal().is_some() => anyhow!(
                         "the world process was {} during start-up; a process killed by a signal prints nothing of its own",
-                        describe(st)
+                        describe(st, prefix)
                     ),
                     Some(st) => anyhow!(
                         "the world process exited during start-up ({}); see its message above",
-                        describe(st)
+                        describe(st, prefix)
                     ),
                     None => anyhow!("the world process closed its output during start-up and did not exit"),
                 });
@@ -1111,7 +1127,7 @@ fn wait_line(
         }
         for p in procs.iter_mut().skip(1) {
             if let Some(st) = p.poll() {
-                return Err(anyhow!("{} exited during start-up ({})", p.name, describe(st)));
+                return Err(anyhow!("{} exited during start-up ({})", p.name, describe(st, prefix)));
             }
         }
         if shutdown.load(Ordering::Relaxed) {
