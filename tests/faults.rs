@@ -213,3 +213,66 @@ fn a_lockstep_vehicle_stopped_by_hand_misses_its_deadline_recovers_and_stalls_no
     assert_eq!(w["input_events"], 0, "{w}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_realtime_world_stopped_for_3_s_skips_the_missed_ticks_instead_of_a_burst() {
+    let dir = out_dir("world-stopped");
+    let mut child = spawn_run(&["tests/data/short.toml", "--mode", "realtime", "--trace"], &dir);
+    let sup = child.id() as i32;
+    let mut world = None;
+    assert!(wait_for(Duration::from_secs(20), || {
+        world = children_of(sup).into_iter().find(|p| comm(*p) == "world");
+        world.is_some() && trajectory_rows(&dir) > 30
+    }));
+    let pid = world.unwrap();
+    // SAFETY: signalling a child of our child.
+    unsafe {
+        libc::kill(pid, libc::SIGSTOP);
+    }
+    // the fault itself: a stop of 3 s wall (not a wait for anything)
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: as above.
+    unsafe {
+        libc::kill(pid, libc::SIGCONT);
+    }
+    let (status, _) = wait_exit(&mut child, Duration::from_secs(120));
+    assert!(status.success(), "{status}");
+    let m = metrics(&dir);
+    let stalls = m["world_stalls"].as_array().cloned().unwrap_or_default();
+    println!("stalls: {stalls:?}");
+    // one stall of about 3 s: about 150 periods of 20 ms skipped (a loaded machine may
+    // add short ones of its own)
+    let long: Vec<&serde_json::Value> = stalls
+        .iter()
+        .filter(|s| s["missed_ticks"].as_u64().unwrap_or(0) >= 100)
+        .collect();
+    assert_eq!(long.len(), 1, "{stalls:?}");
+    let (from, to) = (long[0]["from_s"].as_f64().unwrap(), long[0]["to_s"].as_f64().unwrap());
+    assert!(to - from > 2.5 && to - from < 4.0, "{from} → {to}");
+    assert!(
+        m["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["vehicle"] == "world" && e["event"].as_str().unwrap_or("").starts_with("world_stalled")),
+        "no world_stalled event"
+    );
+    // no burst: the world's ticks (its trace) never come more than 2 to a 20 ms window
+    let trace: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("trace.json")).unwrap()).unwrap();
+    let events = trace.as_array().or_else(|| trace["traceEvents"].as_array()).unwrap();
+    let mut ticks: Vec<f64> = events
+        .iter()
+        .filter(|e| e["name"] == "tick" && e["pid"].as_i64() == Some(i64::from(pid)))
+        .filter_map(|e| e["ts"].as_f64())
+        .collect();
+    ticks.sort_by(f64::total_cmp);
+    assert!(ticks.len() > 500, "{} ticks in the trace", ticks.len());
+    let most = ticks
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| ticks[k..].iter().take_while(|&&u| u - t < 20_000.0).count())
+        .max()
+        .unwrap();
+    assert!(most <= 2, "{most} ticks in one 20 ms window");
+}

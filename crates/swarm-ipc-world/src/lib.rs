@@ -688,6 +688,9 @@ pub struct IoxTransport<'a> {
     polled: Vec<bool>,
     /// Realtime: the tick of each vehicle's last answer.
     last_heard: Vec<u64>,
+    /// Realtime: how far the schedule slipped (whole periods the world missed while it
+    /// was stopped or starved: skipped, never run in a burst).
+    slip: Duration,
     /// Probe stamps of this tick: start, inputs published, replies in, applied, advanced.
     t: [u64; 5],
     start_ns: u64,
@@ -716,6 +719,7 @@ impl<'a> IoxTransport<'a> {
             no_arrival: vec![0; n],
             polled: vec![false; n],
             last_heard: vec![0; n],
+            slip: Duration::ZERO,
             t: [0; 5],
             start_ns,
             prev_tick_ns: 0,
@@ -732,21 +736,15 @@ impl<'a> IoxTransport<'a> {
         Ok(())
     }
 
-    fn lockstep(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
-        let n = replies.len();
-        // A restarted vehicle must be connected again before it gets its input.
-        for i in 0..n {
-            if self.rejoining[i] && tick.expects_answer(VehicleId::from_index(i as u16)) {
-                wait_hello(self.ports, tick, i, self.opts.rejoin_timeout, self.shutdown)?;
-                self.rejoining[i] = false;
-            }
-        }
-        // The barrier's count of this tick: the vehicles on it that the world waits for
-        // (one that missed a deadline still gets its input, but is not waited for).
+    /// The barrier's count of this tick: the vehicles on it that the world waits for (one
+    /// that missed a deadline still gets its input, but is not waited for; one that
+    /// answers without arriving is polled for); and whether any vehicle that answers is
+    /// on the barrier, and any on the events.
+    fn barrier_target(&self, tick: &Tick<'_>) -> (u32, bool, bool) {
         let mut target = 0u32;
         let mut any_on_barrier = false;
         let mut any_on_events = false;
-        for i in 0..n {
+        for i in 0..self.silent.len() {
             if tick.expects_answer(VehicleId::from_index(i as u16)) {
                 if self.ports.on_barrier[i] {
                     any_on_barrier = true;
@@ -756,6 +754,38 @@ impl<'a> IoxTransport<'a> {
                 }
             }
         }
+        (target, any_on_barrier, any_on_events)
+    }
+
+    /// The barrier vehicles waited for when a barrier wait timed out (`unarrived`, taken):
+    /// each whose answer is there now, its arrival unmarked, answered without arriving;
+    /// the [`NO_ARRIVAL_LIMIT`]th time it is polled for from then on, and said so.
+    fn note_unarrived(&mut self, unarrived: &mut Vec<usize>, replies: &[Option<VehicleOutput>], tick: &mut Tick<'_>) {
+        for i in unarrived.drain(..) {
+            if replies[i].is_some() && !self.ports.barrier.arrived(i as u16) {
+                self.no_arrival[i] += 1;
+                if self.no_arrival[i] == NO_ARRIVAL_LIMIT {
+                    self.polled[i] = true;
+                    let text = format!(
+                        "said in its hello that it waits on the barrier, but answered {NO_ARRIVAL_LIMIT} times without arriving on it: its replies are looked for every {} ms",
+                        POLL_SLICE.as_millis()
+                    );
+                    tick.record_event(VehicleId::from_index(i as u16), &text);
+                }
+            }
+        }
+    }
+
+    fn lockstep(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
+        let n = replies.len();
+        // A restarted vehicle must be connected again before it gets its input.
+        for i in 0..n {
+            if self.rejoining[i] && tick.expects_answer(VehicleId::from_index(i as u16)) {
+                wait_hello(self.ports, tick, i, self.opts.rejoin_timeout, self.shutdown)?;
+                self.rejoining[i] = false;
+            }
+        }
+        let (target, any_on_barrier, any_on_events) = self.barrier_target(tick);
         // reset before any input is out: an arrival for this tick is never lost
         self.ports.barrier.begin(target);
         // The frame, then each release group's inputs and its wake-up in turn: the groups
@@ -789,19 +819,7 @@ impl<'a> IoxTransport<'a> {
             // read before draining: an arrival after this makes the wait below return
             let seen = self.ports.barrier.done();
             self.ports.drain(tick, Some(tick.tick()), replies, self.probe)?;
-            for i in unarrived.drain(..) {
-                if replies[i].is_some() && !self.ports.barrier.arrived(i as u16) {
-                    self.no_arrival[i] += 1;
-                    if self.no_arrival[i] == NO_ARRIVAL_LIMIT {
-                        self.polled[i] = true;
-                        let text = format!(
-                            "said in its hello that it waits on the barrier, but answered {NO_ARRIVAL_LIMIT} times without arriving on it: its replies are looked for every {} ms",
-                            POLL_SLICE.as_millis()
-                        );
-                        tick.record_event(VehicleId::from_index(i as u16), &text);
-                    }
-                }
-            }
+            self.note_unarrived(&mut unarrived, replies, tick);
             for (i, (quiet, heard)) in self.silent.iter_mut().zip(self.ports.heard.iter_mut()).enumerate() {
                 if *quiet && *heard {
                     *quiet = false;
@@ -869,12 +887,28 @@ impl<'a> IoxTransport<'a> {
         Ok(Flow::Go)
     }
 
+    /// Realtime: a tick a period or more late (the world was stopped or starved) slips
+    /// the schedule by the whole periods missed — skipped, not run in a burst, the
+    /// simulation going on from where it was — and is recorded once as a world stall.
+    fn slip_if_late(&mut self, tick: &mut Tick<'_>) {
+        let due = self.start + self.slip + self.dt * tick.tick() as u32;
+        let now = Instant::now();
+        let late = now.saturating_duration_since(due);
+        if late < self.dt {
+            return;
+        }
+        let missed = (late.as_nanos() / self.dt.as_nanos().max(1)) as u32;
+        self.slip += self.dt * missed;
+        let since = |t: Instant| t.saturating_duration_since(self.start).as_secs_f64();
+        tick.record_world_stall(since(due), since(now), u64::from(missed));
+    }
+
     fn realtime(&mut self, tick: &mut Tick<'_>, replies: &mut [Option<VehicleOutput>]) -> Result<Flow, IpcError> {
         // Publish the state of this tick, then collect replies until the next tick is
         // due on the wall clock.
         self.publish_all(tick)?;
         self.t[1] = self.probe.now();
-        let due = self.start + self.dt * (tick.tick() as u32 + 1);
+        let due = self.start + self.slip + self.dt * (tick.tick() as u32 + 1);
         loop {
             self.ports.drain(tick, None, replies, self.probe)?;
             let now = Instant::now();
@@ -932,12 +966,13 @@ impl Transport for IoxTransport<'_> {
                     .record_correct(H::Period, t0.saturating_sub(self.prev_tick_ns), expected);
             }
             if realtime {
-                let due = self.start_ns + dt_ns * tick.tick();
+                let due = self.start_ns + self.slip.as_nanos() as u64 + dt_ns * tick.tick();
                 self.probe.record_lag(t0.saturating_sub(due), dt_ns);
             }
             self.prev_tick_ns = t0;
         }
         if realtime {
+            self.slip_if_late(tick);
             self.realtime(tick, replies)
         } else {
             self.lockstep(tick, replies)

@@ -129,9 +129,14 @@ impl Faults {
     }
 
     pub fn record(&mut self, t_s: f64, id: VehicleId, event: &str) {
+        self.record_named(t_s, &id.name(), event);
+    }
+
+    /// An event of `who` (a vehicle's name, or `world`).
+    pub fn record_named(&mut self, t_s: f64, who: &str, event: &str) {
         self.events.push(EventRecord {
             t_s,
-            vehicle: id.name(),
+            vehicle: who.to_string(),
             event: event.to_string(),
         });
     }

@@ -21,6 +21,20 @@ pub enum EndReason {
     Stalled,
 }
 
+/// A realtime world that could not keep its schedule (stopped, starved): the ticks due
+/// meanwhile were skipped, not run in a burst; the simulation went on from where it was.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct WorldStall {
+    /// Sim time of the tick that was late (s).
+    pub t_s: f64,
+    /// When that tick was due and when it ran, on the world's wall clock (s since its
+    /// first tick).
+    pub from_s: f64,
+    pub to_s: f64,
+    /// Whole periods skipped.
+    pub missed_ticks: u64,
+}
+
 /// A vehicle that made no progress, where, and since when.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Stuck {
@@ -92,6 +106,9 @@ pub struct Metrics {
     /// none was.)
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub rejected: BTreeMap<String, u64>,
+    /// Realtime: each time the world could not keep its schedule (each is an event too).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub world_stalls: Vec<WorldStall>,
     /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
     /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
     /// run against another).

@@ -76,6 +76,8 @@ pub struct World {
     /// already recorded as an event.
     rejected: BTreeMap<String, u64>,
     rejected_seen: std::collections::BTreeSet<(VehicleId, &'static str)>,
+    /// Realtime: the world's stalls ([`Metrics::world_stalls`]).
+    world_stalls: Vec<crate::metrics::WorldStall>,
     /// The digest of every body's state after every tick ([`Metrics::state_digest`]).
     digest: xxhash_rust::xxh3::Xxh3,
     /// Scratch bytes of one tick's digest update.
@@ -222,6 +224,7 @@ impl World {
             stalled: Vec::new(),
             rejected: BTreeMap::new(),
             rejected_seen: Default::default(),
+            world_stalls: Vec::new(),
             digest: xxhash_rust::xxh3::Xxh3::new(),
             digest_buf: Vec::new(),
             inputs: Inputs {
@@ -309,6 +312,25 @@ impl World {
     pub fn record_event(&mut self, id: VehicleId, event: &str) {
         let t = self.t_s();
         self.faults.record(t, id, event);
+    }
+
+    /// Realtime: the world missed `missed_ticks` whole periods, due from `from_s` and run
+    /// at `to_s` (its wall clock): recorded, and an event of the world's.
+    pub fn record_world_stall(&mut self, from_s: f64, to_s: f64, missed_ticks: u64) {
+        let t_s = self.t_s();
+        self.faults.record_named(
+            t_s,
+            "world",
+            &format!(
+                "world_stalled: {missed_ticks} ticks due from {from_s:.3} s to {to_s:.3} s on the world's clock were skipped, not run in a burst"
+            ),
+        );
+        self.world_stalls.push(crate::metrics::WorldStall {
+            t_s,
+            from_s,
+            to_s,
+            missed_ticks,
+        });
     }
 
     /// Counts a sample from vehicle `id` that was rejected (`kind`: a short stable name of
@@ -1007,6 +1029,7 @@ impl World {
             stalled: self.stalled.clone(),
             faults_not_applied: not_applied,
             rejected: self.rejected.clone(),
+            world_stalls: self.world_stalls.clone(),
             state_digest: format!("{:016x}", self.digest.digest()),
             wakeups: None,
         }
@@ -1074,6 +1097,10 @@ impl<'w> Tick<'w> {
     /// Records something that happened to a vehicle this tick (a missed deadline…).
     pub fn record_event(&mut self, id: VehicleId, event: &str) {
         self.w.record_event(id, event);
+    }
+    /// Realtime: the world skipped `missed_ticks` periods ([`World::record_world_stall`]).
+    pub fn record_world_stall(&mut self, from_s: f64, to_s: f64, missed_ticks: u64) {
+        self.w.record_world_stall(from_s, to_s, missed_ticks);
     }
     /// Counts (and the first time records) a sample of vehicle `id` that was rejected.
     pub fn record_rejected(&mut self, id: VehicleId, kind: &'static str, detail: &str) {
