@@ -87,6 +87,25 @@ fn smoke_sweep_writes_its_results_reproducibly_and_resumes() {
     let stdout = sweep_ok(&[&smoke(), "--out", a_s, "--jobs", "2", "-q"]);
     assert!(stdout.contains("resumed 0 of 8 runs"), "{stdout}");
 
+    // every success rate with its exact 95 % interval: 2 of 2 is 15.8 % to 100 %
+    let cells = read(&a.join("cells.csv"));
+    let rows: Vec<Vec<&str>> = cells.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 5, "{cells}");
+    let col = |name: &str| {
+        rows[0]
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name}: {cells}"))
+    };
+    let (lo, hi, ok) = (col("success_ci_low"), col("success_ci_high"), col("successes"));
+    for r in &rows[1..] {
+        if r[ok] == "2" {
+            assert!((r[lo].parse::<f64>().unwrap() - 0.158_113_883).abs() < 1e-6, "{cells}");
+            assert_eq!(r[hi], "1", "{cells}");
+        }
+    }
+    assert!(read(&a.join("summary.md")).contains("95 % CI"));
+
     // results.csv: a header and 8 rows in grid order then seed, all of one width.
     let csv = read(&a.join("results.csv"));
     let lines: Vec<&str> = csv.lines().collect();

@@ -1,5 +1,6 @@
 //! A sweep's `plot.svg` and `plot.png`: two panels (success rate, median time to
-//! formation) over the first swept parameter, one line per combination of the others.
+//! formation) over the first swept parameter, one line per combination of the others,
+//! each point with its 95 % interval as an error bar.
 //! The sweep (`swarm-sweep`) says what to draw ([`SweepChart`]); this module draws it.
 
 use plotters::coord::Shift;
@@ -19,10 +20,12 @@ const COLOURS: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-/// One line of a panel: its label and a y (or a gap) per x.
+/// One line of a panel: its label, a y (or a gap) per x, and the 95 % interval of each
+/// y where it has one (drawn as an error bar; empty: none).
 pub struct Series {
     pub label: String,
     pub ys: Vec<Option<f64>>,
+    pub bands: Vec<Option<(f64, f64)>>,
 }
 
 /// What a sweep's picture shows.
@@ -147,6 +150,17 @@ fn panel<DB: DrawingBackend>(
             .map_err(e)?
             .label(s.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        // Each figure's interval, as an error bar in the line's colour.
+        let bars = xs
+            .iter()
+            .zip(&s.ys)
+            .zip(&s.bands)
+            .filter_map(|((x, y), b)| Some((*x, (*y)?, (*b)?)));
+        chart
+            .draw_series(bars.map(|(x, y, (lo, hi))| {
+                ErrorBar::new_vertical(x, lo.min(y), y, hi.max(y), colour.mix(0.6).stroke_width(1), 8)
+            }))
+            .map_err(e)?;
         // Lines with gaps where a cell has no figure.
         let mut segment: Vec<(f64, f64)> = Vec::new();
         for (x, v) in xs.iter().zip(&s.ys) {

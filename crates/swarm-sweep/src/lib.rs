@@ -270,11 +270,12 @@ mod file;
 mod plot;
 mod results;
 pub mod shard;
+pub mod stats;
 
 use file::*;
 pub use file::{plan, set_path};
 use plot::*;
-pub use results::{cell_stats, results_csv, summary_md, CellStats};
+pub use results::{cell_stats, cells_csv, results_csv, summary_md, CellStats};
 pub use shard::{merge, Manifest, MergeRequest, Shard};
 
 /// The result of one run: its metrics, or why it failed.
@@ -534,13 +535,16 @@ fn run_pending(
     (ran, first_error)
 }
 
-/// Writes `results.csv`, `summary.md`, `plot.svg` and `plot.png` of a whole grid's results (grid
+/// Writes `results.csv`, `cells.csv`, `summary.md`, `plot.svg` and `plot.png` of a whole grid's results (grid
 /// order) into `out`; returns the summary.
 fn write_results(plan: &Plan, done: &[RunResult], out: &Path) -> Result<String, SweepError> {
     let csv_path = out.join("results.csv");
     let csv = results_csv(plan, done);
     swarm_world::output::write_atomic(&csv_path, csv.as_bytes()).map_err(io_err(&csv_path))?;
     let stats = cell_stats(plan, done);
+    let cells_path = out.join("cells.csv");
+    let cells = cells_csv(plan, &stats);
+    swarm_world::output::write_atomic(&cells_path, cells.as_bytes()).map_err(io_err(&cells_path))?;
     let md_path = out.join("summary.md");
     let md = summary_md(plan, &stats);
     swarm_world::output::write_atomic(&md_path, md.as_bytes()).map_err(io_err(&md_path))?;

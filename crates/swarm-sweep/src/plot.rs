@@ -41,16 +41,22 @@ fn chart(plan: &Plan, stats: &[CellStats]) -> SweepChart {
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let series = |f: &dyn Fn(&CellStats) -> Option<f64>| -> Vec<Series> {
+    type Figure<'a> = &'a dyn Fn(&CellStats) -> (Option<f64>, Option<(f64, f64)>);
+    let series = |f: Figure<'_>| -> Vec<Series> {
         (0..n_lines)
-            .map(|j| Series {
-                label: line_label(j),
-                ys: (0..per_line).map(|i| f(&stats[i * n_lines + j])).collect(),
+            .map(|j| {
+                let (ys, bands) = (0..per_line).map(|i| f(&stats[i * n_lines + j])).unzip();
+                Series {
+                    label: line_label(j),
+                    ys,
+                    bands,
+                }
             })
             .collect()
     };
-    let success = series(&|c| c.success_rate().map(|r| r * 100.0));
-    let ttf = series(&|c| c.median_ttf_s);
+    let percent = |(lo, hi): (f64, f64)| (lo * 100.0, hi * 100.0);
+    let success = series(&|c| (c.success_rate().map(|r| r * 100.0), c.success_ci.map(percent)));
+    let ttf = series(&|c| (c.median_ttf_s, c.median_ttf_ci_s));
     SweepChart {
         title: format!("sweep {}", plan.file.name),
         x_desc,

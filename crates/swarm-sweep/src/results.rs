@@ -1,5 +1,5 @@
-//! A sweep's results: `results.csv` (one row per run), the statistics of each cell and
-//! `summary.md`.
+//! A sweep's results: `results.csv` (one row per run), the statistics of each cell with
+//! their 95 % intervals ([`crate::stats`]), `cells.csv` (one row per cell) and `summary.md`.
 
 use super::*;
 
@@ -108,8 +108,12 @@ pub struct CellStats {
     pub runs: usize,
     pub failed: usize,
     pub successes: usize,
+    /// The 95 % interval of the success rate (Clopper–Pearson; None without a completed run).
+    pub success_ci: Option<(f64, f64)>,
     /// Median over the successful runs.
     pub median_ttf_s: Option<f64>,
+    /// Its 95 % interval (order statistics; None below 6 successful runs).
+    pub median_ttf_ci_s: Option<(f64, f64)>,
     /// Runs that ended before one of their faults was due (they ran without it).
     pub faults_missed: usize,
 }
@@ -135,11 +139,15 @@ pub fn cell_stats(plan: &Plan, done: &[RunResult]) -> Vec<CellStats> {
                 .map(|(_, r)| r)
                 .collect();
             let ok: Vec<&Metrics> = rs.iter().filter_map(|r| r.as_ref().ok()).collect();
+            let successes = ok.iter().filter(|m| m.success).count();
+            let ttf: Vec<f64> = ok.iter().filter_map(|m| m.time_to_formation_s).collect();
             CellStats {
                 runs: rs.len(),
                 failed: rs.len() - ok.len(),
-                successes: ok.iter().filter(|m| m.success).count(),
-                median_ttf_s: median(ok.iter().filter_map(|m| m.time_to_formation_s).collect()),
+                successes,
+                success_ci: crate::stats::rate_interval(successes, ok.len()),
+                median_ttf_ci_s: crate::stats::median_interval(&ttf),
+                median_ttf_s: median(ttf),
                 faults_missed: ok.iter().filter(|m| m.faults_not_applied > 0).count(),
             }
         })
@@ -148,16 +156,67 @@ pub fn cell_stats(plan: &Plan, done: &[RunResult]) -> Vec<CellStats> {
 
 pub(super) fn rate_text(c: &CellStats) -> String {
     let n = c.runs - c.failed;
-    match c.success_rate() {
-        Some(r) => format!("{}/{n} ({:.0} %)", c.successes, r * 100.0),
-        None => "-".into(),
+    match (c.success_rate(), c.success_ci) {
+        (Some(r), Some((lo, hi))) => format!(
+            "{}/{n} ({:.0} %, 95 % CI {:.0}–{:.0} %)",
+            c.successes,
+            r * 100.0,
+            lo * 100.0,
+            hi * 100.0
+        ),
+        (Some(r), None) => format!("{}/{n} ({:.0} %)", c.successes, r * 100.0),
+        _ => "-".into(),
     }
 }
 
 pub(super) fn ttf_text(c: &CellStats) -> String {
-    c.median_ttf_s
-        .map(|t| format!("{t:.1} s"))
-        .unwrap_or_else(|| "-".into())
+    match (c.median_ttf_s, c.median_ttf_ci_s) {
+        (Some(t), Some((lo, hi))) => format!("{t:.1} s ({lo:.1}–{hi:.1})"),
+        (Some(t), None) => format!("{t:.1} s"),
+        (None, _) => "-".into(),
+    }
+}
+
+/// cells.csv: one row per cell in grid order: its parameters, runs, completed runs,
+/// successes, the success rate with its 95 % interval, the median time to formation
+/// with its 95 % interval (empty where there is none).
+pub fn cells_csv(plan: &Plan, stats: &[CellStats]) -> String {
+    let params = &plan.file.parameters;
+    let mut head: Vec<String> = params.iter().map(|p| p.path.clone()).collect();
+    head.extend(
+        [
+            "runs",
+            "completed",
+            "successes",
+            "success_rate",
+            "success_ci_low",
+            "success_ci_high",
+            "median_ttf_s",
+            "median_ttf_ci_low_s",
+            "median_ttf_ci_high_s",
+        ]
+        .map(String::from),
+    );
+    let mut out = head.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",") + "\n";
+    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    for (cell, c) in plan.cells.iter().zip(stats) {
+        let mut row: Vec<String> = params
+            .iter()
+            .zip(&cell.values)
+            .map(|(p, &k)| show(&p.values[k]))
+            .collect();
+        row.push(c.runs.to_string());
+        row.push((c.runs - c.failed).to_string());
+        row.push(c.successes.to_string());
+        row.push(opt(c.success_rate()));
+        row.push(opt(c.success_ci.map(|i| i.0)));
+        row.push(opt(c.success_ci.map(|i| i.1)));
+        row.push(opt(c.median_ttf_s));
+        row.push(opt(c.median_ttf_ci_s.map(|i| i.0)));
+        row.push(opt(c.median_ttf_ci_s.map(|i| i.1)));
+        out += &(row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",") + "\n");
+    }
+    out
 }
 
 /// summary.md: success rate and median time to formation per cell.
@@ -178,7 +237,10 @@ pub fn summary_md(plan: &Plan, stats: &[CellStats]) -> String {
     };
     s += &format!(
         "Scenario `{}`, {cells} × {seeds} = {} runs, {} mode. Success: runs that succeeded \
-         out of those that completed; time to formation: the median over the successful runs.\n\n",
+         out of those that completed, with its exact (Clopper–Pearson) 95 % interval; time to \
+         formation: the median over the successful runs, with its distribution-free 95 % \
+         interval in brackets (order statistics; none below 6 runs). cells.csv has the same \
+         figures per cell.\n\n",
         plan.file.scenario,
         plan.runs.len(),
         plan.mode.name()
