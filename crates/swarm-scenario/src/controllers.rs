@@ -42,6 +42,25 @@ pub const MAX_COMMAND_BYTES: usize = 4096;
 /// The `[controllers]` table, by key.
 pub type Controllers = BTreeMap<String, ControllerConfig>;
 
+/// Why `key` of a per-vehicle table is neither a class (`uav`, `ugv`) nor a vehicle of a
+/// scenario of `n_ugvs` UGVs; None when it is one.
+pub fn unknown_key(key: &str, n_ugvs: usize) -> Option<String> {
+    let known = match key {
+        "uav" | "ugv" => true,
+        k => match VehicleId::parse(k) {
+            Some(VehicleId::Uav) => k == "uav-0",
+            Some(VehicleId::Ugv(i)) => (i as usize) < n_ugvs && k == VehicleId::Ugv(i).name(),
+            None => false,
+        },
+    };
+    (!known).then(|| {
+        format!(
+            "`{key}` is neither a class (uav, ugv) nor a vehicle of this scenario (uav-0, ugv-0 … ugv-{})",
+            n_ugvs.saturating_sub(1)
+        )
+    })
+}
+
 /// The entry that applies to `id`: its own, else its class's (`uav` / `ugv`).
 pub fn controller_for(c: &Controllers, id: VehicleId) -> Option<&ControllerConfig> {
     let class = match id {
@@ -56,22 +75,8 @@ pub fn controller_for(c: &Controllers, id: VehicleId) -> Option<&ControllerConfi
 pub fn validate(c: &Controllers, n_ugvs: usize) -> Result<(), (String, String)> {
     for (key, cfg) in c {
         let field = format!("controllers.{key}");
-        let known = match key.as_str() {
-            "uav" | "ugv" => true,
-            k => match VehicleId::parse(k) {
-                Some(VehicleId::Uav) => k == "uav-0",
-                Some(VehicleId::Ugv(i)) => (i as usize) < n_ugvs && k == VehicleId::Ugv(i).name(),
-                None => false,
-            },
-        };
-        if !known {
-            return Err((
-                field,
-                format!(
-                    "`{key}` is neither a class (uav, ugv) nor a vehicle of this scenario (uav-0, ugv-0 … ugv-{})",
-                    n_ugvs.saturating_sub(1)
-                ),
-            ));
+        if let Some(why) = unknown_key(key, n_ugvs) {
+            return Err((field, why));
         }
         let cmd = &cfg.command;
         if cmd.trim().is_empty() {

@@ -15,6 +15,7 @@ use swarm_model::quadrotor::QuadParams;
 use swarm_model::unicycle::UgvParams;
 
 pub mod compact;
+pub mod compute;
 pub mod controllers;
 pub mod faults;
 pub mod fuzz;
@@ -176,6 +177,9 @@ pub struct Scenario {
     /// User controllers by class or vehicle ([`controllers`]); none: the built-in ones.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub controllers: controllers::Controllers,
+    /// Onboard computers by class or vehicle ([`compute`]); none: answers applied at once.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub compute: compute::Compute,
 }
 
 fn default_ugv() -> UgvConfig {
@@ -691,7 +695,8 @@ impl Scenario {
         if t.hold_s >= t.time_limit_s {
             return bad("time.hold_s", "must be shorter than time.time_limit_s".into());
         }
-        controllers::validate(&self.controllers, self.ugvs.len())
+        controllers::validate(&self.controllers, self.ugvs.len())?;
+        compute::validate(&self.compute, self.ugvs.len(), self.time.dt_s())
     }
 }
 

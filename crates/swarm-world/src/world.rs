@@ -78,6 +78,10 @@ pub struct World {
     rejected_seen: std::collections::BTreeSet<(VehicleId, &'static str)>,
     /// Realtime: the world's stalls ([`Metrics::world_stalls`]).
     world_stalls: Vec<crate::metrics::WorldStall>,
+    /// Each vehicle's compute delay in ticks (`[compute]`) and the answers it holds back
+    /// meanwhile, oldest first (None: no answer that tick).
+    compute_delay: Vec<usize>,
+    held: Vec<std::collections::VecDeque<Option<VehicleOutput>>>,
     /// The digest of every body's state after every tick ([`Metrics::state_digest`]).
     digest: xxhash_rust::xxh3::Xxh3,
     /// Scratch bytes of one tick's digest update.
@@ -225,6 +229,10 @@ impl World {
             rejected: BTreeMap::new(),
             rejected_seen: Default::default(),
             world_stalls: Vec::new(),
+            compute_delay: (0..=n as u16)
+                .map(|i| swarm_scenario::compute::delay_ticks(&s.compute, VehicleId::from_index(i), s.time.dt_s()))
+                .collect(),
+            held: vec![std::collections::VecDeque::new(); n + 1],
             digest: xxhash_rust::xxh3::Xxh3::new(),
             digest_buf: Vec::new(),
             inputs: Inputs {
@@ -1111,8 +1119,22 @@ impl<'w> Tick<'w> {
     /// watchdog stops it).
     pub fn apply(self, answers: &[Option<VehicleOutput>]) -> Applied<'w> {
         for (i, a) in answers.iter().enumerate() {
-            if let Some(out) = a {
-                self.w.apply_one(VehicleId::from_index(i as u16), out);
+            let id = VehicleId::from_index(i as u16);
+            match self.w.compute_delay.get(i).copied().unwrap_or(0) {
+                0 => {
+                    if let Some(out) = a {
+                        self.w.apply_one(id, out);
+                    }
+                }
+                // a compute delay: this answer goes in, the one of `d` ticks ago comes out
+                d => {
+                    self.w.held[i].push_back(a.clone());
+                    if self.w.held[i].len() > d {
+                        if let Some(Some(out)) = self.w.held[i].pop_front() {
+                            self.w.apply_one(id, &out);
+                        }
+                    }
+                }
             }
         }
         Applied { w: self.w }
