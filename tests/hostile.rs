@@ -15,6 +15,18 @@ fn rogue_exe() -> PathBuf {
     exe.parent().unwrap().join("examples/rogue-vehicle")
 }
 
+/// The wake-up barrier file of the run of supervisor `sup`, once the world made it.
+fn barrier_of(sup: u32) -> PathBuf {
+    let mut found = None;
+    assert!(wait_for(Duration::from_secs(20), || {
+        found = shm_of_supervisor(sup)
+            .into_iter()
+            .find(|f| f.to_string_lossy().ends_with("swarm.barrier"));
+        found.is_some()
+    }));
+    found.expect("the barrier file")
+}
+
 fn rows_of(dir: &Path, vehicle: &str) -> Vec<String> {
     std::fs::read_to_string(dir.join("trajectory.csv"))
         .unwrap()
@@ -449,14 +461,7 @@ fn scribbling_on_the_wake_up_barrier_changes_no_result_and_hangs_nothing() {
     let file = thesis("kinematic-5");
     let mut child = spawn_run(&[file.to_str().unwrap()], &dir);
     let sup = child.id();
-    let mut found = None;
-    assert!(wait_for(Duration::from_secs(20), || {
-        found = shm_of_supervisor(sup)
-            .into_iter()
-            .find(|f| f.to_string_lossy().ends_with("swarm.barrier"));
-        found.is_some()
-    }));
-    let path = found.unwrap();
+    let path = barrier_of(sup);
     let f = std::fs::OpenOptions::new().read(true).write(true).open(&path).unwrap();
     // (every word of the barrier: its magic, group count, generations, counts, stop)
     let len = 512usize;
@@ -687,18 +692,12 @@ fn a_barrier_cut_short_by_another_process_is_named_as_the_cause_of_the_sigbus() 
         .spawn()
         .unwrap();
     let sup = child.id();
-    let mut found = None;
-    assert!(wait_for(Duration::from_secs(20), || {
-        found = shm_of_supervisor(sup)
-            .into_iter()
-            .find(|f| f.to_string_lossy().ends_with("swarm.barrier"));
-        found.is_some()
-    }));
+    let barrier = barrier_of(sup);
     // (once the run is under way: its processes have the barrier mapped)
     assert!(wait_for(Duration::from_secs(20), || trajectory_rows(&dir) > 3));
     std::fs::OpenOptions::new()
         .write(true)
-        .open(found.as_ref().unwrap())
+        .open(&barrier)
         .unwrap()
         .set_len(0)
         .unwrap();
@@ -706,7 +705,7 @@ fn a_barrier_cut_short_by_another_process_is_named_as_the_cause_of_the_sigbus() 
     let stderr = std::fs::read_to_string(&err).unwrap();
     println!("{status} in {took:?}:\n{stderr}");
     assert_eq!(status.code(), Some(1), "{stderr}");
-    let barrier = found.unwrap().display().to_string();
+    let barrier = barrier.display().to_string();
     assert!(
         stderr.contains(&format!(
             "killed by SIGBUS: the run's wake-up barrier {barrier} is 0 bytes, not 4096"

@@ -31,11 +31,7 @@ pub const MAX_DELAY_S: f64 = 10.0;
 
 /// The entry that applies to `id`: its own, else its class's (`uav` / `ugv`).
 pub fn compute_for(c: &Compute, id: VehicleId) -> Option<&ComputeConfig> {
-    let class = match id {
-        VehicleId::Uav => "uav",
-        VehicleId::Ugv(_) => "ugv",
-    };
-    c.get(&id.name()).or_else(|| c.get(class))
+    crate::controllers::entry_for(c, id)
 }
 
 /// The ticks of `dt_s` by which `id`'s answers are held (0: none).

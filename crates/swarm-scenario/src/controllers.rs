@@ -63,11 +63,17 @@ pub fn unknown_key(key: &str, n_ugvs: usize) -> Option<String> {
 
 /// The entry that applies to `id`: its own, else its class's (`uav` / `ugv`).
 pub fn controller_for(c: &Controllers, id: VehicleId) -> Option<&ControllerConfig> {
+    entry_for(c, id)
+}
+
+/// The entry of a per-vehicle table (`[controllers]`, `[compute]`) that applies to
+/// `id`: its own, else its class's (`uav` / `ugv`).
+pub fn entry_for<T>(table: &BTreeMap<String, T>, id: VehicleId) -> Option<&T> {
     let class = match id {
         VehicleId::Uav => "uav",
         VehicleId::Ugv(_) => "ugv",
     };
-    c.get(&id.name()).or_else(|| c.get(class))
+    table.get(&id.name()).or_else(|| table.get(class))
 }
 
 /// Checks the keys (a class or a vehicle of the scenario) and commands: the field and
