@@ -578,3 +578,36 @@ fn a_world_that_dies_leaves_a_recording_that_still_plots() {
     assert!(dir.join("xy.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_byzantine_run_marks_its_lies_in_the_log_and_the_radio_picture_and_replays() {
+    // as processes: the world process rewrites the liars' messages, as the in-process
+    // runner does (tests/determinism.rs holds the two to the same digests)
+    let file = repo().join("configs/faults/kinematic-5-byzantine.toml");
+    let dir = record_run(Some(&file), &["--record"], "byzantine");
+    let m = metrics(&dir);
+    assert_eq!(m["success"], true, "{m}");
+    assert!(m["lies"]["ugv-2"].as_u64().unwrap_or(0) > 0, "{}", m["lies"]);
+    assert!(m["lies"]["ugv-4"].as_u64().unwrap_or(0) > 0, "{}", m["lies"]);
+    assert!(
+        m["links"]["ugv_to_ugv"]["lies"].as_u64().unwrap_or(0) > 0,
+        "{}",
+        m["links"]
+    );
+    let rec = swarm_record::Recording::open(&dir.join("run.mcap")).unwrap();
+    let log: Vec<serde_json::Value> = rec.decode("/log").unwrap().into_iter().map(|(_, v)| v).collect();
+    for (who, what) in [("ugv-2", "byzantine (offset)"), ("ugv-4", "byzantine (stale)")] {
+        assert!(
+            log.iter().any(|l| l["name"] == who && l["message"] == what),
+            "no {what} of {who} in {log:?}"
+        );
+    }
+    assert_valid_svg(&dir.join("radio.svg"), &["lies (rewritten by the world)"]);
+    // the liar replays its own (true) answers; a listener replays on the lies it heard
+    for v in ["ugv-2", "ugv-0"] {
+        let (code, text) = replay(&dir, v, None);
+        assert_eq!(code, Some(0), "{v}: {text}");
+        assert!(text.contains("all identical bit for bit"), "{v}: {text}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -676,7 +676,7 @@ fn radio<DB: DrawingBackend>(d: &RunData, root: &DrawingArea<DB, Shift>) -> R<DB
         r.links.values().map(f).sum::<u64>() as f64
     };
     type Counter = fn(&swarm_world::radio::LinkStats) -> u64;
-    let counters: [(&str, Counter, RGBColor); 8] = [
+    let counters: [(&str, Counter, RGBColor); 9] = [
         ("sent (copies)", |l| l.sent, RGBColor(30, 90, 200)),
         ("delivered", |l| l.delivered, RGBColor(30, 150, 60)),
         ("dropped: loss", |l| l.dropped_loss, RGBColor(200, 40, 30)),
@@ -685,6 +685,7 @@ fn radio<DB: DrawingBackend>(d: &RunData, root: &DrawingArea<DB, Shift>) -> R<DB
         ("dropped: partition", |l| l.dropped_partition, RGBColor(120, 80, 40)),
         ("rate limited", |l| l.rate_limited, RGBColor(90, 90, 90)),
         ("duplicated", |l| l.duplicated, RGBColor(0, 160, 170)),
+        ("lies (rewritten by the world)", |l| l.lies, RGBColor(220, 0, 140)),
     ];
     let mut lines = Vec::new();
     for (k, (label, f, col)) in counters.iter().enumerate() {

@@ -40,6 +40,17 @@
 //! motor = 2
 //! efficiency = 0.7
 //!
+//! [[faults]]
+//! kind = "byzantine"       # it keeps running but its radio messages lie (the world
+//! vehicle = "ugv-2"        # rewrites them; the vehicle itself does not know)
+//! at_s = 20.0
+//! duration_s = 30.0        # default: to the end of the run
+//! model = "offset"         # x_m, y_m added to the position it reports
+//! x_m = 3.0                # "random": positions drawn from the arena (seeded)
+//!                          # "stale": its reports of lag_s ago (lag_s = 5.0)
+//!                          # "mimic": another UGV's report (target = "ugv-0")
+//!                          # (user messages: their bytes flipped by a seeded mask)
+//!
 //! [restart]
 //! policy = "on-failure"    # "never" (default)
 //! max_restarts = 3         # at most this many restarts within window_s
@@ -49,6 +60,32 @@
 
 use serde::{Deserialize, Serialize};
 use swarm_model::VehicleId;
+
+/// How a byzantine vehicle's reports lie.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LieModel {
+    /// A fixed error (`x_m`, `y_m`) added to the position it reports.
+    Offset,
+    /// Positions drawn uniformly from the arena, velocities up to the UGVs' top speed
+    /// (from the vehicle's own seeded stream).
+    Random,
+    /// Its own reports of `lag_s` ago (the first one while the run is younger).
+    Stale,
+    /// The last report of another UGV (`target`).
+    Mimic,
+}
+
+impl LieModel {
+    pub fn name(self) -> &'static str {
+        match self {
+            LieModel::Offset => "offset",
+            LieModel::Random => "random",
+            LieModel::Stale => "stale",
+            LieModel::Mimic => "mimic",
+        }
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -120,6 +157,22 @@ pub enum Fault {
         motor: u8,
         efficiency: f64,
     },
+    /// The vehicle runs on, but the world rewrites what its radio messages say.
+    Byzantine {
+        vehicle: String,
+        at_s: f64,
+        #[serde(default = "forever")]
+        duration_s: f64,
+        model: LieModel,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        x_m: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        y_m: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        lag_s: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        target: Option<String>,
+    },
 }
 
 fn forever() -> f64 {
@@ -136,7 +189,8 @@ impl Fault {
             | Fault::SensorBias { vehicle, .. }
             | Fault::SensorDropout { vehicle, .. }
             | Fault::StuckWheel { vehicle, .. }
-            | Fault::Motor { vehicle, .. } => vehicle,
+            | Fault::Motor { vehicle, .. }
+            | Fault::Byzantine { vehicle, .. } => vehicle,
         }
     }
     pub fn at_s(&self) -> f64 {
@@ -148,7 +202,8 @@ impl Fault {
             | Fault::SensorBias { at_s, .. }
             | Fault::SensorDropout { at_s, .. }
             | Fault::StuckWheel { at_s, .. }
-            | Fault::Motor { at_s, .. } => *at_s,
+            | Fault::Motor { at_s, .. }
+            | Fault::Byzantine { at_s, .. } => *at_s,
         }
     }
     /// The window [at_s, at_s + duration_s) of a fault that lasts (sensor, actuator).
@@ -159,6 +214,7 @@ impl Fault {
             | Fault::SensorDropout { duration_s, .. }
             | Fault::StuckWheel { duration_s, .. }
             | Fault::Motor { duration_s, .. }
+            | Fault::Byzantine { duration_s, .. }
             | Fault::Freeze { duration_s, .. } => *duration_s,
             Fault::Kill { .. } | Fault::Crash { .. } => f64::INFINITY,
         };
@@ -174,6 +230,7 @@ impl Fault {
             Fault::SensorDropout { .. } => "sensor_dropout",
             Fault::StuckWheel { .. } => "stuck_wheel",
             Fault::Motor { .. } => "motor",
+            Fault::Byzantine { .. } => "byzantine",
         }
     }
 }
@@ -221,6 +278,8 @@ pub const MAX_BIAS_M: f64 = 100.0;
 pub const MAX_SIGMA_M: f64 = 10.0;
 /// Largest wheel speed (m/s) a stuck wheel may turn at.
 pub const MAX_STUCK_SPEED_MPS: f64 = 10.0;
+/// Longest lag (s) of a `stale` byzantine vehicle's reports.
+pub const MAX_LAG_S: f64 = 600.0;
 /// Most restarts a policy may allow.
 pub const MAX_RESTARTS: u32 = 1000;
 
@@ -333,6 +392,10 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
                 }
                 within(field("efficiency"), *efficiency, 0.0, 1.0, "an efficiency")?;
             }
+            Fault::Byzantine { duration_s, .. } => {
+                duration(field("duration_s"), *duration_s)?;
+                validate_lie(f, id, n_ugvs, &field)?;
+            }
         }
     }
     within(
@@ -354,6 +417,90 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
             field: "restart.max_restarts".into(),
             message: format!("must be at most {MAX_RESTARTS}, got {}", restart.max_restarts),
         });
+    }
+    Ok(())
+}
+
+/// A byzantine fault's model and the fields it takes: exactly those of its model.
+fn validate_lie(f: &Fault, id: VehicleId, n_ugvs: usize, field: &dyn Fn(&str) -> String) -> Result<(), FieldError> {
+    let Fault::Byzantine {
+        model,
+        x_m,
+        y_m,
+        lag_s,
+        target,
+        ..
+    } = f
+    else {
+        return Ok(());
+    };
+    let err = |k: &str, message: String| FieldError {
+        field: field(k),
+        message,
+    };
+    let given = [
+        ("x_m", x_m.is_some(), LieModel::Offset),
+        ("y_m", y_m.is_some(), LieModel::Offset),
+        ("lag_s", lag_s.is_some(), LieModel::Stale),
+        ("target", target.is_some(), LieModel::Mimic),
+    ];
+    for (k, present, owner) in given {
+        if present && owner != *model {
+            return Err(err(
+                k,
+                format!(
+                    "belongs to model \"{}\", not \"{}\": leave it out",
+                    owner.name(),
+                    model.name()
+                ),
+            ));
+        }
+    }
+    match model {
+        LieModel::Offset => {
+            let (x, y) = (x_m.unwrap_or(0.0), y_m.unwrap_or(0.0));
+            within(field("x_m"), x, -MAX_BIAS_M, MAX_BIAS_M, "an offset (m)")?;
+            within(field("y_m"), y, -MAX_BIAS_M, MAX_BIAS_M, "an offset (m)")?;
+            if x == 0.0 && y == 0.0 {
+                return Err(err("x_m", "an offset of (0, 0) m is no lie: give x_m or y_m".into()));
+            }
+        }
+        LieModel::Random => {}
+        LieModel::Stale => {
+            let Some(lag) = lag_s else {
+                return Err(err(
+                    "lag_s",
+                    "model \"stale\" needs lag_s: how old its reports are (s)".into(),
+                ));
+            };
+            within(field("lag_s"), *lag, f64::MIN_POSITIVE, MAX_LAG_S, "a lag (s)")?;
+        }
+        LieModel::Mimic => {
+            let Some(t) = target else {
+                return Err(err(
+                    "target",
+                    "model \"mimic\" needs target: the UGV it reports to be".into(),
+                ));
+            };
+            if id == VehicleId::Uav {
+                return Err(err(
+                    "model",
+                    "\"mimic\" needs a UGV: the UAV has no other vehicle of its kind to pass for".into(),
+                ));
+            }
+            match VehicleId::parse(t) {
+                Some(VehicleId::Ugv(k)) if (k as usize) < n_ugvs && VehicleId::Ugv(k) != id => {}
+                _ => {
+                    return Err(err(
+                        "target",
+                        format!(
+                            "must be another UGV of this scenario (ugv-0 … ugv-{}), got `{t}`",
+                            n_ugvs.saturating_sub(1)
+                        ),
+                    ))
+                }
+            }
+        }
     }
     Ok(())
 }
@@ -412,6 +559,108 @@ mod tests {
             let e = validate(&[], &r, 5, 180.0).unwrap_err();
             assert_eq!(e.field, "restart.backoff_s", "{e}");
         }
+    }
+
+    fn lie(model: LieModel) -> Fault {
+        Fault::Byzantine {
+            vehicle: "ugv-2".into(),
+            at_s: 10.0,
+            duration_s: f64::INFINITY,
+            model,
+            x_m: None,
+            y_m: None,
+            lag_s: None,
+            target: None,
+        }
+    }
+
+    fn with(
+        f: Fault,
+        edit: impl FnOnce(&mut Option<f64>, &mut Option<f64>, &mut Option<f64>, &mut Option<String>),
+    ) -> Fault {
+        let mut f = f;
+        if let Fault::Byzantine {
+            x_m,
+            y_m,
+            lag_s,
+            target,
+            ..
+        } = &mut f
+        {
+            edit(x_m, y_m, lag_s, target);
+        }
+        f
+    }
+
+    #[test]
+    fn a_byzantine_fault_takes_exactly_the_fields_of_its_model() {
+        assert!(check(lie(LieModel::Random)).is_ok());
+        assert!(check(with(lie(LieModel::Offset), |x, _, _, _| *x = Some(3.0))).is_ok());
+        assert!(check(with(lie(LieModel::Stale), |_, _, l, _| *l = Some(5.0))).is_ok());
+        assert!(check(with(lie(LieModel::Mimic), |_, _, _, t| *t = Some("ugv-0".into()))).is_ok());
+        let cases: Vec<(Fault, &str, &str)> = vec![
+            (lie(LieModel::Offset), "faults[0].x_m", "no lie"),
+            (
+                with(lie(LieModel::Offset), |x, _, _, _| *x = Some(f64::NAN)),
+                "faults[0].x_m",
+                "100",
+            ),
+            (
+                with(lie(LieModel::Offset), |_, y, _, _| *y = Some(1e9)),
+                "faults[0].y_m",
+                "100",
+            ),
+            (lie(LieModel::Stale), "faults[0].lag_s", "needs lag_s"),
+            (
+                with(lie(LieModel::Stale), |_, _, l, _| *l = Some(-1.0)),
+                "faults[0].lag_s",
+                "600",
+            ),
+            (
+                with(lie(LieModel::Stale), |_, _, l, _| *l = Some(f64::INFINITY)),
+                "faults[0].lag_s",
+                "600",
+            ),
+            (lie(LieModel::Mimic), "faults[0].target", "needs target"),
+            (
+                with(lie(LieModel::Mimic), |_, _, _, t| *t = Some("ugv-2".into())),
+                "faults[0].target",
+                "another UGV",
+            ),
+            (
+                with(lie(LieModel::Mimic), |_, _, _, t| *t = Some("ugv-9".into())),
+                "faults[0].target",
+                "ugv-4",
+            ),
+            (
+                with(lie(LieModel::Mimic), |_, _, _, t| *t = Some("uav-0".into())),
+                "faults[0].target",
+                "another UGV",
+            ),
+            (
+                with(lie(LieModel::Random), |_, _, l, _| *l = Some(1.0)),
+                "faults[0].lag_s",
+                "\"stale\"",
+            ),
+            (
+                with(lie(LieModel::Stale), |x, _, l, _| {
+                    *l = Some(1.0);
+                    *x = Some(1.0)
+                }),
+                "faults[0].x_m",
+                "\"offset\"",
+            ),
+        ];
+        for (f, field, says) in cases {
+            let e = check(f.clone()).unwrap_err();
+            assert_eq!(e.field, field, "{f:?}: {e}");
+            assert!(e.message.contains(says), "{f:?}: {e}");
+        }
+        let mut uav = with(lie(LieModel::Mimic), |_, _, _, t| *t = Some("ugv-0".into()));
+        if let Fault::Byzantine { vehicle, .. } = &mut uav {
+            *vehicle = "uav-0".into();
+        }
+        assert_eq!(check(uav).unwrap_err().field, "faults[0].model");
     }
 
     #[test]

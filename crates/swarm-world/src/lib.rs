@@ -6,6 +6,7 @@
 //! seam (inputs, answers, controllers) is `swarm-controller`, below this crate.
 
 pub mod faults;
+pub mod lies;
 pub mod metrics;
 pub mod output;
 pub mod radio;

@@ -109,6 +109,10 @@ pub struct Metrics {
     /// Realtime: each time the world could not keep its schedule (each is an event too).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub world_stalls: Vec<WorldStall>,
+    /// Byzantine faults: the messages of each lying vehicle that the world rewrote (their
+    /// copies are the links' `lies`). (Left out of metrics.json when none was.)
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub lies: BTreeMap<String, u64>,
     /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
     /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
     /// run against another).

@@ -112,6 +112,13 @@ pub struct LinkStats {
     pub rate_limited: u64,
     pub duplicated: u64,
     pub reordered: u64,
+    /// Copies of byzantine vehicles' messages, whose content the world rewrote.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub lies: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// The random numbers of one message, the same count whatever the figures.
@@ -549,6 +556,16 @@ impl Radio {
         let id = self.post(sender, tick, payload);
         self.send_copy(class, id, recipient, distance_m);
         self.end_post(id);
+    }
+
+    /// Copies sent so far on class `class` ([`LinkStats::sent`]).
+    pub fn sent(&self, class: LinkClass) -> u64 {
+        self.stats[class_index(class)].sent
+    }
+
+    /// `copies` copies of class `class` carried a lie ([`LinkStats::lies`]).
+    pub fn count_lies(&mut self, class: LinkClass, copies: u64) {
+        self.stats[class_index(class)].lies += copies;
     }
 
     /// Stores a message that `sender` broadcasts at tick `tick` once, for

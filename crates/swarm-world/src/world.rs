@@ -57,6 +57,8 @@ pub struct World {
     ok_since: Option<f64>,
     traj_every: u64,
     faults: Faults,
+    /// Byzantine vehicles: what their messages say on the air.
+    lies: crate::lies::Lies,
     /// Tick of each vehicle's last command (the motor watchdog).
     last_cmd_tick: Vec<u64>,
     inbox_overflow: u64,
@@ -219,6 +221,7 @@ impl World {
             ok_since: None,
             traj_every,
             faults: Faults::new(s),
+            lies: crate::lies::Lies::new(s),
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
             outbox_cap: outbox_cap(s),
@@ -555,8 +558,15 @@ impl World {
                 .get(k as usize)
                 .map_or((f64::NAN, f64::NAN), |u| (u.state.x_m, u.state.y_m)),
         };
+        // a byzantine vehicle's message says what the lie says, to every recipient
+        let told = if self.lies.any() {
+            self.lies.tell(from, self.t_s(), p)
+        } else {
+            None
+        };
+        let sent_before = self.radio.sent(class);
         // Stored once; each recipient's copy is a reference to it.
-        let msg = self.radio.post(from.index(), self.tick, p);
+        let msg = self.radio.post(from.index(), self.tick, told.unwrap_or(p));
         let ranged = self.radio.uses_distance(class);
         let recipients = self.ugvs.iter().enumerate().filter_map(|(k, u)| {
             let to = VehicleId::Ugv(k as u16);
@@ -573,6 +583,10 @@ impl World {
         });
         self.radio.send_all(class, msg, recipients);
         self.radio.end_post(msg);
+        if told.is_some() {
+            let copies = self.radio.sent(class) - sent_before;
+            self.radio.count_lies(class, copies);
+        }
     }
 
     /// Integrates one control period, checks contacts and the formation. Returns the end
@@ -1038,6 +1052,7 @@ impl World {
             faults_not_applied: not_applied,
             rejected: self.rejected.clone(),
             world_stalls: self.world_stalls.clone(),
+            lies: self.lies.told().clone(),
             state_digest: format!("{:016x}", self.digest.digest()),
             wakeups: None,
         }
