@@ -442,7 +442,7 @@ impl WorldPorts {
 
     fn publish(&mut self, world: &Tick<'_>, i: usize) -> Result<(), IpcError> {
         let port = &self.ports[i];
-        let (tick, t_s) = (world.tick(), world.t_s());
+        let (tick, t_s) = (world.tick(), world.local_t_s(port.id));
         let Some((own, inbox)) = world.input_refs(port.id) else {
             return Ok(());
         };

@@ -120,7 +120,7 @@ pub fn run_profiled(
     };
     match opts.mode {
         Mode::Lockstep => Lockstep.run(&mut turn, &mut stepper, probe),
-        Mode::Realtime => Realtime::new(s, probe).run(&mut turn, &mut stepper, probe),
+        Mode::Realtime => Realtime::new(s, id, probe).run(&mut turn, &mut stepper, probe),
     }
 }
 
@@ -521,6 +521,13 @@ impl Lockstep {
     }
 }
 
+/// Vehicle `id`'s control period in realtime, as its own clock counts it out: a clock that
+/// gains (`clock_drift_ppm` > 0) ends each period sooner.
+pub fn step_period(s: &Scenario, id: VehicleId) -> Duration {
+    let drift = swarm_scenario::compute::compute_for(&s.compute, id).map_or(0.0, |c| c.clock_drift_ppm * 1e-6);
+    Duration::from_secs_f64(s.time.dt_s() / (1.0 + drift))
+}
+
 /// Realtime: the vehicle steps on its own control-rate timer with the latest state it
 /// has (every input since the last step merged: the latest state, every inbox message).
 struct Realtime {
@@ -534,8 +541,8 @@ struct Realtime {
 }
 
 impl Realtime {
-    fn new(s: &Scenario, probe: &Probe) -> Self {
-        let period = Duration::from_secs_f64(s.time.dt_s());
+    fn new(s: &Scenario, id: VehicleId, probe: &Probe) -> Self {
+        let period = step_period(s, id);
         Realtime {
             period,
             period_ns: period.as_nanos() as u64,
@@ -795,4 +802,25 @@ fn send(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_drifting_clock_counts_its_realtime_period_out_by_its_drift() {
+        let mut s = swarm_scenario::default_scenario();
+        s.compute.insert(
+            "ugv-1".into(),
+            swarm_scenario::compute::ComputeConfig {
+                clock_drift_ppm: 100_000.0,
+                ..Default::default()
+            },
+        );
+        let dt = s.time.dt_s();
+        assert_eq!(step_period(&s, VehicleId::Ugv(0)), Duration::from_secs_f64(dt));
+        let fast = step_period(&s, VehicleId::Ugv(1)).as_secs_f64();
+        assert!((fast - dt / 1.1).abs() < 1e-9, "{fast} vs {dt}");
+    }
 }

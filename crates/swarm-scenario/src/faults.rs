@@ -51,6 +51,12 @@
 //!                          # "mimic": another UGV's report (target = "ugv-0")
 //!                          # (user messages: their bytes flipped by a seeded mask)
 //!
+//! [[faults]]
+//! kind = "clock_step"      # the vehicle's clock jumps by step_s (an NTP step; may be < 0)
+//! vehicle = "ugv-1"
+//! at_s = 30.0
+//! step_s = 0.5
+//!
 //! [restart]
 //! policy = "on-failure"    # "never" (default)
 //! max_restarts = 3         # at most this many restarts within window_s
@@ -157,6 +163,12 @@ pub enum Fault {
         motor: u8,
         efficiency: f64,
     },
+    /// The vehicle's clock jumps by `step_s` (see `compute` for its offset and drift).
+    ClockStep {
+        vehicle: String,
+        at_s: f64,
+        step_s: f64,
+    },
     /// The vehicle runs on, but the world rewrites what its radio messages say.
     Byzantine {
         vehicle: String,
@@ -190,6 +202,7 @@ impl Fault {
             | Fault::SensorDropout { vehicle, .. }
             | Fault::StuckWheel { vehicle, .. }
             | Fault::Motor { vehicle, .. }
+            | Fault::ClockStep { vehicle, .. }
             | Fault::Byzantine { vehicle, .. } => vehicle,
         }
     }
@@ -203,6 +216,7 @@ impl Fault {
             | Fault::SensorDropout { at_s, .. }
             | Fault::StuckWheel { at_s, .. }
             | Fault::Motor { at_s, .. }
+            | Fault::ClockStep { at_s, .. }
             | Fault::Byzantine { at_s, .. } => *at_s,
         }
     }
@@ -216,7 +230,7 @@ impl Fault {
             | Fault::Motor { duration_s, .. }
             | Fault::Byzantine { duration_s, .. }
             | Fault::Freeze { duration_s, .. } => *duration_s,
-            Fault::Kill { .. } | Fault::Crash { .. } => f64::INFINITY,
+            Fault::Kill { .. } | Fault::Crash { .. } | Fault::ClockStep { .. } => f64::INFINITY,
         };
         t_s + 1e-9 >= self.at_s() && t_s + 1e-9 < self.at_s() + d
     }
@@ -230,6 +244,7 @@ impl Fault {
             Fault::SensorDropout { .. } => "sensor_dropout",
             Fault::StuckWheel { .. } => "stuck_wheel",
             Fault::Motor { .. } => "motor",
+            Fault::ClockStep { .. } => "clock_step",
             Fault::Byzantine { .. } => "byzantine",
         }
     }
@@ -391,6 +406,21 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
                     return Err(err("motor", format!("the UAV has motors 1..4, got {motor}")));
                 }
                 within(field("efficiency"), *efficiency, 0.0, 1.0, "an efficiency")?;
+            }
+            Fault::ClockStep { step_s, .. } => {
+                within(
+                    field("step_s"),
+                    *step_s,
+                    -crate::compute::MAX_CLOCK_OFFSET_S,
+                    crate::compute::MAX_CLOCK_OFFSET_S,
+                    "a clock step (s)",
+                )?;
+                if *step_s == 0.0 {
+                    return Err(err(
+                        "step_s",
+                        "a step of 0 s is no fault: give the jump (s), < 0 for backwards".into(),
+                    ));
+                }
             }
             Fault::Byzantine { duration_s, .. } => {
                 duration(field("duration_s"), *duration_s)?;

@@ -203,6 +203,7 @@ impl Faults {
                         }
                     }
                 }
+                Fault::ClockStep { step_s, .. } => self.record(t_s, id, &format!("clock_step ({step_s:+} s)")),
                 Fault::Byzantine { model, .. } => self.record(t_s, id, &format!("byzantine ({})", model.name())),
                 // continuous faults act where they apply (sense, actuate); record the start
                 other => self.record(t_s, id, other.name()),

@@ -5,6 +5,7 @@
 //! transport (`swarm-ipc-world`) reaches the vehicle processes. The vehicles' side of the
 //! seam (inputs, answers, controllers) is `swarm-controller`, below this crate.
 
+pub mod clocks;
 pub mod faults;
 pub mod lies;
 pub mod metrics;

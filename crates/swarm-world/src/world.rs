@@ -59,6 +59,8 @@ pub struct World {
     faults: Faults,
     /// Byzantine vehicles: what their messages say on the air.
     lies: crate::lies::Lies,
+    /// Each vehicle's own clock (the time it is given, the stamps on what it sends).
+    clocks: crate::clocks::Clocks,
     /// Tick of each vehicle's last command (the motor watchdog).
     last_cmd_tick: Vec<u64>,
     inbox_overflow: u64,
@@ -100,6 +102,8 @@ struct Inputs {
     /// Per vehicle: gathered this tick, its sensed state and inbox.
     gathered: Vec<bool>,
     own: Vec<OwnState>,
+    /// Per vehicle: the time its own clock reads this tick.
+    t_s: Vec<f64>,
     inbox: Vec<Vec<InboxRef>>,
     due: Vec<Due>,
     stats: FrameStats,
@@ -222,6 +226,7 @@ impl World {
             traj_every,
             faults: Faults::new(s),
             lies: crate::lies::Lies::new(s),
+            clocks: crate::clocks::Clocks::new(s),
             last_cmd_tick: vec![0; n + 1],
             inbox_overflow: 0,
             outbox_cap: outbox_cap(s),
@@ -241,6 +246,7 @@ impl World {
             inputs: Inputs {
                 gathered: vec![false; n + 1],
                 own: vec![OwnState::Ugv(UgvState::default()); n + 1],
+                t_s: vec![0.0; n + 1],
                 inbox: vec![Vec::new(); n + 1],
                 ..Inputs::default()
             },
@@ -418,17 +424,28 @@ impl World {
         let inbox = &mut self.inputs.inbox[i];
         inbox.clear();
         self.inputs.stats.copies += (due.len() - excess) as u64;
+        let clocks = &self.clocks;
         for (k, d) in due.iter().enumerate() {
             if k >= excess {
-                let frame_index = self.radio.frame_index(d.msg, self.tick, &mut self.inputs.frame);
+                let frame = &mut self.inputs.frame;
+                let new = frame.len();
+                let frame_index = self.radio.frame_index(d.msg, self.tick, frame);
+                if clocks.any() && frame.len() > new {
+                    // stamped by the sender's clock when it sent it
+                    if let Some(m) = frame.get_mut(new) {
+                        m.sent_s = clocks.local(m.sender as usize, m.sent_s);
+                    }
+                }
                 inbox.push(InboxRef {
                     frame_index,
-                    delivered_s: d.delivered_s,
+                    // arrived by the recipient's clock
+                    delivered_s: clocks.local(i, d.delivered_s),
                 });
             }
             self.radio.release_due(*d);
         }
         self.inputs.due = due;
+        self.inputs.t_s[i] = self.clocks.local(i, t);
         self.inputs.own[i] = own;
         self.inputs.gathered[i] = true;
     }
@@ -1112,10 +1129,20 @@ impl<'w> Tick<'w> {
         );
         Some(VehicleInput {
             tick: self.w.tick,
-            t_s: self.w.t_s(),
+            t_s: self.local_t_s(id),
             own,
             inbox,
         })
+    }
+    /// The time vehicle `id`'s own clock reads this tick (the world's time when its clock
+    /// is ideal): the time of its input.
+    pub fn local_t_s(&self, id: VehicleId) -> f64 {
+        let i = id.index() as usize;
+        if self.w.inputs.gathered.get(i).copied().unwrap_or(false) {
+            self.w.inputs.t_s[i]
+        } else {
+            self.w.clocks.local(i, self.w.t_s())
+        }
     }
     /// Records something that happened to a vehicle this tick (a missed deadline…).
     pub fn record_event(&mut self, id: VehicleId, event: &str) {
