@@ -28,10 +28,18 @@ root=/dev/shm/swarm-$(id -u)
 
 fail() { echo "reliability: FAILED: $*" >&2; exit 1; }
 
-# Files of supervisor pid $1's runs, in /dev/shm and in this user's root.
+# Files of supervisor pid $1's runs, in /dev/shm and in this user's root, and its cgroups
+# (CPU budgets) anywhere under /sys/fs/cgroup.
 residue() {
-    { ls /dev/shm 2>/dev/null | grep "^swarm_$1_" || true; ls "$root" 2>/dev/null | grep "^swarm_$1_" || true; } | wc -l
+    { ls /dev/shm 2>/dev/null | grep "^swarm_$1_" || true; ls "$root" 2>/dev/null | grep "^swarm_$1_" || true
+      find /sys/fs/cgroup -maxdepth 6 -type d -name "swarm_$1_*cpu" 2>/dev/null || true; } | wc -l
 }
+
+# The kill trials give the UGVs CPU budgets (cgroups) where this machine can.
+killed=tests/data/short.toml
+if [[ -w /sys/fs/cgroup/cpu ]] || grep -qw cpu /sys/fs/cgroup/cgroup.controllers 2>/dev/null; then
+    killed=tests/data/short-cpu.toml
+fi
 
 # Processes whose parent chain started at supervisor pid $1 (by the prefix in their args).
 survivors() { pgrep -f -- "--prefix swarm_$1_" | wc -l || true; }
@@ -53,7 +61,7 @@ wait_clean() {
 kill_trials() {
     local kind=$1 worst=0 t
     for i in $(seq "$kills"); do
-        "$swarm" run tests/data/short.toml --mode realtime -q --out "$work/kill-$kind-$i" >/dev/null 2>&1 &
+        "$swarm" run "$killed" --mode realtime -q --out "$work/kill-$kind-$i" >/dev/null 2>&1 &
         local sup=$!
         sleep "$(python3 -c "import random; print(round(random.uniform(0.3, 2.0), 2))")"
         case $kind in
@@ -65,7 +73,7 @@ kill_trials() {
         t=$(wait_clean "$sup" 10) || fail "$kind kill $i: $(survivors "$sup") processes and $(residue "$sup") files left"
         worst=$(python3 -c "print(max($worst, $t))")
     done
-    echo "SIGKILL of the $kind: $kills of $kills trials left no process and no file (clean within ${worst} s at worst)"
+    echo "SIGKILL of the $kind ($killed): $kills of $kills trials left no process, no file and no cgroup (clean within ${worst} s at worst)"
 }
 
 kill_trials supervisor
@@ -82,6 +90,8 @@ for i in $(seq "$row"); do
     rm -rf "$work/row-$i"
 done
 left=$(ls /dev/shm "$root" 2>/dev/null | grep -c "^swarm_" || true)
+cgroups=$(find /sys/fs/cgroup -maxdepth 6 -type d -name 'swarm_*cpu' 2>/dev/null | wc -l)
+[[ $cgroups -eq 0 ]] || fail "$cgroups cgroups of runs left under /sys/fs/cgroup"
 echo "runs in a row: $row of $row identical (state digest $first), $left files of any run left in /dev/shm"
 
 # Runs at once.

@@ -242,6 +242,13 @@ fn open_lock(path: &Path) -> Result<File, IpcError> {
         .map_err(IpcError::Io)
 }
 
+/// Whether the run of `prefix` (of this user) is live: its lock file exists and its
+/// supervisor holds it.
+pub fn run_is_live(prefix: &str) -> bool {
+    let path = root_path().join(format!("{prefix}.lock"));
+    std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) && !lock_is_free(&path)
+}
+
 /// Whether the run of `prefix` is dead: its lock file exists and nobody holds it.
 fn lock_is_free(path: &Path) -> bool {
     use std::os::unix::fs::OpenOptionsExt;

@@ -765,6 +765,13 @@ fn answer(
     let s0 = probe.now();
     let v = ensure_built(vehicle, factory, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
+    if let Some(us) = swarm_scenario::compute::compute_for(&s.compute, id)
+        .map(|c| c.step_cpu_us)
+        .filter(|us| *us > 0.0)
+    {
+        // the heavier algorithm that the scenario says this computer runs
+        clock::burn_cpu(us);
+    }
     send(publisher, wake, id, input.tick, &out)?;
     Ok((s0, out))
 }

@@ -7,6 +7,8 @@
 //! clock_drift_ppm = 500  # and gains 500 µs every second
 //! clock_error_s = 0.01   # plus a periodic error of this amplitude
 //! clock_error_period_s = 60.0
+//! cpu = 0.2              # a CPU budget: a fifth of one core (multi-process runs)
+//! step_cpu_us = 2000     # extra CPU work its runtime does each step (a heavier algorithm)
 //! ```
 //!
 //! A vehicle's clock is its own view of time: the time it is given with each input, the
@@ -15,6 +17,11 @@
 //! `t + offset + drift·t + error·sin(2πt / period) + the clock steps so far` (fault kind
 //! `clock_step`). Deterministic in both modes; in realtime the vehicle's own step timer
 //! runs fast or slow by its drift too.
+//!
+//! A CPU budget is real, not a model: the supervisor puts the vehicle's process in a
+//! cgroup of its own with a CPU quota of `cpu` × the period per period ([`cpu_period_us`]);
+//! fault kind `cpu_throttle` changes it for a while. In lockstep it costs only wall time
+//! (the world waits); in realtime the vehicle misses its deadlines.
 //!
 //! The delay is a model, deterministic in both modes: the world holds each answer of the
 //! vehicle (command and radio messages) for `delay_s / dt` ticks before it applies it,
@@ -43,6 +50,13 @@ pub struct ComputeConfig {
     pub clock_error_s: f64,
     #[serde(default, skip_serializing_if = "is_zero")]
     pub clock_error_period_s: f64,
+    /// Its CPU budget: a share of one core (0.2: a fifth), enforced by a cgroup.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu: Option<f64>,
+    /// CPU time (µs) a Rust vehicle's runtime works after each control step, standing for
+    /// a heavier algorithm on that computer (0: none). Changes no result in lockstep.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub step_cpu_us: f64,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -65,6 +79,42 @@ pub const MAX_DELAY_S: f64 = 10.0;
 pub const MAX_CLOCK_OFFSET_S: f64 = 3600.0;
 /// The largest clock drift (ppm): 10 %.
 pub const MAX_DRIFT_PPM: f64 = 100_000.0;
+/// The most extra CPU work per step (µs).
+pub const MAX_STEP_CPU_US: f64 = 1e6;
+/// The largest CPU budget (cores).
+pub const MAX_CPU: f64 = 64.0;
+/// The kernel's least CPU quota per period (µs).
+pub const MIN_QUOTA_US: f64 = 1000.0;
+
+/// The cgroup period of a CPU budget for control period `dt_s` (µs): one control period
+/// (so the budget is `cpu × dt` of CPU for each step: a longer period would let a vehicle
+/// spend several steps' budget at once and then stall for several steps, a shorter one
+/// would stall it within a step that fits its budget), within the kernel's 1 ms to 1 s.
+pub fn cpu_period_us(dt_s: f64) -> u64 {
+    (dt_s * 1e6).round().clamp(1000.0, 1_000_000.0) as u64
+}
+
+/// Checks a CPU budget (a share of a core) for control period `dt_s`: the error's text.
+pub fn check_cpu(cpu: f64, dt_s: f64) -> Result<(), String> {
+    let period = cpu_period_us(dt_s) as f64;
+    let least = MIN_QUOTA_US / period;
+    if cpu.is_finite() && (least - 1e-12..=MAX_CPU).contains(&cpu) {
+        Ok(())
+    } else {
+        Err(format!(
+            "must be a share of one core from {least} (the kernel's least quota, 1 ms, per period of {} ms: one control period) to {MAX_CPU}, not {cpu}",
+            period / 1000.0
+        ))
+    }
+}
+
+/// Whether the run needs CPU budgets (a `cpu` entry or a `cpu_throttle` fault).
+pub fn needs_cpu_budgets(s: &crate::Scenario) -> bool {
+    s.compute.values().any(|c| c.cpu.is_some())
+        || s.faults
+            .iter()
+            .any(|f| matches!(f, crate::faults::Fault::CpuThrottle { .. }))
+}
 
 /// The entry that applies to `id`: its own, else its class's (`uav` / `ugv`).
 pub fn compute_for(c: &Compute, id: VehicleId) -> Option<&ComputeConfig> {
@@ -92,6 +142,18 @@ pub fn validate(c: &Compute, n_ugvs: usize, dt_s: f64) -> Result<(), (String, St
             ));
         }
         check_clock(&field, e)?;
+        if !(e.step_cpu_us.is_finite() && (0.0..=MAX_STEP_CPU_US).contains(&e.step_cpu_us)) {
+            return Err((
+                format!("{field}.step_cpu_us"),
+                format!(
+                    "must be a CPU time (µs) from 0 to {MAX_STEP_CPU_US}, not {}",
+                    e.step_cpu_us
+                ),
+            ));
+        }
+        if let Some(cpu) = e.cpu {
+            check_cpu(cpu, dt_s).map_err(|why| (format!("{field}.cpu"), why))?;
+        }
         let ticks = d / dt_s;
         if (ticks - ticks.round()).abs() > 1e-6 {
             return Err((
@@ -191,8 +253,11 @@ mod tests {
             assert!(why.contains(says), "{text}: {why}");
         }
         assert!(
-            toml::from_str::<Compute>("[ugv]\ncpu = 0.2\n").is_err(),
+            toml::from_str::<Compute>("[ugv]\ncpus = 0.2\n").is_err(),
             "unknown fields refused"
         );
+        assert_eq!(validate(&table("[ugv]\ncpu = 0.05\n"), 5, 0.02), Ok(()));
+        assert_eq!(cpu_period_us(0.02), 20_000);
+        assert_eq!(cpu_period_us(0.0001), 1000);
     }
 }

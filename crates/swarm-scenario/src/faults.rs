@@ -52,6 +52,13 @@
 //!                          # (user messages: their bytes flipped by a seeded mask)
 //!
 //! [[faults]]
+//! kind = "cpu_throttle"    # its process's CPU budget is `cpu` (share of a core) for a while
+//! vehicle = "ugv-3"
+//! at_s = 20.0
+//! duration_s = 10.0        # default: to the end of the run
+//! cpu = 0.05
+//!
+//! [[faults]]
 //! kind = "clock_step"      # the vehicle's clock jumps by step_s (an NTP step; may be < 0)
 //! vehicle = "ugv-1"
 //! at_s = 30.0
@@ -163,6 +170,14 @@ pub enum Fault {
         motor: u8,
         efficiency: f64,
     },
+    /// The vehicle's process gets `cpu` of a core (a cgroup quota) for `duration_s`.
+    CpuThrottle {
+        vehicle: String,
+        at_s: f64,
+        #[serde(default = "forever")]
+        duration_s: f64,
+        cpu: f64,
+    },
     /// The vehicle's clock jumps by `step_s` (see `compute` for its offset and drift).
     ClockStep {
         vehicle: String,
@@ -203,6 +218,7 @@ impl Fault {
             | Fault::StuckWheel { vehicle, .. }
             | Fault::Motor { vehicle, .. }
             | Fault::ClockStep { vehicle, .. }
+            | Fault::CpuThrottle { vehicle, .. }
             | Fault::Byzantine { vehicle, .. } => vehicle,
         }
     }
@@ -217,6 +233,7 @@ impl Fault {
             | Fault::StuckWheel { at_s, .. }
             | Fault::Motor { at_s, .. }
             | Fault::ClockStep { at_s, .. }
+            | Fault::CpuThrottle { at_s, .. }
             | Fault::Byzantine { at_s, .. } => *at_s,
         }
     }
@@ -229,6 +246,7 @@ impl Fault {
             | Fault::StuckWheel { duration_s, .. }
             | Fault::Motor { duration_s, .. }
             | Fault::Byzantine { duration_s, .. }
+            | Fault::CpuThrottle { duration_s, .. }
             | Fault::Freeze { duration_s, .. } => *duration_s,
             Fault::Kill { .. } | Fault::Crash { .. } | Fault::ClockStep { .. } => f64::INFINITY,
         };
@@ -245,6 +263,7 @@ impl Fault {
             Fault::StuckWheel { .. } => "stuck_wheel",
             Fault::Motor { .. } => "motor",
             Fault::ClockStep { .. } => "clock_step",
+            Fault::CpuThrottle { .. } => "cpu_throttle",
             Fault::Byzantine { .. } => "byzantine",
         }
     }
@@ -407,21 +426,8 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
                 }
                 within(field("efficiency"), *efficiency, 0.0, 1.0, "an efficiency")?;
             }
-            Fault::ClockStep { step_s, .. } => {
-                within(
-                    field("step_s"),
-                    *step_s,
-                    -crate::compute::MAX_CLOCK_OFFSET_S,
-                    crate::compute::MAX_CLOCK_OFFSET_S,
-                    "a clock step (s)",
-                )?;
-                if *step_s == 0.0 {
-                    return Err(err(
-                        "step_s",
-                        "a step of 0 s is no fault: give the jump (s), < 0 for backwards".into(),
-                    ));
-                }
-            }
+            Fault::CpuThrottle { duration_s, .. } => duration(field("duration_s"), *duration_s)?,
+            Fault::ClockStep { step_s, .. } => check_step(*step_s, field("step_s"))?,
             Fault::Byzantine { duration_s, .. } => {
                 duration(field("duration_s"), *duration_s)?;
                 validate_lie(f, id, n_ugvs, &field)?;
@@ -447,6 +453,52 @@ pub fn validate(faults: &[Fault], restart: &RestartConfig, n_ugvs: usize, time_l
             field: "restart.max_restarts".into(),
             message: format!("must be at most {MAX_RESTARTS}, got {}", restart.max_restarts),
         });
+    }
+    Ok(())
+}
+
+/// A clock step: finite, within the largest offset, not 0.
+fn check_step(step_s: f64, field: String) -> Result<(), FieldError> {
+    let lim = crate::compute::MAX_CLOCK_OFFSET_S;
+    within(field.clone(), step_s, -lim, lim, "a clock step (s)")?;
+    if step_s == 0.0 {
+        return Err(FieldError {
+            field,
+            message: "a step of 0 s is no fault: give the jump (s), < 0 for backwards".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The `cpu_throttle` faults for control period `dt_s`: each budget in range
+/// ([`crate::compute::check_cpu`]), and no two windows of one vehicle overlapping (the
+/// budget of each moment is one fault's).
+pub fn validate_cpu(faults: &[Fault], dt_s: f64) -> Result<(), FieldError> {
+    let mut windows: Vec<(usize, &str, f64, f64)> = Vec::new();
+    for (i, f) in faults.iter().enumerate() {
+        if let Fault::CpuThrottle {
+            vehicle,
+            at_s,
+            duration_s,
+            cpu,
+        } = f
+        {
+            crate::compute::check_cpu(*cpu, dt_s).map_err(|message| FieldError {
+                field: format!("faults[{i}].cpu"),
+                message,
+            })?;
+            let end = at_s + duration_s;
+            if let Some((j, ..)) = windows
+                .iter()
+                .find(|(_, v, a, e)| *v == vehicle.as_str() && *at_s < *e && *a < end)
+            {
+                return Err(FieldError {
+                    field: format!("faults[{i}].at_s"),
+                    message: format!("{vehicle}'s cpu_throttle overlaps faults[{j}]'s: one budget at a time"),
+                });
+            }
+            windows.push((i, vehicle, *at_s, end));
+        }
     }
     Ok(())
 }
@@ -691,6 +743,32 @@ mod tests {
             *vehicle = "uav-0".into();
         }
         assert_eq!(check(uav).unwrap_err().field, "faults[0].model");
+    }
+
+    #[test]
+    fn cpu_throttles_are_in_range_and_one_at_a_time() {
+        let t = |at_s: f64, duration_s: f64, cpu: f64| Fault::CpuThrottle {
+            vehicle: "ugv-1".into(),
+            at_s,
+            duration_s,
+            cpu,
+        };
+        assert_eq!(validate_cpu(&[t(1.0, 5.0, 0.1), t(6.0, 1.0, 0.5)], 0.02), Ok(()));
+        let e = validate_cpu(&[t(1.0, 5.0, 0.1), t(5.0, 1.0, 0.5)], 0.02).unwrap_err();
+        assert_eq!(e.field, "faults[1].at_s");
+        assert!(e.message.contains("overlaps faults[0]"), "{e}");
+        let e = validate_cpu(&[t(1.0, f64::INFINITY, 0.1), t(100.0, 1.0, 0.5)], 0.02).unwrap_err();
+        assert_eq!(
+            e.field, "faults[1].at_s",
+            "to the end of the run overlaps everything after"
+        );
+        for bad in [0.0, 0.04, f64::NAN, 1e9] {
+            assert_eq!(
+                validate_cpu(&[t(1.0, 1.0, bad)], 0.02).unwrap_err().field,
+                "faults[0].cpu"
+            );
+        }
+        assert_eq!(check(t(1.0, -1.0, 0.1)).unwrap_err().field, "faults[0].duration_s");
     }
 
     #[test]

@@ -691,6 +691,7 @@ impl Scenario {
     fn check_faults_and_controllers(&self) -> Checked {
         let t = &self.time;
         faults::validate(&self.faults, &self.restart, self.ugvs.len(), t.time_limit_s)
+            .and_then(|()| faults::validate_cpu(&self.faults, t.dt_s()))
             .map_err(|e| (e.field, e.message))?;
         if t.hold_s >= t.time_limit_s {
             return bad("time.hold_s", "must be shorter than time.time_limit_s".into());

@@ -230,6 +230,7 @@ pub fn world_main(args: &WorldArgs) -> i32 {
     // SAFETY: as above.
     if unsafe { libc::getppid() } != parent {
         swarm_ipc::cleanup::remove_prefix_settled(&args.prefix);
+        crate::cgroup::remove_run(&args.prefix);
     }
     code
 }

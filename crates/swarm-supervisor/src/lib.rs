@@ -18,6 +18,7 @@
 //! - [`rundir`]: choosing and checking a run directory;
 //! - [`progress`] and [`top`]: the progress bar and `swarm top`.
 
+pub mod cgroup;
 pub mod child;
 pub mod procs;
 pub mod progress;
@@ -142,6 +143,23 @@ impl SwarmError {
 pub use swarm_ipc::timeouts;
 
 pub use swarm_controller::Mode;
+
+/// Refuses a scenario that needs processes for an in-process run: a user's controller
+/// executable, CPU budgets.
+fn in_process_can_run(s: &swarm_scenario::Scenario) -> Result<(), SwarmError> {
+    if let Some((key, c)) = s.controllers.iter().next() {
+        return Err(SwarmError::invalid(anyhow::anyhow!(
+            "scenario field controllers.{key}: runs the executable `{}`, and --in-process (or a sweep's in_process) has only the built-in controllers; run it as processes, or in-process from Rust with swarm_world::run_in_process_with and the controller's library",
+            c.command
+        )));
+    }
+    if swarm_scenario::compute::needs_cpu_budgets(s) {
+        return Err(SwarmError::invalid(anyhow::anyhow!(
+            "the scenario gives vehicles CPU budgets ([compute.*] cpu or a cpu_throttle fault), which a cgroup puts on each vehicle's own process; --in-process (or a sweep's in_process) runs them all in one: run it as processes"
+        )));
+    }
+    Ok(())
+}
 
 /// What `swarm run` was asked to do.
 #[derive(Debug, Clone)]
@@ -315,12 +333,7 @@ fn run_calling(
         open_files_for(s.ugvs.len() + 1)?;
     }
     if req.in_process {
-        if let Some((key, c)) = s.controllers.iter().next() {
-            return Err(SwarmError::invalid(anyhow::anyhow!(
-                "scenario field controllers.{key}: runs the executable `{}`, and --in-process (or a sweep's in_process) has only the built-in controllers; run it as processes, or in-process from Rust with swarm_world::run_in_process_with and the controller's library",
-                c.command
-            )));
-        }
+        in_process_can_run(&s)?;
     } else {
         procs::check_controllers(&s, req.scenario.as_deref())?;
     }

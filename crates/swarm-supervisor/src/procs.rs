@@ -292,6 +292,8 @@ fn command(exe: &Path, args: &[String], name: &str, piped: bool, env: &[(&str, S
     cmd
 }
 
+/// Starts process `name`; with `cgroup`, the child joins that cgroup (its `cgroup.procs`)
+/// before exec, so it never runs outside it.
 fn spawn(
     exe: &Path,
     args: &[String],
@@ -299,15 +301,29 @@ fn spawn(
     parent_death_signal: i32,
     piped: bool,
     env: &[(&str, String)],
+    cgroup: Option<std::ffi::CString>,
 ) -> anyhow::Result<Proc> {
     let mut cmd = command(exe, args, name, piped, env);
-    // SAFETY: only async-signal-safe calls between fork and exec.
+    // SAFETY: only async-signal-safe calls between fork and exec (open, write, close on a
+    // path made before the fork).
     let parent = unsafe { libc::getpid() };
     unsafe {
         cmd.pre_exec(move || {
             libc::prctl(libc::PR_SET_PDEATHSIG, parent_death_signal as libc::c_ulong, 0, 0, 0);
             if libc::getppid() != parent {
                 libc::_exit(1);
+            }
+            if let Some(procs) = &cgroup {
+                let fd = libc::open(procs.as_ptr(), libc::O_WRONLY | libc::O_CLOEXEC);
+                if fd < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                let ok = libc::write(fd, b"0".as_ptr().cast(), 1) == 1;
+                let err = std::io::Error::last_os_error();
+                libc::close(fd);
+                if !ok {
+                    return Err(err);
+                }
             }
             Ok(())
         });
@@ -329,7 +345,7 @@ fn spawn(
 /// agent dies).
 #[cfg(feature = "hosts")]
 pub fn spawn_child(exe: &Path, args: &[String], name: &str) -> Result<Child, SwarmError> {
-    match spawn(exe, args, name, libc::SIGKILL, false, &[])
+    match spawn(exe, args, name, libc::SIGKILL, false, &[], None)
         .map_err(SwarmError::runtime)?
         .handle
     {
@@ -424,6 +440,13 @@ pub fn run_processes_with(
     });
     let t_start = probe.now();
     swarm_ipc::cleanup::remove_orphaned_runs();
+    crate::cgroup::remove_orphans();
+    let budgets = swarm_scenario::compute::needs_cpu_budgets(s);
+    if budgets && hosts.is_some() {
+        return Err(SwarmError::invalid(anyhow!(
+            "CPU budgets ([compute.*] cpu, cpu_throttle) are given on this host only: run this scenario without --hosts"
+        )));
+    }
     // (a sweep's parallel runs each check for their own)
     swarm_ipc::cleanup::check_shm_room(s.ugvs.len() + 1).map_err(SwarmError::runtime)?;
     // Unique per run, also for runs started from threads of one process (sweeps).
@@ -437,6 +460,14 @@ pub fn run_processes_with(
     // held while this supervisor lives: the run is live for every other supervisor, in
     // whatever PID namespace (released with the last descriptor when it dies)
     let lock = swarm_ipc::cleanup::RunLock::acquire(&prefix).map_err(SwarmError::runtime)?;
+    // before anything starts: a run whose budgets cannot be given is refused
+    let cgroup = if budgets {
+        Some(std::cell::RefCell::new(
+            crate::cgroup::RunCgroup::create(&prefix, s).map_err(SwarmError::runtime)?,
+        ))
+    } else {
+        None
+    };
     // `cd <run dir> && iox2 service list` shows this run's services
     swarm_ipc::write_cli_config(&prefix, dir).map_err(SwarmError::runtime)?;
     write_compact_scenario(s, dir)?;
@@ -454,6 +485,7 @@ pub fn run_processes_with(
             spin_us,
             world_pid: 0,
             tokens: vehicle_tokens(s.ugvs.len() + 1).map_err(SwarmError::runtime)?,
+            cgroup: cgroup.as_ref(),
         },
         procs: &mut procs,
         hosts: hosts.as_deref_mut(),
@@ -473,38 +505,17 @@ pub fn run_processes_with(
         }
     }
     if let Some(h) = hosts {
-        let (notes, figures) = h.end();
-        for note in notes {
-            eprintln!("swarm: {note}");
-        }
-        for f in &figures {
-            let a = &f.input_to_reply_us;
-            eprintln!(
-                "swarm: host {}: {} replies; input → reply p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms{}",
-                f.host,
-                f.replies,
-                a.p50 / 1e3,
-                a.p99 / 1e3,
-                a.max / 1e3,
-                if f.refused > 0 {
-                    format!("; {} refused", f.refused)
-                } else {
-                    String::new()
-                }
-            );
-        }
-        let _ = swarm_world::output::write_atomic(
-            &dir.join("hosts.json"),
-            serde_json::to_string_pretty(&figures).unwrap_or_default().as_bytes(),
-        );
-        for p in &mut procs {
-            p.wait(timeouts::RETRY);
-            if let (None, None, Some(why)) = (p.status, &p.lost, p.remote().and_then(|r| r.lost())) {
-                p.lost = Some(why);
-            }
+        end_hosts(h, dir, &mut procs);
+    }
+    let mut leftovers = swarm_ipc::cleanup::remove_prefix(&prefix);
+    if let Some(cg) = cgroup {
+        let mut cg = cg.into_inner();
+        add_cpu_figures(dir, cg.stats());
+        for left in cg.remove() {
+            eprintln!("swarm: WARNING: a cgroup of the run is left: {left}");
+            leftovers.push(cg.dir().to_path_buf());
         }
     }
-    let leftovers = swarm_ipc::cleanup::remove_prefix(&prefix);
     drop(lock);
     let processes: Vec<ProcessRecord> = procs.iter().map(Proc::record).collect();
     let _ = swarm_world::output::write_atomic(
@@ -519,6 +530,59 @@ pub fn run_processes_with(
         leftovers,
         profile,
     })
+}
+
+/// The end of a run on several hosts: the agents' notes and figures (hosts.json), and what
+/// became of each remote process.
+fn end_hosts(h: &mut (dyn Hosts + 'static), dir: &Path, procs: &mut [Proc]) {
+    let (notes, figures) = h.end();
+    for note in notes {
+        eprintln!("swarm: {note}");
+    }
+    for f in &figures {
+        let a = &f.input_to_reply_us;
+        eprintln!(
+            "swarm: host {}: {} replies; input → reply p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms{}",
+            f.host,
+            f.replies,
+            a.p50 / 1e3,
+            a.p99 / 1e3,
+            a.max / 1e3,
+            if f.refused > 0 {
+                format!("; {} refused", f.refused)
+            } else {
+                String::new()
+            }
+        );
+    }
+    let _ = swarm_world::output::write_atomic(
+        &dir.join("hosts.json"),
+        serde_json::to_string_pretty(&figures).unwrap_or_default().as_bytes(),
+    );
+    for p in procs.iter_mut() {
+        p.wait(timeouts::RETRY);
+        if let (None, None, Some(why)) = (p.status, &p.lost, p.remote().and_then(|r| r.lost())) {
+            p.lost = Some(why);
+        }
+    }
+}
+
+/// Adds each budgeted vehicle's throttling figures to the run's metrics.json (the world
+/// wrote it; a run that wrote none gets none).
+fn add_cpu_figures(dir: &Path, cpu: std::collections::BTreeMap<String, swarm_world::metrics::CpuStat>) {
+    let path = dir.join("metrics.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return;
+    };
+    let Ok(mut m) = serde_json::from_str::<swarm_world::Metrics>(&text) else {
+        return;
+    };
+    m.cpu = cpu;
+    if let Ok(json) = serde_json::to_string_pretty(&m) {
+        if let Err(e) = swarm_world::output::write_atomic(&path, json.as_bytes()) {
+            eprintln!("swarm: WARNING: cannot add the CPU figures to {}: {e}", path.display());
+        }
+    }
 }
 
 /// Merges the children's profile and trace fragments with the supervisor's own figures
@@ -586,6 +650,8 @@ struct Launch<'a> {
     world_pid: i32,
     /// Each vehicle's identity token, in vehicle order (`swarm_wire::Token`).
     tokens: Vec<swarm_wire::Token>,
+    /// The run's cgroups, when it gives vehicles CPU budgets.
+    cgroup: Option<&'a std::cell::RefCell<crate::cgroup::RunCgroup>>,
 }
 
 /// `n` fresh identity tokens from the kernel's random source (never all zero: that is
@@ -634,7 +700,24 @@ impl Launch<'_> {
     fn spawn_vehicle(&self, id: VehicleId, rejoin: bool) -> anyhow::Result<Proc> {
         let vexe = vehicle_exe(self.s, id, self.exe);
         let vargs = with_controller_args(self.s, id, self.vehicle_args(id, rejoin));
-        spawn(&vexe, &vargs, &id.name(), libc::SIGKILL, false, &self.vehicle_env(id))
+        let cgroup = self.cgroup.and_then(|c| c.borrow().procs_file(id).cloned());
+        let joins = cgroup.is_some();
+        spawn(
+            &vexe,
+            &vargs,
+            &id.name(),
+            libc::SIGKILL,
+            false,
+            &self.vehicle_env(id),
+            cgroup,
+        )
+        .with_context(|| {
+            if joins {
+                format!("{id} joins its cgroup (CPU budget) before it starts")
+            } else {
+                String::new()
+            }
+        })
     }
 
     fn world_args(&self) -> Vec<String> {
@@ -698,8 +781,16 @@ impl Supervision<'_, '_> {
     /// Starts the world and follows its standard output (typed lines, on a thread).
     fn start_world(&mut self) -> Result<mpsc::Receiver<WorldLine>, SwarmError> {
         let l = &self.launch;
-        let mut world =
-            spawn(l.exe, &l.world_args(), "world", libc::SIGTERM, true, &l.world_env()).map_err(|e| l.failed(e))?;
+        let mut world = spawn(
+            l.exe,
+            &l.world_args(),
+            "world",
+            libc::SIGTERM,
+            true,
+            &l.world_env(),
+            None,
+        )
+        .map_err(|e| l.failed(e))?;
         let stdout = match &mut world.handle {
             Handle::Local(c) => c.stdout.take(),
             Handle::Remote { .. } => None,
@@ -951,6 +1042,22 @@ fn inject(l: &Launch<'_>, procs: &mut Vec<Proc>, a: Action, id: VehicleId) -> an
         Action::Resume => {
             procs[i].signal(libc::SIGCONT);
             format!("SIGCONT sent to pid {pid} (resume)")
+        }
+        Action::Throttle | Action::Unthrottle => {
+            let Some(cg) = l.cgroup else {
+                return Ok(());
+            };
+            let mut cg = cg.borrow_mut();
+            let cpu = if a == Action::Throttle {
+                cg.throttle(id)
+            } else {
+                cg.unthrottle(id)
+            }
+            .map_err(|e| anyhow!("{id}'s CPU budget: {e}"))?;
+            match cpu {
+                Some(c) => format!("CPU budget {c} of a core ({})", cg.dir().join(id.name()).display()),
+                None => "no CPU budget".to_string(),
+            }
         }
         Action::Restart => {
             procs[i].wait(timeouts::STOP_GRACE);

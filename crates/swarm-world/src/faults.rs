@@ -41,6 +41,11 @@ pub enum Action {
     Resume,
     Crash,
     Restart,
+    /// Its CPU budget becomes the one of the `cpu_throttle` fault starting now (the
+    /// supervisor takes the faults of each vehicle in time order).
+    Throttle,
+    /// Its CPU budget is its `[compute]` one again (or none).
+    Unthrottle,
 }
 
 impl Action {
@@ -51,6 +56,8 @@ impl Action {
             Action::Resume => "resume",
             Action::Crash => "crash",
             Action::Restart => "restart",
+            Action::Throttle => "throttle",
+            Action::Unthrottle => "unthrottle",
         }
     }
     pub fn parse(s: &str) -> Option<Self> {
@@ -60,6 +67,8 @@ impl Action {
             "resume" => Action::Resume,
             "crash" => Action::Crash,
             "restart" => Action::Restart,
+            "throttle" => Action::Throttle,
+            "unthrottle" => Action::Unthrottle,
             _ => return None,
         })
     }
@@ -84,6 +93,8 @@ pub struct Faults {
     actions: Vec<(VehicleId, Action)>,
     events: Vec<EventRecord>,
     failure: Option<String>,
+    /// Per vehicle: when its `cpu_throttle` window ends, while one is on.
+    throttled_until: Vec<Option<f64>>,
 }
 
 impl Faults {
@@ -112,6 +123,7 @@ impl Faults {
             actions: Vec::new(),
             events: Vec::new(),
             failure: None,
+            throttled_until: vec![None; n],
         }
     }
 
@@ -164,6 +176,11 @@ impl Faults {
                 }
                 _ => {}
             }
+            if self.throttled_until[i].is_some_and(|until_s| t_s + 1e-9 >= until_s) {
+                self.throttled_until[i] = None;
+                self.actions.push((id, Action::Unthrottle));
+                self.record(t_s, id, "cpu_throttle ended");
+            }
         }
         for k in 0..self.list.len() {
             if self.started[k] || t_s + 1e-9 < self.list[k].1.at_s() {
@@ -202,6 +219,11 @@ impl Faults {
                             }
                         }
                     }
+                }
+                Fault::CpuThrottle { duration_s, cpu, .. } => {
+                    self.throttled_until[i] = Some(t_s + duration_s);
+                    self.actions.push((id, Action::Throttle));
+                    self.record(t_s, id, &format!("cpu_throttle ({cpu} of a core)"));
                 }
                 Fault::ClockStep { step_s, .. } => self.record(t_s, id, &format!("clock_step ({step_s:+} s)")),
                 Fault::Byzantine { model, .. } => self.record(t_s, id, &format!("byzantine ({})", model.name())),

@@ -113,6 +113,10 @@ pub struct Metrics {
     /// copies are the links' `lies`). (Left out of metrics.json when none was.)
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub lies: BTreeMap<String, u64>,
+    /// Multi-process runs with CPU budgets: how each budgeted vehicle's cgroup throttled
+    /// it (wall-clock figures, as the kernel counts them: left out of [`Metrics::digest`]).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cpu: BTreeMap<String, CpuStat>,
     /// XXH3-64 (hex) of the f64 bits of every body's state and applied command after every
     /// tick: equal digests mean bit-for-bit equal runs (in-process against processes, one
     /// run against another).
@@ -122,6 +126,20 @@ pub struct Metrics {
     /// (`null` / left out in process). Not a figure of the run: left out of [`Metrics::digest`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wakeups: Option<WakeStats>,
+}
+
+/// A vehicle's CPU budget and what it cost (its cgroup's `cpu.stat`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct CpuStat {
+    /// Its `[compute]` budget (share of one core), if any (`cpu_throttle` faults come on top).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub budget: Option<f64>,
+    /// Quota periods it ran in, and in how many it ran out of quota.
+    pub nr_periods: u64,
+    pub nr_throttled: u64,
+    /// How long it was held back, in total (µs).
+    pub throttled_usec: u64,
 }
 
 /// How the world woke its vehicles and was woken by them (multi-process runs).
@@ -149,6 +167,7 @@ impl Metrics {
         let mut m = self.clone();
         m.mode.clear();
         m.wakeups = None;
+        m.cpu.clear();
         let json = serde_json::to_vec(&m).unwrap_or_default();
         format!("{:016x}", xxhash_rust::xxh3::xxh3_64(&json))
     }

@@ -1070,6 +1070,7 @@ impl World {
             rejected: self.rejected.clone(),
             world_stalls: self.world_stalls.clone(),
             lies: self.lies.told().clone(),
+            cpu: BTreeMap::new(),
             state_digest: format!("{:016x}", self.digest.digest()),
             wakeups: None,
         }
