@@ -87,15 +87,22 @@ fn locate_in(cgroups: &str, mounts: &str, read: &dyn Fn(&Path) -> Option<String>
             let (pre, post) = l.split_once(" - ")?;
             let mut post = post.split_whitespace();
             let (fstype, _, superopts) = (post.next()?, post.next()?, post.next().unwrap_or(""));
-            let point = pre.split_whitespace().nth(4)?;
-            want(fstype, superopts).then(|| PathBuf::from(point))
+            let mut pre = pre.split_whitespace().skip(3);
+            let (root, point) = (pre.next()?, pre.next()?);
+            want(fstype, superopts).then(|| (PathBuf::from(point), root.to_string()))
         })
+    };
+    // a cgroup's path is from the hierarchy's root; a mount may show a subtree of it (a
+    // container's): the part below the mount's root
+    let below = |(point, root): (PathBuf, String), path: &str| {
+        let rel = path.strip_prefix(root.as_str()).unwrap_or(path);
+        point.join(rel.trim_start_matches('/'))
     };
     let mut why = Vec::new();
     // cgroup v2: "0::/path"
     if let Some(path) = cgroups.lines().find_map(|l| l.strip_prefix("0::")) {
         if let Some(mount) = mount_of(&|t, _| t == "cgroup2") {
-            let parent = mount.join(path.trim_start_matches('/'));
+            let parent = below(mount, path);
             let controllers = read(&parent.join("cgroup.controllers")).unwrap_or_default();
             if controllers.split_whitespace().any(|c| c == "cpu") {
                 return Ok(Place { kind: Kind::V2, parent });
@@ -121,7 +128,7 @@ fn locate_in(cgroups: &str, mounts: &str, read: &dyn Fn(&Path) -> Option<String>
         if let Some(mount) = mount_of(&|t, opts| t == "cgroup" && opts.split(',').any(|o| o == "cpu")) {
             return Ok(Place {
                 kind: Kind::V1,
-                parent: mount.join(path.trim_start_matches('/')),
+                parent: below(mount, path),
             });
         }
     }
@@ -484,6 +491,10 @@ mod tests {
         )
         .unwrap();
         assert_eq!(p.parent, PathBuf::from("/sys/fs/cgroup/cpu/run/a"));
+        // a container's mount of its own subtree
+        let mounts = "40 30 0:29 /docker/abc /sys/fs/cgroup/cpu rw - cgroup cgroup rw,cpu\n";
+        let p = locate_in("2:cpu:/docker/abc\n", mounts, &none).unwrap();
+        assert_eq!(p.parent, PathBuf::from("/sys/fs/cgroup/cpu"));
         // neither: the reason names both
         let e = locate_in("0::/\n", v2, &|_| Some("memory pids\n".into())).unwrap_err();
         assert!(
