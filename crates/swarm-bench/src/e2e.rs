@@ -302,3 +302,84 @@ pub fn record_cost(file: &Path, out: &Path, pairs: usize) -> Result<RecordCost> 
         plot_wall_s: median(plot),
     })
 }
+
+/// The tick lag of one realtime run (µs: how late each tick started after it was due, as
+/// the profile's `lag` histogram has it).
+#[derive(Debug, Clone, Serialize)]
+pub struct RealtimeLag {
+    pub scenario: String,
+    pub run: usize,
+    pub ticks: u64,
+    pub world_p50_us: f64,
+    pub world_p99_us: f64,
+    pub world_max_us: f64,
+    /// The worst vehicle's p50 and p99 (its own control timer's lag).
+    pub vehicle_p50_us: f64,
+    pub vehicle_p99_us: f64,
+    pub worst_vehicle: String,
+    /// Realtime events of the run: vehicles silent for 2 periods, world stalls.
+    pub silences: usize,
+    pub world_stalls: usize,
+}
+
+/// `runs` realtime runs of `file` with `--profile`, one after the other: each one's
+/// tick lag, the world's and its vehicles'.
+pub fn realtime_lag(file: &Path, out: &Path, runs: usize) -> Result<Vec<RealtimeLag>> {
+    let s = swarm_scenario::load(file)?;
+    let mut figures = Vec::new();
+    for run in 0..runs {
+        let dir = out.join(format!("realtime-{run}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        let args: Vec<String> = [
+            "run",
+            &file.display().to_string(),
+            "--mode",
+            "realtime",
+            "--profile",
+            "--no-plot",
+            "-q",
+            "--out",
+            &dir.display().to_string(),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect();
+        let status = spawn(&sibling_exe("swarm")?, &args, &[])?.wait()?;
+        if !status.success() {
+            return Err(anyhow!("swarm run --mode realtime {} failed: {status}", file.display()));
+        }
+        let read = |f: &str| -> Result<serde_json::Value> {
+            let p = dir.join(f);
+            let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+            Ok(serde_json::from_str(&text)?)
+        };
+        let (profile, metrics) = (read("profile.json")?, read("metrics.json")?);
+        let lag = |p: &serde_json::Value, k: &str| p["hist"]["lag"][k].as_f64().unwrap_or(f64::NAN);
+        let procs = profile["processes"].as_array().cloned().unwrap_or_default();
+        let world = procs
+            .iter()
+            .find(|p| p["role"] == "world")
+            .ok_or_else(|| anyhow!("no world in the profile"))?;
+        let worst = procs
+            .iter()
+            .filter(|p| p["role"] != "world" && p["role"] != "supervisor")
+            .max_by(|a, b| lag(a, "p99_us").total_cmp(&lag(b, "p99_us")))
+            .ok_or_else(|| anyhow!("no vehicle in the profile"))?;
+        let events = metrics["events"].as_array().cloned().unwrap_or_default();
+        figures.push(RealtimeLag {
+            scenario: s.name.clone(),
+            run,
+            ticks: metrics["ticks"].as_u64().unwrap_or(0),
+            world_p50_us: lag(world, "p50_us"),
+            world_p99_us: lag(world, "p99_us"),
+            world_max_us: lag(world, "max_us"),
+            vehicle_p50_us: lag(worst, "p50_us"),
+            vehicle_p99_us: lag(worst, "p99_us"),
+            worst_vehicle: worst["name"].as_str().unwrap_or("?").to_string(),
+            silences: events.iter().filter(|e| e["event"] == "silent").count(),
+            world_stalls: metrics["world_stalls"].as_array().map_or(0, Vec::len),
+        });
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    Ok(figures)
+}

@@ -41,7 +41,7 @@ struct Cli {
     /// Sections to run, comma-separated: latency, scaling, thesis, profile (the cost of
     /// `--profile`), record (the cost of run.mcap), memory (and, not by default: `bare`, the bare iceoryx2 lockstep loop
     /// alone; `controllers`, the example user controller in Rust and in Python, which needs
-    /// `bash scripts/python-env.sh` first).
+    /// `bash scripts/python-env.sh` first; `realtime`, the tick lag of realtime runs).
     #[arg(
         long,
         value_delimiter = ',',
@@ -141,6 +141,10 @@ fn run(cli: &Cli) -> Result<()> {
 
     if want("profile") {
         bench_profile(cli, &tmp, &mut res)?;
+    }
+
+    if want("realtime") {
+        bench_realtime(cli, &tmp, &mut res)?;
     }
 
     if want("record") {
@@ -335,6 +339,21 @@ fn bench_profile(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()>
         file.display()
     ));
     res.profile_cost.push(e2e::profile_cost(&file, tmp, pairs)?);
+    Ok(())
+}
+
+fn bench_realtime(cli: &Cli, tmp: &Path, res: &mut report::Results) -> Result<()> {
+    let runs = if cli.quick { 1 } else { 3 };
+    // kinematic-5 for 15 s of realtime (750 ticks) a run
+    let mut s = swarm_scenario::load(&cli.configs.join("kinematic-5.toml"))?;
+    s.time.time_limit_s = 15.0;
+    s.name = "kinematic-5-15s".into();
+    let file = scaling::write_scenario(&s, tmp)?;
+    step(&format!(
+        "realtime tick lag: {runs} runs of {} in realtime with --profile",
+        s.name
+    ));
+    res.realtime_lag = e2e::realtime_lag(&file, tmp, runs)?;
     Ok(())
 }
 

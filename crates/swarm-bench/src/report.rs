@@ -73,6 +73,8 @@ pub struct Results {
     pub memory: Vec<MemFigures>,
     pub profile_cost: Vec<crate::e2e::ProfileCost>,
     pub record_cost: Vec<crate::e2e::RecordCost>,
+    /// Realtime runs' tick lag (the `realtime` section).
+    pub realtime_lag: Vec<crate::e2e::RealtimeLag>,
 }
 
 impl Results {
@@ -93,6 +95,7 @@ impl Results {
             thesis: Vec::new(),
             controllers: Vec::new(),
             profile_cost: Vec::new(),
+            realtime_lag: Vec::new(),
             record_cost: Vec::new(),
             e2e: Vec::new(),
             memory: Vec::new(),
@@ -600,6 +603,35 @@ pub fn markdown(r: &Results) -> String {
                 verdict(ow <= 0.10)
             );
         }
+    }
+    if !r.realtime_lag.is_empty() {
+        md += "#### Realtime tick lag (µs; `--profile`; how late each tick started after it was due)\n\n| scenario | run | ticks | world p50 | world p99 | world max | worst vehicle p50 / p99 | silences | world stalls |\n|---|---|---|---|---|---|---|---|---|\n";
+        for l in &r.realtime_lag {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.0} | {:.0} | {:.0} | {} {:.0} / {:.0} | {} | {} |",
+                l.scenario,
+                l.run + 1,
+                l.ticks,
+                l.world_p50_us,
+                l.world_p99_us,
+                l.world_max_us,
+                l.worst_vehicle,
+                l.vehicle_p50_us,
+                l.vehicle_p99_us,
+                l.silences,
+                l.world_stalls
+            );
+            let _ = writeln!(
+                tg,
+                "| the world's tick lag p99 ≤ 1 ms in realtime ({}, run {}) | {:.2} ms | {} |",
+                l.scenario,
+                l.run + 1,
+                l.world_p99_us / 1e3,
+                verdict(l.world_p99_us <= 1000.0)
+            );
+        }
+        md += "\n";
     }
     if !r.profile_cost.is_empty() {
         md += "#### Cost of `--profile` (lockstep, medians of alternating runs)\n\n| scenario | ticks | pairs | wall plain / profiled s | overhead | CPU plain / profiled s | overhead |\n|---|---|---|---|---|---|---|\n";
