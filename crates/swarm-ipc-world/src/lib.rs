@@ -915,7 +915,16 @@ impl<'a> IoxTransport<'a> {
             if now >= due || self.shutdown.load(Ordering::Relaxed) {
                 break;
             }
-            swarm_ipc::wait_until(&self.ports.out.listener, due - now)?;
+            // the listener's timeout counts in kernel ticks (4 ms here): the last few ms
+            // before the tick are slept with a high-resolution sleep instead (the replies
+            // that come meanwhile are drained then, before the tick ends)
+            let left = due - now;
+            let margin = swarm_ipc::timeouts::SLEEP_MARGIN;
+            if left <= margin {
+                std::thread::sleep(left);
+            } else {
+                swarm_ipc::wait_until(&self.ports.out.listener, left - margin)?;
+            }
         }
         self.t[2] = self.probe.now();
         let k = tick.tick();

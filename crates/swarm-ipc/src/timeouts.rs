@@ -46,6 +46,9 @@ pub const VEHICLE_WAIT: Duration = Duration::from_millis(200);
 /// The last part of a realtime vehicle's wait before its step is slept, not waited on an
 /// event (whose timeout counts in kernel ticks of 4 ms here).
 pub const SLEEP_MARGIN: Duration = Duration::from_millis(5);
+/// A realtime vehicle whose step starts later than this after its timer (it waited for
+/// the world's sample, or it was held back) takes the next one a period after this one.
+pub const PHASE_LOCK: Duration = Duration::from_millis(1);
 /// How long `swarm top` waits for live status to appear.
 pub const TOP_APPEAR: Duration = Duration::from_secs(10);
 /// The longest the clean-up waits for iceoryx2's own removal of a run's dead nodes before

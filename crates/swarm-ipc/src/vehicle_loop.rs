@@ -604,12 +604,16 @@ impl Realtime {
     }
 
     /// The step that is due, on the merged inputs. Without a fresh state the step stays
-    /// due: the vehicle steps as soon as the world's next sample arrives (its timer locks
-    /// onto the world's phase) rather than skipping a period.
+    /// due: the vehicle steps as soon as the world's next sample arrives rather than
+    /// skipping a period, and its timer locks onto the world's phase (the next step is a
+    /// period after this one): a timer that stayed a fixed fraction of a period ahead of
+    /// the world's samples would wait that long for every one of them.
     fn step_if_fresh(&mut self, ports: &Ports, st: &mut Stepper<'_>, probe: &mut Probe) -> Result<(), IpcError> {
         let Some(input) = self.pending.take() else {
             return Ok(());
         };
+        let started = Instant::now();
+        let late = started.saturating_duration_since(self.next_step) > crate::timeouts::PHASE_LOCK;
         let (s0, out) = st.step(&input, &ports.publisher, Reply::Event(&ports.notifier), probe)?;
         if probe.on() {
             probe.record_lag(s0.saturating_sub(self.next_step_ns), self.period_ns);
@@ -621,6 +625,10 @@ impl Realtime {
         }
         self.next_step += self.period;
         self.next_step_ns += self.period_ns;
+        if late {
+            self.next_step = started + self.period;
+            self.next_step_ns = s0 + self.period_ns;
+        }
         if self.next_step < Instant::now() {
             self.next_step = Instant::now() + self.period;
             self.next_step_ns = probe.now() + self.period_ns;
