@@ -112,6 +112,7 @@ pub fn run_profiled(
         id,
         steps: 0,
         prev_step_ns: 0,
+        step_cpu_us: swarm_scenario::compute::compute_for(&s.compute, id).map_or(0.0, |c| c.step_cpu_us),
     };
     let mut turn = Turn {
         ports: &mut ports,
@@ -380,6 +381,8 @@ struct Stepper<'a> {
     steps: u64,
     /// When the previous step began (probe clock; 0: none yet).
     prev_step_ns: u64,
+    /// The extra CPU work of each step (µs; `[compute.*] step_cpu_us`).
+    step_cpu_us: f64,
 }
 
 impl Stepper<'_> {
@@ -398,6 +401,7 @@ impl Stepper<'_> {
             self.s,
             self.id,
             input,
+            self.step_cpu_us,
             publisher,
             wake,
             probe,
@@ -766,6 +770,7 @@ fn answer(
     s: &Scenario,
     id: VehicleId,
     input: &VehicleInput,
+    step_cpu_us: f64,
     publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, [WireRadio], OutHeader>,
     wake: Reply<'_>,
     probe: &Probe,
@@ -773,12 +778,9 @@ fn answer(
     let s0 = probe.now();
     let v = ensure_built(vehicle, factory, s, id, input)?;
     let out = v.step(s.time.dt_s(), input);
-    if let Some(us) = swarm_scenario::compute::compute_for(&s.compute, id)
-        .map(|c| c.step_cpu_us)
-        .filter(|us| *us > 0.0)
-    {
+    if step_cpu_us > 0.0 {
         // the heavier algorithm that the scenario says this computer runs
-        clock::burn_cpu(us);
+        clock::burn_cpu(step_cpu_us);
     }
     send(publisher, wake, id, input.tick, &out)?;
     Ok((s0, out))

@@ -63,13 +63,6 @@ fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
 
-impl ComputeConfig {
-    /// Whether its clock is the world's.
-    pub fn ideal_clock(&self) -> bool {
-        self.clock_offset_s == 0.0 && self.clock_drift_ppm == 0.0 && self.clock_error_s == 0.0
-    }
-}
-
 /// The `[compute]` table, by key.
 pub type Compute = BTreeMap<String, ComputeConfig>;
 

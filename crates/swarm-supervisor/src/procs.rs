@@ -702,7 +702,7 @@ impl Launch<'_> {
         let vargs = with_controller_args(self.s, id, self.vehicle_args(id, rejoin));
         let cgroup = self.cgroup.and_then(|c| c.borrow().procs_file(id).cloned());
         let joins = cgroup.is_some();
-        spawn(
+        let started = spawn(
             &vexe,
             &vargs,
             &id.name(),
@@ -710,14 +710,12 @@ impl Launch<'_> {
             false,
             &self.vehicle_env(id),
             cgroup,
-        )
-        .with_context(|| {
-            if joins {
-                format!("{id} joins its cgroup (CPU budget) before it starts")
-            } else {
-                String::new()
-            }
-        })
+        );
+        if joins {
+            started.with_context(|| format!("{id} joins its cgroup (CPU budget) before it starts"))
+        } else {
+            started
+        }
     }
 
     fn world_args(&self) -> Vec<String> {

@@ -11,6 +11,11 @@ pub(super) fn csv_field(s: &str) -> String {
     }
 }
 
+/// One CSV line of `fields`, each quoted where it must be.
+fn csv_line(fields: &[String]) -> String {
+    fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",") + "\n"
+}
+
 pub(super) fn end_reason(e: EndReason) -> String {
     // Its snake_case name, as metrics.json writes it.
     match serde_json::to_value(e) {
@@ -59,7 +64,7 @@ pub fn results_csv(plan: &Plan, done: &[RunResult]) -> String {
         ]
         .map(String::from),
     );
-    let mut out = head.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",") + "\n";
+    let mut out = csv_line(&head);
     for (spec, r) in plan.runs.iter().zip(done) {
         let cell = &plan.cells[spec.cell];
         let mut row: Vec<String> = vec![cell.name.clone()];
@@ -97,7 +102,7 @@ pub fn results_csv(plan: &Plan, done: &[RunResult]) -> String {
                 row.resize(head.len(), String::new());
             }
         }
-        out += &(row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",") + "\n");
+        out += &csv_line(&row);
     }
     out
 }
@@ -197,7 +202,7 @@ pub fn cells_csv(plan: &Plan, stats: &[CellStats]) -> String {
         ]
         .map(String::from),
     );
-    let mut out = head.iter().map(|h| csv_field(h)).collect::<Vec<_>>().join(",") + "\n";
+    let mut out = csv_line(&head);
     let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
     for (cell, c) in plan.cells.iter().zip(stats) {
         let mut row: Vec<String> = params
@@ -214,7 +219,7 @@ pub fn cells_csv(plan: &Plan, stats: &[CellStats]) -> String {
         row.push(opt(c.median_ttf_s));
         row.push(opt(c.median_ttf_ci_s.map(|i| i.0)));
         row.push(opt(c.median_ttf_ci_s.map(|i| i.1)));
-        out += &(row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",") + "\n");
+        out += &csv_line(&row);
     }
     out
 }

@@ -19,11 +19,10 @@ use swarm_model::{Vector2, VehicleId};
 use swarm_scenario::faults::{Fault, LieModel};
 use swarm_scenario::Scenario;
 
-/// One scheduled lie, resolved.
-#[derive(Debug, Clone)]
+/// One scheduled lie, resolved (its window is its fault's, in [`Lies::windows`]).
+#[derive(Debug, Clone, Copy)]
 struct Lie {
     liar: usize,
-    fault: Fault,
     model: LieModel,
     offset_m: [f64; 2],
     lag_s: f64,
@@ -34,6 +33,8 @@ struct Lie {
 /// and each liar's stream.
 pub struct Lies {
     lies: Vec<Lie>,
+    /// Each lie's fault, for its window ([`Fault::active_at`]).
+    windows: Vec<Fault>,
     /// Per vehicle (dense index): its true reports with their times, kept as far back as
     /// its longest `stale` lag (only for vehicles with such a lie).
     history: Vec<VecDeque<(f64, Payload)>>,
@@ -44,8 +45,8 @@ pub struct Lies {
     arena: ([f64; 2], [f64; 2]),
     max_speed_mps: f64,
     user_bytes: usize,
-    /// Messages rewritten, per vehicle name.
-    told: BTreeMap<String, u64>,
+    /// Messages rewritten, per vehicle (dense index).
+    told: Vec<u64>,
 }
 
 impl Lies {
@@ -54,6 +55,7 @@ impl Lies {
         let mut keep_s = vec![0.0_f64; n];
         let mut streams: Vec<Option<ChaCha8Rng>> = (0..n).map(|_| None).collect();
         let mut lies = Vec::new();
+        let mut windows = Vec::new();
         for f in &s.faults {
             let Fault::Byzantine {
                 vehicle,
@@ -82,9 +84,9 @@ impl Lies {
             streams[liar].get_or_insert_with(|| {
                 ChaCha8Rng::seed_from_u64(stream_seed(s.seed, &format!("byzantine/{}", id.name())))
             });
+            windows.push(f.clone());
             lies.push(Lie {
                 liar,
-                fault: f.clone(),
                 model: *model,
                 offset_m: [x_m.unwrap_or(0.0), y_m.unwrap_or(0.0)],
                 lag_s,
@@ -93,6 +95,7 @@ impl Lies {
         }
         Self {
             lies,
+            windows,
             history: vec![VecDeque::new(); n],
             keep_s,
             last: vec![None; n],
@@ -100,7 +103,7 @@ impl Lies {
             arena: (s.arena.min_m, s.arena.max_m),
             max_speed_mps: s.ugv.body.max_speed_mps,
             user_bytes: s.radio.user_payload_bytes.min(swarm_model::radio::USER_PAYLOAD_MAX),
-            told: BTreeMap::new(),
+            told: vec![0; n],
         }
     }
 
@@ -109,9 +112,13 @@ impl Lies {
         !self.lies.is_empty()
     }
 
-    /// Messages rewritten so far, per vehicle name (metrics.json's `lies`).
-    pub fn told(&self) -> &BTreeMap<String, u64> {
-        &self.told
+    /// Messages rewritten so far, per vehicle name (metrics.json's `lies`: the vehicles
+    /// that lied).
+    pub fn told(&self) -> BTreeMap<String, u64> {
+        (self.told.iter().enumerate())
+            .filter(|(_, n)| **n > 0)
+            .map(|(i, n)| (VehicleId::from_index(i as u16).name(), *n))
+            .collect()
     }
 
     /// What vehicle `from`'s message `truth`, sent at `t_s`, says on the air: the truth,
@@ -125,10 +132,10 @@ impl Lies {
         if !matches!(truth, Payload::User { .. }) {
             self.remember(i, t_s, truth);
         }
-        let k = self.lies.iter().position(|l| l.liar == i && l.fault.active_at(t_s))?;
-        let lie = self.lies[k].clone();
+        let k = (0..self.lies.len()).find(|&k| self.lies[k].liar == i && self.windows[k].active_at(t_s))?;
+        let lie = self.lies[k];
         let told = self.rewrite(&lie, t_s, truth)?;
-        *self.told.entry(from.name()).or_default() += 1;
+        self.told[i] += 1;
         Some(told)
     }
 

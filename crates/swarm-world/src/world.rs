@@ -1069,7 +1069,7 @@ impl World {
             faults_not_applied: not_applied,
             rejected: self.rejected.clone(),
             world_stalls: self.world_stalls.clone(),
-            lies: self.lies.told().clone(),
+            lies: self.lies.told(),
             cpu: BTreeMap::new(),
             state_digest: format!("{:016x}", self.digest.digest()),
             wakeups: None,
