@@ -207,10 +207,10 @@ fn takeover(
     let mut last_input = Instant::now();
     loop {
         let mut stop = false;
-        swarm_ipc::wait_at_most(listener, Duration::from_millis(100), |a| {
-            stop |= a.id.as_value() == EVENT_STOP
-        })
-        .expect("wait");
+        // (greedy: it polls for the places as they come free, so that it, not the restart,
+        // takes the dead node's)
+        let wait = Duration::from_millis(if greedy { 1 } else { 100 });
+        swarm_ipc::wait_at_most(listener, wait, |a| stop |= a.id.as_value() == EVENT_STOP).expect("wait");
         while let Some(sample) = sub.receive().expect("receive") {
             last_input = Instant::now();
             seen += 1;

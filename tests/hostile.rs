@@ -526,8 +526,22 @@ fn takeover_run(name: &str, greedy: bool) -> (std::process::ExitStatus, Option<s
     let dir = out_dir(name);
     let report = dir.with_extension("rogue");
     let err = dir.with_extension("stderr");
+    // greedy: a restart 5 s (sim) after the crash, so that the rogue has the time to take
+    // every place of the dead node before the restart comes (a race otherwise, under load)
+    let file = repo().join("configs/faults/kinematic-5-crash-restart.toml");
+    let file = if greedy {
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert!(text.contains("backoff_s = 0.5"), "the restart's backoff moved");
+        let slow = dir.with_extension("toml");
+        std::fs::write(&slow, text.replace("backoff_s = 0.5", "backoff_s = 5.0")).unwrap();
+        slow
+    } else {
+        file
+    };
     let mut child = swarm()
-        .args(["run", "configs/faults/kinematic-5-crash-restart.toml", "-q", "--out"])
+        .arg("run")
+        .arg(&file)
+        .args(["-q", "--out"])
         .arg(&dir)
         .env("SWARM_VEHICLE_WRAPPER", format!("ugv-1:{}", rogue.display()))
         .env("ROGUE_TAKEOVER", "ugv-0")
